@@ -1,0 +1,172 @@
+"""Particle species and the per-pair contact coefficients derived from them.
+
+A :class:`Species` is one kind of sphere (diameter, density, restitution, friction,
+stiffness).  :func:`contact_tables` turns a list of species into the dense
+species-pair tables the numba kernels read: stiffness, damping, friction.
+
+Choices where the paper is silent (SPEC §7):
+
+* Damping from restitution (the Saeki et al. relation of the paper is the standard
+  one of the linear spring–dashpot):  c_n = 2 ζ √(m* k_n),
+  ζ = −ln e / √(π² + ln² e), m* = m_i m_j / (m_i + m_j) (m for a wall).
+* Tangential stiffness k_t = 2/7 k_n by default: for homogeneous spheres this makes
+  the tangential oscillation of a contact as fast as the normal one, so the time step
+  set by the normal contact also resolves the tangential one.
+* Tangential damping c_t = c_n (as LIGGGHTS's ``hooke/stiffness``).
+* Mixed pairs: k_n and k_t by the harmonic mean (equal species give their own value),
+  ln e by the arithmetic mean (so e by the geometric mean), μ by the arithmetic mean.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: k_t / k_n when a species does not set ``tangential_stiffness``.
+DEFAULT_TANGENTIAL_RATIO = 2.0 / 7.0
+
+
+def _check(name: str, field_name: str, value, ok: bool, allowed: str):
+    if not ok:
+        raise ValueError(f"species {name!r}: {field_name} = {value!r} is invalid; allowed: {allowed}")
+
+
+def _positive_finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+@dataclass(frozen=True)
+class Species:
+    """One kind of sphere.
+
+    diameter d [m], density ρ_p [kg/m³], restitution e (0, 1], friction μ ≥ 0,
+    normal stiffness k_n [N/m], tangential stiffness k_t [N/m] (default 2/7 k_n).
+    ``wall_restitution`` and ``wall_friction`` apply to particle–wall contacts and
+    default to the particle–particle values.
+    """
+
+    name: str
+    diameter: float
+    density: float
+    restitution: float
+    friction: float
+    normal_stiffness: float
+    tangential_stiffness: float | None = None
+    wall_restitution: float | None = None
+    wall_friction: float | None = None
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        n = self.name
+        _check(n, "diameter", self.diameter, _positive_finite(self.diameter), "a finite number > 0 (metres)")
+        _check(n, "density", self.density, _positive_finite(self.density), "a finite number > 0 (kg/m^3)")
+        for key in ("restitution", "wall_restitution"):
+            v = getattr(self, key)
+            if v is None and key != "restitution":
+                continue
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 < v <= 1.0
+            _check(n, key, v, ok, "0 < e <= 1")
+        for key in ("friction", "wall_friction"):
+            v = getattr(self, key)
+            if v is None and key != "friction":
+                continue
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0.0
+            _check(n, key, v, ok, "a finite number >= 0")
+        _check(n, "normal_stiffness", self.normal_stiffness, _positive_finite(self.normal_stiffness),
+               "a finite number > 0 (N/m)")
+        if self.tangential_stiffness is not None:
+            _check(n, "tangential_stiffness", self.tangential_stiffness,
+                   _positive_finite(self.tangential_stiffness), "a finite number > 0 (N/m)")
+
+    @property
+    def radius(self) -> float:
+        return 0.5 * self.diameter
+
+    @property
+    def mass(self) -> float:
+        return self.density * math.pi / 6.0 * self.diameter**3
+
+    @property
+    def moment_of_inertia(self) -> float:
+        """I = (2/5) m r² of a homogeneous sphere."""
+        return 0.4 * self.mass * self.radius**2
+
+    @property
+    def kt(self) -> float:
+        return self.tangential_stiffness if self.tangential_stiffness is not None \
+            else DEFAULT_TANGENTIAL_RATIO * self.normal_stiffness
+
+    @property
+    def e_wall(self) -> float:
+        return self.wall_restitution if self.wall_restitution is not None else self.restitution
+
+    @property
+    def mu_wall(self) -> float:
+        return self.wall_friction if self.wall_friction is not None else self.friction
+
+
+def damping_ratio(restitution: float) -> float:
+    """ζ = −ln e / √(π² + ln² e): the damping ratio whose linear contact gives e."""
+    if restitution >= 1.0:
+        return 0.0
+    ln_e = math.log(restitution)
+    return -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+
+
+def _harmonic(a: float, b: float) -> float:
+    return 2.0 * a * b / (a + b)
+
+
+@dataclass(frozen=True)
+class ContactTables:
+    """Dense species-pair coefficient tables, float64, C-contiguous.
+
+    Particle–particle tables are (S, S); particle–wall tables are (S,).
+    """
+
+    kn: np.ndarray
+    kt: np.ndarray
+    cn: np.ndarray
+    ct: np.ndarray
+    mu: np.ndarray
+    wall_kn: np.ndarray
+    wall_kt: np.ndarray
+    wall_cn: np.ndarray
+    wall_ct: np.ndarray
+    wall_mu: np.ndarray
+    restitution: np.ndarray
+    wall_restitution: np.ndarray
+    effective_mass: np.ndarray
+    wall_effective_mass: np.ndarray
+
+
+def contact_tables(species: list[Species]) -> ContactTables:
+    """Build the per-pair coefficient tables the contact kernels read."""
+    if not species:
+        raise ValueError("at least one species is needed")
+    names = [s.name for s in species]
+    if len(set(names)) != len(names):
+        raise ValueError(f"species names must be unique; got {names}")
+    S = len(species)
+    kn = np.empty((S, S)); kt = np.empty((S, S)); cn = np.empty((S, S))
+    mu = np.empty((S, S)); e = np.empty((S, S)); meff = np.empty((S, S))
+    for a, sa in enumerate(species):
+        for b, sb in enumerate(species):
+            kn[a, b] = _harmonic(sa.normal_stiffness, sb.normal_stiffness)
+            kt[a, b] = _harmonic(sa.kt, sb.kt)
+            e[a, b] = math.exp(0.5 * (math.log(sa.restitution) + math.log(sb.restitution)))
+            mu[a, b] = 0.5 * (sa.friction + sb.friction)
+            meff[a, b] = sa.mass * sb.mass / (sa.mass + sb.mass)
+            cn[a, b] = 2.0 * damping_ratio(e[a, b]) * math.sqrt(meff[a, b] * kn[a, b])
+    wkn = np.array([s.normal_stiffness for s in species])
+    wkt = np.array([s.kt for s in species])
+    we = np.array([s.e_wall for s in species])
+    wmu = np.array([s.mu_wall for s in species])
+    wmeff = np.array([s.mass for s in species])
+    wcn = np.array([2.0 * damping_ratio(we[a]) * math.sqrt(wmeff[a] * wkn[a]) for a in range(S)])
+    c = np.ascontiguousarray
+    return ContactTables(kn=c(kn), kt=c(kt), cn=c(cn), ct=c(cn.copy()), mu=c(mu),
+                         wall_kn=c(wkn), wall_kt=c(wkt), wall_cn=c(wcn), wall_ct=c(wcn.copy()),
+                         wall_mu=c(wmu), restitution=c(e), wall_restitution=c(we),
+                         effective_mass=c(meff), wall_effective_mass=c(wmeff))

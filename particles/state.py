@@ -1,0 +1,105 @@
+"""Particle state as a structure of contiguous arrays.
+
+The field list is declared once (:data:`PARTICLE_FIELDS`) and reused wherever whole
+particles move: reordering, migration between ranks, checkpoints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .species import Species
+
+#: name -> (dtype, components). Components 3 means an (N, 3) array.
+PARTICLE_FIELDS: dict[str, tuple[type, int]] = {
+    "position": (np.float64, 3),          # x_p [m]
+    "velocity": (np.float64, 3),          # v_p [m/s]
+    "angular_velocity": (np.float64, 3),  # ω_p [rad/s]
+    "radius": (np.float64, 1),            # r [m]
+    "mass": (np.float64, 1),              # m [kg]
+    "inertia": (np.float64, 1),           # I = 2/5 m r² [kg m²]
+    "species": (np.int64, 1),             # index into the species list
+    "ids": (np.int64, 1),                 # global particle id, unique, never reused
+}
+
+
+@dataclass
+class ParticleState:
+    """Structure of arrays; every array is C-contiguous with N rows."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    radius: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    species: np.ndarray
+    ids: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.ids)
+        for name, (dtype, comps) in PARTICLE_FIELDS.items():
+            arr = np.ascontiguousarray(getattr(self, name), dtype=dtype)
+            shape = (n, 3) if comps == 3 else (n,)
+            if arr.shape != shape:
+                raise ValueError(f"particle field {name!r} has shape {arr.shape}; expected {shape}")
+            setattr(self, name, arr)
+
+    @property
+    def n(self) -> int:
+        return len(self.ids)
+
+    @classmethod
+    def empty(cls, n: int = 0) -> "ParticleState":
+        kw = {}
+        for name, (dtype, comps) in PARTICLE_FIELDS.items():
+            kw[name] = np.zeros((n, 3) if comps == 3 else (n,), dtype=dtype)
+        return cls(**kw)
+
+    @classmethod
+    def from_species(cls, species: list[Species], species_index, position, velocity=None,
+                     angular_velocity=None, ids=None) -> "ParticleState":
+        """Particles of the given species at the given positions (at rest by default)."""
+        species_index = np.asarray(species_index, dtype=np.int64).reshape(-1)
+        position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        n = len(position)
+        if species_index.size == 1 and n != 1:
+            species_index = np.full(n, species_index[0], dtype=np.int64)
+        if len(species_index) != n:
+            raise ValueError(f"species index has {len(species_index)} entries for {n} positions")
+        if n and (species_index.min() < 0 or species_index.max() >= len(species)):
+            raise ValueError(f"species index out of range: allowed 0..{len(species) - 1}")
+        radius = np.array([s.radius for s in species])[species_index]
+        mass = np.array([s.mass for s in species])[species_index]
+        inertia = np.array([s.moment_of_inertia for s in species])[species_index]
+        zeros = np.zeros((n, 3))
+        return cls(position=position,
+                   velocity=zeros.copy() if velocity is None else np.asarray(velocity, float).reshape(n, 3),
+                   angular_velocity=zeros.copy() if angular_velocity is None
+                   else np.asarray(angular_velocity, float).reshape(n, 3),
+                   radius=radius, mass=mass, inertia=inertia, species=species_index,
+                   ids=np.arange(n, dtype=np.int64) if ids is None else np.asarray(ids, np.int64))
+
+    def take(self, index) -> "ParticleState":
+        """A new state with the rows ``index`` (any integer index array or mask)."""
+        return ParticleState(**{name: getattr(self, name)[index] for name in PARTICLE_FIELDS})
+
+    def reorder(self, order: np.ndarray) -> None:
+        """Permute every field in place by ``order`` (new row k = old row order[k])."""
+        for name in PARTICLE_FIELDS:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+
+    @staticmethod
+    def concatenate(states: list["ParticleState"]) -> "ParticleState":
+        return ParticleState(**{name: np.concatenate([getattr(s, name) for s in states])
+                                for name in PARTICLE_FIELDS})
+
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy [J]."""
+        return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", self.velocity, self.velocity))
+                     + 0.5 * np.sum(self.inertia * np.einsum("ij,ij->i", self.angular_velocity,
+                                                              self.angular_velocity)))
+
+    def nbytes(self) -> int:
+        return sum(getattr(self, name).nbytes for name in PARTICLE_FIELDS)

@@ -6,9 +6,11 @@ species-pair tables the numba kernels read: stiffness, damping, friction.
 
 Choices where the paper is silent (SPEC §7):
 
-* Damping from restitution (the Saeki et al. relation of the paper is the standard
-  one of the linear spring–dashpot):  c_n = 2 ζ √(m* k_n),
-  ζ = −ln e / √(π² + ln² e), m* = m_i m_j / (m_i + m_j) (m for a wall).
+* Damping from restitution (the paper's Saeki et al. relation is the standard one of
+  the linear spring–dashpot): c_n = 2 ζ √(m* k_n), m* = m_i m_j / (m_i + m_j) (m for a
+  wall).  The normal force is clipped at zero (no attraction near separation), and ζ
+  is the root of that model's closed form, so a collision restores exactly e (see
+  :func:`damping_ratio`; the textbook ζ = −ln e / √(π² + ln² e) would overshoot e).
 * Tangential stiffness k_t = 2/7 k_n by default: for homogeneous spheres this makes
   the tangential oscillation of a contact as fast as the normal one, so the time step
   set by the normal contact also resolves the tangential one.
@@ -106,8 +108,50 @@ class Species:
         return self.wall_friction if self.wall_friction is not None else self.friction
 
 
+def clipped_collision(damping: float) -> tuple[float, float]:
+    """Restitution and duration (in units of 1/ω₀) of the non-cohesive linear contact.
+
+    The normal force max(0, k_n δ + c_n δ̇) of a head-on collision with damping
+    ratio ζ = c_n / (2√(m* k_n)) ends when k_n δ + c_n δ̇ reaches 0 on unloading
+    (the spheres then separate freely).  Closed form of the damped oscillator
+    δ(t) = (v₀/ω_d) e^{−ζω₀t} sin ω_d t, solved for that instant.
+    """
+    z = float(damping)
+    if z < 1.0 - 1e-9:
+        wd = math.sqrt(1.0 - z * z)
+        theta = math.pi - math.atan2(2.0 * z * wd, 1.0 - 2.0 * z * z)
+        t = theta / wd
+        e = -math.exp(-z * t) * (math.cos(theta) - z / wd * math.sin(theta))
+    elif z > 1.0 + 1e-9:
+        g = math.sqrt(z * z - 1.0)
+        t = 2.0 * math.log(z + g) / g   # atanh(2ζγ/(2ζ²−1)) / γ, rewritten stably
+        e = -math.exp(-z * t) * (math.cosh(g * t) - z / g * math.sinh(g * t))
+    else:
+        t = 2.0
+        e = math.exp(-2.0)
+    return e, t
+
+
 def damping_ratio(restitution: float) -> float:
-    """ζ = −ln e / √(π² + ln² e): the damping ratio whose linear contact gives e."""
+    """ζ such that the non-cohesive linear contact restores exactly e.
+
+    The textbook ζ = −ln e / √(π² + ln² e) holds when the normal force may turn
+    attractive near separation.  bfcdem clips the normal force at zero (dry grains
+    do not pull), which with the textbook ζ would give a larger restitution than asked
+    (0.781 for e = 0.77, 0.550 for e = 0.5, 0.397 for e = 0.3); the ζ returned here is the root of the
+    clipped model's own closed form (:func:`clipped_collision`), so collisions
+    reproduce e itself.
+    """
+    if not 0.0 < restitution <= 1.0:
+        raise ValueError(f"restitution = {restitution!r} is invalid; allowed: 0 < e <= 1")
+    if restitution == 1.0:
+        return 0.0
+    from scipy.optimize import brentq
+    return brentq(lambda z: clipped_collision(z)[0] - restitution, 0.0, 1e3, xtol=1e-15, rtol=1e-15)
+
+
+def textbook_damping_ratio(restitution: float) -> float:
+    """ζ = −ln e / √(π² + ln² e), exact for the linear contact without clipping."""
     if restitution >= 1.0:
         return 0.0
     ln_e = math.log(restitution)

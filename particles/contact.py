@@ -1,0 +1,208 @@
+"""Cundall–Strack contact law and the particle–particle force kernel.
+
+The law (:func:`linear_contact`), for a contact of body A with body B along the unit
+normal n (from A towards B), overlap δ > 0 and the velocity of A's contact point
+relative to B's, v_rel:
+
+* normal:  f_n = max(0, k_n δ + c_n v_n), v_n = v_rel·n; force on A is −f_n n.
+  The force is clipped at zero so that dry grains never pull on each other; the
+  damping c_n is calibrated for that clipped law (``species.damping_ratio``), so a
+  collision restores exactly the restitution it was given.
+* tangential: a spring on the accumulated tangential displacement ξ (the history),
+  kept on the current tangent plane by projecting and rescaling to its old length
+  each step, plus a dashpot:  F_t = −k_t ξ − c_t v_t, limited by Coulomb's
+  |F_t| ≤ μ f_n; when sliding, ξ is reset to the spring length the slider allows.
+* torques: a contact force acts at the contact point, ℓ_A = r_A − δ/2 from A's centre
+  (ℓ_A + ℓ_B = |x_B − x_A| for a pair, so angular momentum is conserved exactly);
+  r − δ for a wall contact.
+
+Decomposition-independent sums: a pair is always evaluated with A the particle of the
+lower global id, and the per-particle sums are accumulated in 64-bit fixed point
+(``force_quantum`` newtons per unit).  Integer addition is associative, so the total
+on every particle is bitwise the same whatever the order in which its contacts are
+visited, whatever the memory order of the particles and whatever the split over MPI
+ranks.  The quantum is set so that no credible contact force can overflow
+(:func:`fixed_point_quanta`); the resolution it leaves is about 1e-11 of the weight of
+the lightest particle.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: a force above this many times k_n·d_max (half a diameter of overlap) is a blow-up
+FORCE_LIMIT_OVERLAPS = 0.5
+#: headroom: contacts that may sum on one particle before an int64 could overflow
+MAX_CONTACTS_PER_PARTICLE = 64
+
+
+def fixed_point_quanta(max_stiffness: float, max_radius: float) -> tuple[float, float, float]:
+    """(force quantum [N], torque quantum [N m], per-contact force limit [N])."""
+    force_limit = max_stiffness * FORCE_LIMIT_OVERLAPS * 2.0 * max_radius
+    quantum = force_limit * MAX_CONTACTS_PER_PARTICLE / 2.0**62
+    return quantum, quantum * max_radius, force_limit
+
+
+@njit(cache=True)
+def linear_contact(nx, ny, nz, overlap, vx, vy, vz, hist, h, kn, kt, cn, ct, mu, dt, update):
+    """Force on A and the tangential force F_t of one contact; updates ``hist[h]``
+    when ``update`` (else reports the force of the last update at the same state).
+
+    n (nx, ny, nz): unit normal from A to B; v (vx, vy, vz): velocity of A's contact
+    point relative to B's; ``hist[h]``: tangential displacement ξ of A relative to B.
+    """
+    vn = vx * nx + vy * ny + vz * nz
+    fn = kn * overlap + cn * vn
+    if fn < 0.0:
+        fn = 0.0
+    # tangential relative velocity
+    vtx = vx - vn * nx
+    vty = vy - vn * ny
+    vtz = vz - vn * nz
+    sx = hist[h, 0]
+    sy = hist[h, 1]
+    sz = hist[h, 2]
+    if update:
+        # history: project onto the current tangent plane, keep its length, then add
+        # this step's tangential displacement
+        old2 = sx * sx + sy * sy + sz * sz
+        if old2 > 0.0:
+            sn = sx * nx + sy * ny + sz * nz
+            sx -= sn * nx
+            sy -= sn * ny
+            sz -= sn * nz
+            new2 = sx * sx + sy * sy + sz * sz
+            if new2 > 0.0:
+                scale = math.sqrt(old2 / new2)
+                sx *= scale
+                sy *= scale
+                sz *= scale
+        sx += vtx * dt
+        sy += vty * dt
+        sz += vtz * dt
+    # (without ``update`` the stored ξ is the one the last force evaluation left, so the
+    # force below is exactly the one that evaluation applied)
+    ftx = -kt * sx - ct * vtx
+    fty = -kt * sy - ct * vty
+    ftz = -kt * sz - ct * vtz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    limit = mu * fn
+    if ft2 > limit * limit:
+        if ft2 > 0.0:
+            ratio = limit / math.sqrt(ft2)
+            ftx *= ratio
+            fty *= ratio
+            ftz *= ratio
+            # the spring length the slider allows
+            sx = -(ftx + ct * vtx) / kt
+            sy = -(fty + ct * vty) / kt
+            sz = -(ftz + ct * vtz) / kt
+    if update:
+        hist[h, 0] = sx
+        hist[h, 1] = sy
+        hist[h, 2] = sz
+    return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, fn)
+
+
+@njit(cache=True)
+def _to_fixed(x, inv_quantum):
+    return np.int64(math.floor(x * inv_quantum + 0.5))
+
+
+@njit(cache=True)
+def pair_forces(position, velocity, angular_velocity, radius, species, ids,
+                row_start, neighbour, history, kn, kt, cn, ct, mu, dt,
+                force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
+                report, report_force, report_overlap):
+    """Add every particle–particle contact of the half neighbour list to the sums.
+
+    ``row_start``/``neighbour``: CSR half list (row i holds the j of each candidate
+    pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame.
+    Returns (number of contacts, number of forces beyond ``force_limit``).
+    With ``report`` the history is left untouched and each entry's force on the
+    lower-id particle and its overlap are written to ``report_force``/``report_overlap``.
+    """
+    n_contacts = 0
+    n_bad = 0
+    n = row_start.shape[0] - 1
+    for i in range(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = neighbour[k]
+            # canonical orientation: A has the lower global id
+            if ids[i] < ids[j]:
+                a = i
+                b = j
+            else:
+                a = j
+                b = i
+            dx = position[b, 0] - position[a, 0]
+            dy = position[b, 1] - position[a, 1]
+            dz = position[b, 2] - position[a, 2]
+            ra = radius[a]
+            rb = radius[b]
+            rsum = ra + rb
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= rsum * rsum:
+                if history[k, 0] != 0.0 or history[k, 1] != 0.0 or history[k, 2] != 0.0:
+                    if not report:
+                        history[k, 0] = 0.0
+                        history[k, 1] = 0.0
+                        history[k, 2] = 0.0
+                if report:
+                    report_overlap[k] = 0.0
+                    report_force[k, 0] = 0.0
+                    report_force[k, 1] = 0.0
+                    report_force[k, 2] = 0.0
+                continue
+            dist = math.sqrt(d2)
+            inv = 1.0 / dist
+            nx = dx * inv
+            ny = dy * inv
+            nz = dz * inv
+            overlap = rsum - dist
+            la = ra - 0.5 * overlap
+            lb = rb - 0.5 * overlap
+            # v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n
+            wx = la * angular_velocity[a, 0] + lb * angular_velocity[b, 0]
+            wy = la * angular_velocity[a, 1] + lb * angular_velocity[b, 1]
+            wz = la * angular_velocity[a, 2] + lb * angular_velocity[b, 2]
+            vx = velocity[a, 0] - velocity[b, 0] + (wy * nz - wz * ny)
+            vy = velocity[a, 1] - velocity[b, 1] + (wz * nx - wx * nz)
+            vz = velocity[a, 2] - velocity[b, 2] + (wx * ny - wy * nx)
+            sa = species[a]
+            sb = species[b]
+            fx, fy, fz, ftx, fty, ftz, fn = linear_contact(
+                nx, ny, nz, overlap, vx, vy, vz, history, k,
+                kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb], dt, not report)
+            n_contacts += 1
+            if report:
+                report_overlap[k] = overlap
+                report_force[k, 0] = fx
+                report_force[k, 1] = fy
+                report_force[k, 2] = fz
+                continue
+            if fn > force_limit:
+                n_bad += 1
+                continue
+            # n × F_t, the torque direction shared by both bodies
+            tx = ny * ftz - nz * fty
+            ty = nz * ftx - nx * ftz
+            tz = nx * fty - ny * ftx
+            qx = _to_fixed(fx, inv_force_quantum)
+            qy = _to_fixed(fy, inv_force_quantum)
+            qz = _to_fixed(fz, inv_force_quantum)
+            force_acc[a, 0] += qx
+            force_acc[a, 1] += qy
+            force_acc[a, 2] += qz
+            force_acc[b, 0] -= qx
+            force_acc[b, 1] -= qy
+            force_acc[b, 2] -= qz
+            torque_acc[a, 0] += _to_fixed(la * tx, inv_torque_quantum)
+            torque_acc[a, 1] += _to_fixed(la * ty, inv_torque_quantum)
+            torque_acc[a, 2] += _to_fixed(la * tz, inv_torque_quantum)
+            torque_acc[b, 0] += _to_fixed(lb * tx, inv_torque_quantum)
+            torque_acc[b, 1] += _to_fixed(lb * ty, inv_torque_quantum)
+            torque_acc[b, 2] += _to_fixed(lb * tz, inv_torque_quantum)
+    return n_contacts, n_bad

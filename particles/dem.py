@@ -1,0 +1,283 @@
+"""The serial DEM engine: state, neighbour lists, contact forces, walls, time stepping.
+
+Python only orchestrates here; every loop over particles or contacts is a numba
+kernel (``contact``, ``walls``, ``neighbours``, ``integrate``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import contact, neighbours, walls as walls_mod
+from .integrate import kick_drift, synchronized
+from .species import Species, contact_tables
+from .state import ParticleState
+from .timestep import check_time_step
+
+#: default Verlet skin, as a fraction of the smallest diameter
+DEFAULT_SKIN_FRACTION = 0.3
+
+
+class SimulationError(RuntimeError):
+    """A run cannot go on (a blown-up contact, a non-finite state)."""
+
+
+@dataclass
+class Contacts:
+    """The contacts in force now, as arrays.
+
+    Particle–particle: ``pairs`` (K, 2) global ids, lower id first; ``overlap`` (K,);
+    ``force`` (K, 3) on the first particle of each pair (the second gets −force).
+    Particle–wall: ``wall_particles`` (W,) ids, ``wall_elements`` (W,) element index,
+    ``wall_names`` (W,) the wall's name, ``wall_overlap``, ``wall_force`` on the particle.
+    """
+
+    pairs: np.ndarray
+    overlap: np.ndarray
+    force: np.ndarray
+    wall_particles: np.ndarray
+    wall_elements: np.ndarray
+    wall_names: np.ndarray
+    wall_overlap: np.ndarray
+    wall_force: np.ndarray
+
+
+class DEM:
+    """A DEM system: particles of given species, walls, gravity and a time step.
+
+    Parameters
+    ----------
+    species : list of Species
+    state : ParticleState (positions, velocities, ... ; ``ids`` unique)
+    walls : iterable of wall objects (``Plane``, ``Drum``, ``Triangles``)
+    dt : time step Δt [s], checked against the stability limit
+    gravity : g [m/s²]
+    skin : Verlet skin [m] (default 0.3 × the smallest diameter)
+    """
+
+    def __init__(self, species: list[Species], state: ParticleState, walls=(), dt: float = 1e-5,
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, check_dt: bool = True):
+        self.species = list(species)
+        self.tables = contact_tables(self.species)
+        if check_dt:
+            self.contact_modes = check_time_step(self.species, self.tables, dt, walls=bool(walls))
+        self.dt = float(dt)
+        self.gravity = np.ascontiguousarray(np.asarray(gravity, dtype=np.float64).reshape(3))
+        d_min = min(s.diameter for s in self.species)
+        self.skin = DEFAULT_SKIN_FRACTION * d_min if skin is None else float(skin)
+        if not (math.isfinite(self.skin) and self.skin > 0):
+            raise ValueError(f"skin = {skin!r} is invalid; allowed: a finite number > 0 (metres)")
+        if len(np.unique(state.ids)) != state.n:
+            raise ValueError("particle ids must be unique")
+        self.state = state
+        self.walls = walls_mod.WallSet(list(walls))
+        k_max = max(float(self.tables.kn.max()), float(self.tables.wall_kn.max()))
+        r_max = max(s.radius for s in self.species)
+        self.force_quantum, self.torque_quantum, self.force_limit = contact.fixed_point_quanta(k_max, r_max)
+        n = state.n
+        self.force_acc = np.zeros((n, 3), np.int64)
+        self.torque_acc = np.zeros((n, 3), np.int64)
+        self.external_force = np.zeros((0, 3))
+        self.external_torque = np.zeros((0, 3))
+        self.external_forces = []   # callables f(dem) adding into external_force/torque
+        self.time = 0.0
+        self.step_count = 0
+        self.rebuilds = 0
+        self.n_contacts = 0
+        self.n_wall_contacts = 0
+        self._row_start = np.zeros(n + 1, np.int64)
+        self._neighbour = np.zeros(0, np.int32)
+        self._history = np.zeros((0, 3))
+        self._wall_row_start = np.zeros(n + 1, np.int64)
+        self._wall_element = np.zeros(0, np.int64)
+        self._wall_history = np.zeros((0, 3))
+        self._synchronized = True
+        self.rebuild()
+        self.compute_forces()
+
+    # -- external (fluid) forces -------------------------------------------------
+    def enable_external_forces(self):
+        """Allocate the float external force/torque arrays (fluid forces add into them)."""
+        if self.external_force.shape[0] != self.state.n:
+            self.external_force = np.zeros((self.state.n, 3))
+            self.external_torque = np.zeros((self.state.n, 3))
+
+    # -- neighbour lists -----------------------------------------------------------
+    def rebuild(self):
+        """Renumber particles in cell order, rebuild the pair and wall lists, keep history."""
+        st = self.state
+        grids = neighbours.CellGrids(st.position, st.radius, self.skin)
+        order = grids.cell_particles.copy()
+        st.reorder(order)
+        if self.external_force.shape[0] == st.n:
+            self.external_force = np.ascontiguousarray(self.external_force[order])
+            self.external_torque = np.ascontiguousarray(self.external_torque[order])
+        self.force_acc = np.ascontiguousarray(self.force_acc[order])
+        self.torque_acc = np.ascontiguousarray(self.torque_acc[order])
+        grids.level = np.ascontiguousarray(grids.level[order])
+        grids.cell_particles = np.arange(st.n, dtype=np.int64)
+        row_start, neighbour, _ = neighbours.build_half_list(
+            st.position, st.radius, self.skin, capacity_hint=int(1.2 * len(self._neighbour)), grids=grids)
+        history = np.zeros((len(neighbour), 3))
+        neighbours.transfer_history(self._row_start, self._neighbour, self._history,
+                                    row_start, neighbour, history, order)
+        self._row_start, self._neighbour, self._history = row_start, neighbour, history
+        capacity = max(int(1.2 * len(self._wall_element)), 64)
+        while True:
+            wrs, wel, overflow = walls_mod.build_wall_list(
+                st.position, st.radius, self.walls.element_type, self.walls.element_params,
+                self.skin, capacity)
+            if not overflow:
+                break
+            capacity *= 2
+        wel = wel[: wrs[-1]].copy()
+        whist = np.zeros((len(wel), 3))
+        walls_mod.transfer_wall_history(self._wall_row_start, self._wall_element, self._wall_history,
+                                        wrs, wel, whist, order)
+        self._wall_row_start, self._wall_element, self._wall_history = wrs, wel, whist
+        self._reference = st.position.copy()
+        self.rebuilds += 1
+
+    # -- forces --------------------------------------------------------------------
+    def compute_forces(self):
+        st, t = self.state, self.tables
+        empty = np.zeros((0, 3))
+        nc, bad = contact.pair_forces(
+            st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
+            self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct, t.mu, self.dt,
+            self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
+            self.force_limit, False, empty, np.zeros(0))
+        nw, bad_w = walls_mod.wall_forces(
+            st.position, st.velocity, st.angular_velocity, st.radius, st.species,
+            self._wall_row_start, self._wall_element, self._wall_history,
+            self.walls.element_type, self.walls.element_params,
+            t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
+            self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
+            self.force_limit, False, empty, np.zeros(0))
+        for add in self.external_forces:
+            add(self)
+        self.n_contacts, self.n_wall_contacts = nc, nw
+        if bad or bad_w:
+            raise SimulationError(
+                f"step {self.step_count}: {bad + bad_w} contact force(s) beyond {self.force_limit:.3g} N "
+                f"(an overlap of half a diameter): the run has blown up; reduce the time step")
+
+    # -- time stepping -------------------------------------------------------------
+    def step(self, n: int = 1):
+        """Advance ``n`` steps of Δt."""
+        st = self.state
+        half_skin2 = (0.5 * self.skin) ** 2
+        for _ in range(int(n)):
+            kick = 0.5 * self.dt if self._synchronized else self.dt
+            worst = kick_drift(st.position, st.velocity, st.angular_velocity, st.mass, st.inertia,
+                               self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
+                               self.gravity, self.external_force, self.external_torque,
+                               kick, self.dt, self._reference)
+            self._synchronized = False
+            self.step_count += 1
+            self.time = self.step_count * self.dt
+            if not worst < half_skin2:       # also catches NaN
+                if not math.isfinite(worst):
+                    self._raise_non_finite()
+                self.rebuild()
+            self.compute_forces()
+
+    def _raise_non_finite(self):
+        st = self.state
+        bad = ~np.all(np.isfinite(st.position), axis=1)
+        p = int(np.flatnonzero(bad)[0])
+        raise SimulationError(f"step {self.step_count}: particle id {int(st.ids[p])} has a non-finite "
+                              f"position {st.position[p].tolist()}")
+
+    # -- reading the state -----------------------------------------------------------
+    def synchronized_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """(v, ω) at the current time (the stored ones are half a step behind)."""
+        st = self.state
+        if self._synchronized:
+            return st.velocity.copy(), st.angular_velocity.copy()
+        return synchronized(st.velocity, st.angular_velocity, st.mass, st.inertia, self.force_acc,
+                            self.torque_acc, self.force_quantum, self.torque_quantum, self.gravity,
+                            self.external_force, self.external_torque, 0.5 * self.dt)
+
+    def set_velocities(self, velocity=None, angular_velocity=None):
+        """Overwrite the current (synchronized) velocities, in the state's row order."""
+        v, w = self.synchronized_velocities()
+        if velocity is not None:
+            v = np.asarray(velocity, dtype=np.float64).reshape(self.state.n, 3)
+        if angular_velocity is not None:
+            w = np.asarray(angular_velocity, dtype=np.float64).reshape(self.state.n, 3)
+        self.state.velocity = np.ascontiguousarray(v)
+        self.state.angular_velocity = np.ascontiguousarray(w)
+        self._synchronized = True
+        self.force_acc[:] = 0
+        self.torque_acc[:] = 0
+        if self.external_force.shape[0]:
+            self.external_force[:] = 0.0
+            self.external_torque[:] = 0.0
+        # dashpots and tangential springs see the new velocities from the next step on;
+        # the history is kept as it is, only this step's forces are recomputed
+        history, wall_history = self._history.copy(), self._wall_history.copy()
+        self.compute_forces()
+        self._history, self._wall_history = history, wall_history
+
+    def contacts(self) -> Contacts:
+        """The contacts in force now (overlap > 0), with the forces last applied."""
+        st, t = self.state, self.tables
+        K = len(self._neighbour)
+        pf = np.zeros((K, 3)); po = np.zeros(K)
+        contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
+                            self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct,
+                            t.mu, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
+                            True, pf, po)
+        W = len(self._wall_element)
+        wf = np.zeros((W, 3)); wo = np.zeros(W)
+        walls_mod.wall_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species,
+                              self._wall_row_start, self._wall_element, self._wall_history,
+                              self.walls.element_type, self.walls.element_params,
+                              t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
+                              self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit, True, wf, wo)
+        rows = np.repeat(np.arange(st.n), np.diff(self._row_start))
+        pairs_local = np.stack([rows, self._neighbour.astype(np.int64)], axis=1)
+        live = po > 0
+        ids = st.ids[pairs_local[live]]
+        swap = ids[:, 0] > ids[:, 1]
+        ids[swap] = ids[swap][:, ::-1]
+        wrows = np.repeat(np.arange(st.n), np.diff(self._wall_row_start))
+        wlive = wo > 0
+        names = np.array([getattr(self.walls.walls[w], "name", type(self.walls.walls[w]).__name__)
+                          for w in self.walls.element_wall[self._wall_element[wlive]]], dtype=object)
+        return Contacts(pairs=ids, overlap=po[live], force=pf[live],
+                        wall_particles=st.ids[wrows[wlive]], wall_elements=self._wall_element[wlive],
+                        wall_names=names, wall_overlap=wo[wlive], wall_force=wf[wlive])
+
+    def spring_energy(self) -> float:
+        """Elastic energy in the normal springs, ½ k_n δ² summed over contacts [J]
+        (tangential springs are not included)."""
+        c = self.contacts()
+        st = self.state
+        order = np.argsort(st.ids)
+        sp = st.species[order][np.searchsorted(st.ids[order], c.pairs)] if len(c.pairs) else np.zeros((0, 2), int)
+        e = 0.5 * np.sum(self.tables.kn[sp[:, 0], sp[:, 1]] * c.overlap**2) if len(c.pairs) else 0.0
+        if len(c.wall_particles):
+            sw = st.species[order][np.searchsorted(st.ids[order], c.wall_particles)]
+            e += 0.5 * np.sum(self.tables.wall_kn[sw] * c.wall_overlap**2)
+        return float(e)
+
+    def kinetic_energy(self) -> float:
+        v, w = self.synchronized_velocities()
+        st = self.state
+        return float(0.5 * np.sum(st.mass * np.einsum("ij,ij->i", v, v))
+                     + 0.5 * np.sum(st.inertia * np.einsum("ij,ij->i", w, w)))
+
+    def potential_energy(self) -> float:
+        """−Σ m g·x [J]."""
+        st = self.state
+        return float(-np.sum(st.mass * (st.position @ self.gravity)))
+
+    def memory_bytes(self) -> int:
+        arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque,
+                  self._row_start, self._neighbour, self._history, self._wall_row_start,
+                  self._wall_element, self._wall_history, self._reference]
+        return self.state.nbytes() + sum(a.nbytes for a in arrays)

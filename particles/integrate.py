@@ -1,0 +1,110 @@
+"""Explicit second-order time integration (velocity Verlet, kick–drift–kick).
+
+Per step n → n+1, as in LAMMPS/LIGGGHTS ``nve/sphere``:
+
+    v_{n+1/2} = v_n + Δt/2 · a_n,          x_{n+1} = x_n + Δt · v_{n+1/2}
+    a_{n+1}   = a(x_{n+1}, v_{n+1/2})      (forces, dashpots with the half-step velocity)
+    v_{n+1}   = v_{n+1/2} + Δt/2 · a_{n+1}
+
+and likewise for ω with the torques and I.  Second order in Δt for conservative
+forces; the closing half kick of one step and the opening half kick of the next are
+fused into one pass over memory (:func:`kick_drift`), so the stored velocity is the
+half-step one between steps and :func:`synchronized` gives v_n when it is read.
+
+For the linear contact m*δ'' = −k δ − c δ' this scheme's amplification matrix has
+trace 2 − (ω₀Δt)² − 2ζω₀Δt and determinant 1 − 2ζω₀Δt, stable while
+ω₀Δt < 2(√(1 + ζ²) − ζ): 2 undamped, less with damping (see ``timestep``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
+               force_quantum, torque_quantum, gravity, external_force, external_torque,
+               kick, dt, reference):
+    """v += kick·a, ω += kick·α, x += Δt·v, then clear the sums.
+
+    a = F/m + g with F the fixed-point contact sum plus ``external_force`` (an (N, 3)
+    array, or (0, 3) for none).  Returns the largest squared displacement from
+    ``reference`` (the positions at the last neighbour-list build)."""
+    n = position.shape[0]
+    has_external = external_force.shape[0] == n and n > 0
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+    worst = 0.0
+    for p in range(n):
+        fx = force_acc[p, 0] * force_quantum
+        fy = force_acc[p, 1] * force_quantum
+        fz = force_acc[p, 2] * force_quantum
+        tx = torque_acc[p, 0] * torque_quantum
+        ty = torque_acc[p, 1] * torque_quantum
+        tz = torque_acc[p, 2] * torque_quantum
+        if has_external:
+            fx += external_force[p, 0]
+            fy += external_force[p, 1]
+            fz += external_force[p, 2]
+            tx += external_torque[p, 0]
+            ty += external_torque[p, 1]
+            tz += external_torque[p, 2]
+            external_force[p, 0] = 0.0
+            external_force[p, 1] = 0.0
+            external_force[p, 2] = 0.0
+            external_torque[p, 0] = 0.0
+            external_torque[p, 1] = 0.0
+            external_torque[p, 2] = 0.0
+        force_acc[p, 0] = 0
+        force_acc[p, 1] = 0
+        force_acc[p, 2] = 0
+        torque_acc[p, 0] = 0
+        torque_acc[p, 1] = 0
+        torque_acc[p, 2] = 0
+        km = kick / mass[p]
+        vx = velocity[p, 0] + km * fx + kick * gx
+        vy = velocity[p, 1] + km * fy + kick * gy
+        vz = velocity[p, 2] + km * fz + kick * gz
+        velocity[p, 0] = vx
+        velocity[p, 1] = vy
+        velocity[p, 2] = vz
+        ki = kick / inertia[p]
+        angular_velocity[p, 0] += ki * tx
+        angular_velocity[p, 1] += ki * ty
+        angular_velocity[p, 2] += ki * tz
+        x = position[p, 0] + dt * vx
+        y = position[p, 1] + dt * vy
+        z = position[p, 2] + dt * vz
+        position[p, 0] = x
+        position[p, 1] = y
+        position[p, 2] = z
+        dx = x - reference[p, 0]
+        dy = y - reference[p, 1]
+        dz = z - reference[p, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > worst:
+            worst = d2
+    return worst
+
+
+@njit(cache=True)
+def synchronized(velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
+                 force_quantum, torque_quantum, gravity, external_force, external_torque, half_dt):
+    """(v_n, ω_n) from the stored half-step values and the current force sums."""
+    n = velocity.shape[0]
+    has_external = external_force.shape[0] == n and n > 0
+    v = np.empty_like(velocity)
+    w = np.empty_like(angular_velocity)
+    for p in range(n):
+        for c in range(3):
+            f = force_acc[p, c] * force_quantum
+            t = torque_acc[p, c] * torque_quantum
+            if has_external:
+                f += external_force[p, c]
+                t += external_torque[p, c]
+            v[p, c] = velocity[p, c] + half_dt * (f / mass[p] + gravity[c])
+            w[p, c] = angular_velocity[p, c] + half_dt * t / inertia[p]
+    return v, w
+
+
+def total_force(force_acc: np.ndarray, force_quantum: float) -> np.ndarray:
+    return force_acc.astype(np.float64) * force_quantum

@@ -1,0 +1,227 @@
+"""Neighbour search for polydisperse beds: per-size-level cell grids + Verlet lists.
+
+A single cell grid sized by the largest diameter (the paper's method, SPEC §4) makes
+every small particle scan cells crowded with small particles far beyond its reach:
+with a diameter ratio of 4 a small particle scans about 64 times the volume it needs.
+Instead the particles are split into size *levels* (radii within a factor
+:data:`LEVEL_RATIO` share a level), each level is binned in its own grid with cells
+of edge 2 r_max(level) + skin, and a particle searches only its own level and the
+levels of *larger* particles, each over the box its own reach needs
+(r_i + r_max(level) + skin).  A pair of different levels is thus found once, from its
+smaller member, and a pair within a level once, from its lower local index.  The
+scheme is the multilevel grid of Ogarko & Luding (2012).
+
+The Verlet half list (CSR: ``row_start``, ``neighbour``) keeps every pair closer
+than r_i + r_j + skin and is rebuilt only when some particle has moved more than half
+the skin since the last build, so no contact can be missed in between.  Each entry
+carries the pair's tangential history; a rebuild carries the history of every
+surviving pair over to the new list.  At each rebuild the particles are renumbered
+in cell order so that neighbours sit close in memory.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: radii within this factor share a level
+LEVEL_RATIO = 1.5
+
+
+def size_levels(radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(level of each particle, largest radius of each level), levels by increasing size."""
+    if len(radius) == 0:
+        return np.zeros(0, np.int64), np.ones(1)
+    unique = np.unique(radius)
+    starts = [unique[0]]
+    for r in unique[1:]:
+        if r > LEVEL_RATIO * starts[-1]:
+            starts.append(r)
+    starts = np.array(starts)
+    level = np.searchsorted(starts, radius, side="right") - 1
+    level_rmax = np.array([radius[level == L].max() for L in range(len(starts))])
+    return level.astype(np.int64), level_rmax
+
+
+@njit(cache=True)
+def _bin_levels(position, level, n_levels, origin, cell_size, dims, level_cell_offset):
+    """Counting sort of particles into the cells of their level's grid.
+
+    Returns (cell of each particle (global cell number), cell_start, cell_particles)."""
+    n = position.shape[0]
+    n_cells = level_cell_offset[n_levels]
+    cell_of = np.empty(n, np.int64)
+    count = np.zeros(n_cells + 1, np.int64)
+    for p in range(n):
+        L = level[p]
+        h = cell_size[L]
+        ix = int((position[p, 0] - origin[0]) / h)
+        iy = int((position[p, 1] - origin[1]) / h)
+        iz = int((position[p, 2] - origin[2]) / h)
+        ix = min(max(ix, 0), dims[L, 0] - 1)
+        iy = min(max(iy, 0), dims[L, 1] - 1)
+        iz = min(max(iz, 0), dims[L, 2] - 1)
+        c = level_cell_offset[L] + (ix * dims[L, 1] + iy) * dims[L, 2] + iz
+        cell_of[p] = c
+        count[c + 1] += 1
+    for c in range(n_cells):
+        count[c + 1] += count[c]
+    cell_start = count.copy()
+    fill = count[:n_cells].copy()
+    cell_particles = np.empty(n, np.int64)
+    for p in range(n):
+        c = cell_of[p]
+        cell_particles[fill[c]] = p
+        fill[c] += 1
+    return cell_of, cell_start, cell_particles
+
+
+@njit(cache=True)
+def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, dims,
+            level_cell_offset, cell_start, cell_particles, skin, capacity):
+    """Half Verlet list in CSR form, or (row_start, None-sized) with overflow flag."""
+    n = position.shape[0]
+    row_start = np.empty(n + 1, np.int64)
+    neighbour = np.empty(capacity, np.int32)
+    pos = 0
+    overflow = False
+    for i in range(n):
+        row_start[i] = pos
+        if overflow:
+            continue
+        xi = position[i, 0]
+        yi = position[i, 1]
+        zi = position[i, 2]
+        ri = radius[i]
+        Li = level[i]
+        for L in range(Li, n_levels):
+            h = cell_size[L]
+            reach = ri + level_rmax[L] + skin
+            x0 = max(int((xi - reach - origin[0]) / h), 0)
+            x1 = min(int((xi + reach - origin[0]) / h), dims[L, 0] - 1)
+            y0 = max(int((yi - reach - origin[1]) / h), 0)
+            y1 = min(int((yi + reach - origin[1]) / h), dims[L, 1] - 1)
+            z0 = max(int((zi - reach - origin[2]) / h), 0)
+            z1 = min(int((zi + reach - origin[2]) / h), dims[L, 2] - 1)
+            base = level_cell_offset[L]
+            for ix in range(x0, x1 + 1):
+                for iy in range(y0, y1 + 1):
+                    c0 = base + (ix * dims[L, 1] + iy) * dims[L, 2]
+                    for c in range(c0 + z0, c0 + z1 + 1):
+                        for s in range(cell_start[c], cell_start[c + 1]):
+                            j = cell_particles[s]
+                            if L == Li and j <= i:
+                                continue
+                            dx = position[j, 0] - xi
+                            dy = position[j, 1] - yi
+                            dz = position[j, 2] - zi
+                            cut = ri + radius[j] + skin
+                            if dx * dx + dy * dy + dz * dz < cut * cut:
+                                if pos >= capacity:
+                                    overflow = True
+                                    break
+                                neighbour[pos] = j
+                                pos += 1
+    row_start[n] = pos
+    return row_start, neighbour, overflow
+
+
+@njit(cache=True)
+def transfer_history(old_row_start, old_neighbour, old_history, new_row_start, new_neighbour,
+                     new_history, old_index):
+    """Copy each surviving pair's history from the old list into the new one.
+
+    ``old_index[p]``: the old local index of the particle now at p.  A pair may sit in
+    either particle's row of the old list; the history is in the lower-id frame, so
+    it copies without change."""
+    n = new_row_start.shape[0] - 1
+    for i in range(n):
+        oi = old_index[i]
+        for k in range(new_row_start[i], new_row_start[i + 1]):
+            oj = old_index[new_neighbour[k]]
+            new_history[k, 0] = 0.0
+            new_history[k, 1] = 0.0
+            new_history[k, 2] = 0.0
+            found = False
+            if oi < old_row_start.shape[0] - 1:
+                for m in range(old_row_start[oi], old_row_start[oi + 1]):
+                    if old_neighbour[m] == oj:
+                        new_history[k, 0] = old_history[m, 0]
+                        new_history[k, 1] = old_history[m, 1]
+                        new_history[k, 2] = old_history[m, 2]
+                        found = True
+                        break
+            if not found and oj < old_row_start.shape[0] - 1:
+                for m in range(old_row_start[oj], old_row_start[oj + 1]):
+                    if old_neighbour[m] == oi:
+                        new_history[k, 0] = old_history[m, 0]
+                        new_history[k, 1] = old_history[m, 1]
+                        new_history[k, 2] = old_history[m, 2]
+                        break
+
+
+@njit(cache=True)
+def max_displacement_squared(position, reference):
+    m = 0.0
+    for p in range(position.shape[0]):
+        dx = position[p, 0] - reference[p, 0]
+        dy = position[p, 1] - reference[p, 1]
+        dz = position[p, 2] - reference[p, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > m:
+            m = d2
+    return m
+
+
+class CellGrids:
+    """The per-level cell grids of one build (kept for the cell-order renumbering)."""
+
+    def __init__(self, position: np.ndarray, radius: np.ndarray, skin: float):
+        self.level, self.level_rmax = size_levels(radius)
+        self.n_levels = len(self.level_rmax)
+        self.cell_size = 2.0 * self.level_rmax + skin
+        if len(position):
+            lo = position.min(axis=0) - 1e-12
+            hi = position.max(axis=0)
+        else:
+            lo = np.zeros(3); hi = np.zeros(3)
+        self.origin = lo
+        extent = np.maximum(hi - lo, 0.0)
+        self.dims = np.maximum((extent[None, :] / self.cell_size[:, None]).astype(np.int64) + 1, 1)
+        counts = self.dims.prod(axis=1)
+        self.level_cell_offset = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.cell_of, self.cell_start, self.cell_particles = _bin_levels(
+            position, self.level, self.n_levels, self.origin, self.cell_size, self.dims,
+            self.level_cell_offset)
+
+
+def build_half_list(position: np.ndarray, radius: np.ndarray, skin: float,
+                    capacity_hint: int = 0, grids: "CellGrids | None" = None):
+    """(row_start, neighbour, grids): every pair closer than r_i + r_j + skin, once."""
+    if grids is None:
+        grids = CellGrids(position, radius, skin)
+    capacity = max(capacity_hint, 8 * len(position), 64)
+    while True:
+        row_start, neighbour, overflow = _search(
+            position, radius, grids.level, grids.n_levels, grids.level_rmax, grids.origin,
+            grids.cell_size, grids.dims, grids.level_cell_offset, grids.cell_start,
+            grids.cell_particles, skin, capacity)
+        if not overflow:
+            return row_start, neighbour[: row_start[-1]].copy(), grids
+        capacity *= 2
+
+
+def brute_force_pairs(position: np.ndarray, radius: np.ndarray, cutoff_extra: float = 0.0):
+    """All pairs (i < j) with |x_i − x_j| < r_i + r_j + cutoff_extra, by O(N²) search."""
+    from scipy.spatial.distance import pdist, squareform
+    d = squareform(pdist(position))
+    cut = radius[:, None] + radius[None, :] + cutoff_extra
+    i, j = np.nonzero(np.triu(d < cut, k=1))
+    return np.stack([i, j], axis=1)
+
+
+def list_pairs(row_start: np.ndarray, neighbour: np.ndarray) -> np.ndarray:
+    """The half list as (i, j) pairs with i < j."""
+    rows = np.repeat(np.arange(len(row_start) - 1), np.diff(row_start))
+    pairs = np.stack([rows, neighbour.astype(np.int64)], axis=1)
+    return np.sort(pairs, axis=1)
+

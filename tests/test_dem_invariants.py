@@ -1,0 +1,181 @@
+"""Conservation laws, completeness of contact detection and order independence."""
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from particles import neighbours
+from particles.dem import DEM
+from particles.species import Species
+from particles.state import ParticleState
+from particles.timestep import ContactResolutionWarning, TimeStepError
+from particles.walls import Drum, Plane
+
+R = 1.0e-3
+
+
+def box_walls(half):
+    return [Plane((-half, 0, 0), (1, 0, 0)), Plane((half, 0, 0), (-1, 0, 0)),
+            Plane((0, -half, 0), (0, 1, 0)), Plane((0, half, 0), (0, -1, 0)),
+            Plane((0, 0, -half), (0, 0, 1)), Plane((0, 0, half), (0, 0, -1))]
+
+
+def random_gas(n, half, r, rng):
+    pos = []
+    while len(pos) < n:
+        p = rng.uniform(-half + r, half - r, 3)
+        if all(np.linalg.norm(p - q) > 2 * r for q in pos):
+            pos.append(p)
+    return np.array(pos)
+
+
+def total_energy(dem):
+    return dem.kinetic_energy() + dem.spring_energy()
+
+
+def test_elastic_box_conserves_energy():
+    rng = np.random.default_rng(1)
+    sp = [Species("s", 2 * R, 1140.0, 1.0, 0.0, 5e4)]
+    half = 6 * R
+    st = ParticleState.from_species(sp, 0, random_gas(24, half, R, rng),
+                                    velocity=rng.normal(0, 0.3, (24, 3)))
+    m = sp[0].mass
+    t_contact = math.pi / math.sqrt(5e4 / (m / 2))
+    dt = t_contact / 60                        # 60 steps per particle–particle contact
+    dem = DEM(sp, st, walls=box_walls(half), dt=dt, gravity=(0, 0, 0))
+    e0 = total_energy(dem)
+    samples = []
+    for _ in range(100):
+        dem.step(1000)
+        samples.append(total_energy(dem))
+    samples = np.array(samples) / e0 - 1.0
+    assert dem.step_count == 100_000
+    assert np.max(np.abs(samples)) < 1e-3
+    # no systematic growth: the trend over the run is far below the bound
+    slope = np.polyfit(np.arange(len(samples)), samples, 1)[0] * len(samples)
+    assert abs(slope) < 2e-4
+
+
+def test_pair_collision_conserves_momenta():
+    sp = [Species("a", 2 * R, 1140.0, 0.6, 0.5, 5e4), Species("b", 4 * R, 3600.0, 0.8, 0.3, 8e4)]
+    st = ParticleState.from_species(sp, [0, 1], [[0, 0, 0], [3 * R + 1e-6, 0.8 * R, 0.3 * R]],
+                                    velocity=[[0.4, 0.1, -0.2], [-0.3, 0.0, 0.1]],
+                                    angular_velocity=[[50, -20, 10], [0, 30, -40]])
+    dem = DEM(sp, st, dt=1e-7, gravity=(0, 0, 0))
+
+    def momenta():
+        v, w = dem.synchronized_velocities()
+        s = dem.state
+        p = (s.mass[:, None] * v).sum(0)
+        L = (s.mass[:, None] * np.cross(s.position, v)).sum(0) + (s.inertia[:, None] * w).sum(0)
+        return p, L
+
+    p0, L0 = momenta()
+    touched = 0
+    for _ in range(60):
+        dem.step(50)
+        touched += dem.n_contacts
+    p1, L1 = momenta()
+    assert touched > 0
+    scale_p = np.abs(dem.state.mass[:, None] * dem.state.velocity).sum()
+    assert np.max(np.abs(p1 - p0)) < 1e-13 * scale_p
+    scale_L = np.abs(L0).max()
+    assert np.max(np.abs(L1 - L0)) < 1e-9 * scale_L
+
+
+@pytest.mark.parametrize("ratio", [1, 2, 4])
+def test_half_list_equals_brute_force(ratio):
+    rng = np.random.default_rng(ratio)
+    n = 1500
+    radius = np.where(rng.random(n) < 0.5, R, ratio * R)
+    if ratio == 1:
+        radius[:] = R
+    position = rng.uniform(0, 0.04, (n, 3))
+    skin = 0.3 * R
+    row_start, neighbour, _ = neighbours.build_half_list(position, radius, skin)
+    got = {tuple(p) for p in neighbours.list_pairs(row_start, neighbour)}
+    want = {tuple(p) for p in neighbours.brute_force_pairs(position, radius, skin)}
+    assert len(got) == len(neighbour)          # no pair listed twice
+    assert got == want
+
+
+def test_size_levels_split_by_ratio():
+    level, rmax = neighbours.size_levels(np.array([1.0, 1.2, 3.3, 6.4, 1.4]))
+    assert rmax.tolist() == [1.4, 3.3, 6.4]
+    assert level.tolist() == [0, 0, 1, 2, 0]
+
+
+def drum_bed(seed=3, n=250):
+    from coupling.fill import fill_drum
+    sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4), Species("a3", 3.3e-3, 3600.0, 0.82, 0.4, 5e4)]
+    drum = Drum(0.05, 0.09, angular_velocity=0.93 * 2 * math.pi)
+    st = fill_drum(drum, sp, [n // 2, n - n // 2], seed=seed)
+    return sp, drum, st
+
+
+def sorted_state(dem):
+    o = np.argsort(dem.state.ids)
+    s = dem.state
+    return s.position[o], s.velocity[o], s.angular_velocity[o]
+
+
+def test_result_independent_of_memory_order_and_rebuilds():
+    sp, drum, st = drum_bed()
+    shuffled = st.take(np.random.default_rng(0).permutation(st.n))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        a = DEM(sp, st, walls=[drum], dt=1e-5)
+        b = DEM(sp, shuffled, walls=[drum], dt=1e-5)
+    a.step(3000)
+    for _ in range(300):          # b rebuilds (and renumbers) every 10 steps
+        b.step(10)
+        b.rebuild()
+    assert b.rebuilds > a.rebuilds
+    for x, y in zip(sorted_state(a), sorted_state(b)):
+        assert np.array_equal(x, y)
+
+
+def test_particle_on_turning_drum_wall_is_dragged_up():
+    sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    omega = 0.93 * 2 * math.pi
+    drum = Drum(0.05, 0.09, angular_velocity=omega)
+    r = sp[0].radius
+    st = ParticleState.from_species(sp, [0], [[0, 0, -0.025 + r]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        dem = DEM(sp, st, walls=[drum], dt=1e-5)
+    dem.step(3000)
+    y, z = dem.state.position[0, 1:]
+    v, _ = dem.synchronized_velocities()
+    # the wall at the bottom moves along +y (Ω x × −R z = +ΩR y); friction carries the
+    # sphere that way and up the rising side
+    assert y > 3e-4
+    assert v[0, 1] > 0
+    assert z > -0.025 + r + 1e-5
+    assert dem.n_wall_contacts >= 1
+
+
+def test_time_step_beyond_stability_is_an_error():
+    sp = [Species("s", 1e-3, 1140.0, 0.77, 0.4, 5e4)]
+    st = ParticleState.from_species(sp, [0], [[0, 0, 0]])
+    with pytest.raises(TimeStepError, match=r"largest allowed step: [0-9.e-]+ s"):
+        DEM(sp, st, dt=1e-5)
+
+
+def test_paper_mixture_step_runs_with_warning():
+    sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    st = ParticleState.from_species(sp, [0], [[0, 0, 0]])
+    with pytest.warns(ContactResolutionWarning, match=r"only 4\.\d steps per n3-n3 contact.*restitution will be about"):
+        DEM(sp, st, dt=1e-5)
+
+
+@pytest.mark.parametrize("field, value, allowed", [
+    ("diameter", -1.0, "> 0"), ("density", 0.0, "> 0"), ("restitution", 1.5, "0 < e <= 1"),
+    ("restitution", 0.0, "0 < e <= 1"), ("friction", -0.1, ">= 0"), ("normal_stiffness", float("nan"), "> 0"),
+])
+def test_species_rejects_bad_values(field, value, allowed):
+    kw = dict(name="x", diameter=1e-3, density=1000.0, restitution=0.5, friction=0.3, normal_stiffness=1e4)
+    kw[field] = value
+    with pytest.raises(ValueError, match=rf"species 'x': {field} = .* is invalid; allowed: .*{allowed}"):
+        Species(**kw)

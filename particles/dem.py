@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import contact, neighbours, walls as walls_mod
 from .integrate import kick_drift, synchronized
@@ -18,6 +19,45 @@ from .timestep import check_time_step
 
 #: default Verlet skin, as a fraction of the smallest diameter
 DEFAULT_SKIN_FRACTION = 0.3
+
+
+@njit(cache=True)
+def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, mass, inertia,
+             species, ids, force_acc, torque_acc, force_quantum, torque_quantum, force_limit, gravity,
+             external_force, external_torque, first_kick, dt, reference,
+             row_start, neighbour, history, kn, kt, cn, ct, mu,
+             wall_row_start, wall_element, wall_history, element_type, element_params,
+             wkn, wkt, wcn, wct, wmu):
+    """Up to ``n_steps`` whole steps without leaving compiled code.
+
+    Stops early, before computing forces, when a particle has moved more than half the
+    skin (the lists must be rebuilt) or the state is not finite.  Returns (steps taken,
+    forces computed for the last step, contacts, wall contacts, forces beyond the limit).
+    """
+    empty_f = np.zeros((0, 3))
+    empty_o = np.zeros(0)
+    kick = first_kick
+    nc = 0
+    nw = 0
+    for step in range(n_steps):
+        worst = kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
+                           force_quantum, torque_quantum, gravity, external_force, external_torque,
+                           kick, dt, reference)
+        kick = dt
+        if not worst < half_skin2:
+            return step + 1, False, nc, nw, 0
+        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, species, ids,
+                                      row_start, neighbour, history, kn, kt, cn, ct, mu, dt,
+                                      force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
+                                      force_limit, False, empty_f, empty_o)
+        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, species,
+                                          wall_row_start, wall_element, wall_history, element_type,
+                                          element_params, wkn, wkt, wcn, wct, wmu, dt, force_acc,
+                                          torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
+                                          force_limit, False, empty_f, empty_o)
+        if bad + bad_w:
+            return step + 1, True, nc, nw, bad + bad_w
+    return n_steps, True, nc, nw, 0
 
 
 class SimulationError(RuntimeError):
@@ -167,22 +207,57 @@ class DEM:
     # -- time stepping -------------------------------------------------------------
     def step(self, n: int = 1):
         """Advance ``n`` steps of Δt."""
-        st = self.state
-        half_skin2 = (0.5 * self.skin) ** 2
-        for _ in range(int(n)):
-            kick = 0.5 * self.dt if self._synchronized else self.dt
+        n = int(n)
+        if self.external_forces:
+            # forces from Python (fluid coupling) are added between the compiled steps
+            for _ in range(n):
+                self._advance(1)
+        else:
+            while n > 0:
+                n -= self._advance(n)
+
+    def _advance(self, n: int) -> int:
+        st, t, w = self.state, self.tables, self.walls
+        kick = 0.5 * self.dt if self._synchronized else self.dt
+        if self.external_forces:
+            taken = 1
             worst = kick_drift(st.position, st.velocity, st.angular_velocity, st.mass, st.inertia,
                                self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
                                self.gravity, self.external_force, self.external_torque,
                                kick, self.dt, self._reference)
-            self._synchronized = False
-            self.step_count += 1
-            self.time = self.step_count * self.dt
-            if not worst < half_skin2:       # also catches NaN
-                if not math.isfinite(worst):
-                    self._raise_non_finite()
-                self.rebuild()
-            self.compute_forces()
+            forced = False
+            if worst < (0.5 * self.skin) ** 2:
+                self._synchronized = False
+                self.step_count += 1
+                self.time = self.step_count * self.dt
+                self.compute_forces()
+                return 1
+        else:
+            taken, forced, nc, nw, bad = _advance(
+                n, (0.5 * self.skin) ** 2, st.position, st.velocity, st.angular_velocity, st.radius,
+                st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
+                self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
+                self.external_force, self.external_torque, kick, self.dt, self._reference,
+                self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct, t.mu,
+                self._wall_row_start, self._wall_element, self._wall_history,
+                w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu)
+            if taken:
+                self.n_contacts, self.n_wall_contacts = nc, nw
+        self._synchronized = False
+        self.step_count += taken
+        self.time = self.step_count * self.dt
+        if forced:
+            if bad:
+                raise SimulationError(
+                    f"step {self.step_count}: {bad} contact force(s) beyond {self.force_limit:.3g} N "
+                    f"(an overlap of half a diameter): the run has blown up; reduce the time step")
+            return taken
+        # the last step stopped for a rebuild (or a non-finite state)
+        if not np.all(np.isfinite(st.position)):
+            self._raise_non_finite()
+        self.rebuild()
+        self.compute_forces()
+        return taken
 
     def _raise_non_finite(self):
         st = self.state

@@ -11,8 +11,8 @@ damped oscillator twice over:
 The velocity-Verlet scheme is stable while ωΔt < 2(√(1+ζ²) − ζ) (``integrate``).  A
 step at or beyond that for any mode is an error stating the largest allowed step.  A
 step that leaves fewer than :data:`MIN_STEPS_PER_CONTACT` steps in a contact is a
-warning with the restitution the discrete scheme will actually give, found by
-integrating the head-on collision with the scheme itself.
+warning with the range of restitutions the discrete scheme will actually give, found
+by integrating the head-on collision with the scheme itself.
 """
 from __future__ import annotations
 
@@ -80,10 +80,10 @@ def contact_duration(mode: ContactMode) -> float:
     return clipped_collision(mode.damping)[1] / mode.omega
 
 
-def discrete_restitution(omega: float, damping: float, dt: float, phases: int = 16) -> float:
-    """Restitution the kick–drift–kick scheme gives for a head-on linear contact,
-    averaged over where in a step the contact begins."""
-    total = 0.0
+def discrete_restitution(omega: float, damping: float, dt: float, phases: int = 32):
+    """(mean, lowest, highest) restitution the kick–drift–kick scheme gives for a
+    head-on linear contact, over where in a step the contact begins."""
+    values = []
     for ph in range(phases):
         v0 = 1.0
         delta = (ph + 0.5) / phases * v0 * dt     # first position inside the contact
@@ -94,8 +94,8 @@ def discrete_restitution(omega: float, damping: float, dt: float, phases: int = 
             delta += dt * v
             if delta <= 0.0:
                 break
-        total += -v / v0
-    return total / phases
+        values.append(-v / v0)
+    return sum(values) / phases, min(values), max(values)
 
 
 def check_time_step(species: list[Species], tables: ContactTables, dt: float, walls: bool = True):
@@ -116,11 +116,11 @@ def check_time_step(species: list[Species], tables: ContactTables, dt: float, wa
             continue
         steps = contact_duration(m) / dt
         if steps < MIN_STEPS_PER_CONTACT:
-            e_discrete = discrete_restitution(m.omega, m.damping, dt)
+            mean, low, high = discrete_restitution(m.omega, m.damping, dt)
             warnings.warn(
                 f"only {steps:.1f} steps per {m.label.removesuffix(' normal')} contact "
-                f"(at least {MIN_STEPS_PER_CONTACT:g} recommended): the restitution will be about "
-                f"{e_discrete:.3f} instead of {m.restitution:.3f} "
-                f"({100 * (e_discrete / m.restitution - 1):+.1f} %)",
+                f"(at least {MIN_STEPS_PER_CONTACT:g} recommended): the restitution of a collision "
+                f"will be between {low:.3f} and {high:.3f} ({100 * (low / m.restitution - 1):+.0f} % to "
+                f"{100 * (high / m.restitution - 1):+.0f} %, mean {mean:.3f}) instead of {m.restitution:.3f}",
                 ContactResolutionWarning, stacklevel=3)
     return modes

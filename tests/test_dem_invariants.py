@@ -166,7 +166,7 @@ def test_time_step_beyond_stability_is_an_error():
 def test_paper_mixture_step_runs_with_warning():
     sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
     st = ParticleState.from_species(sp, [0], [[0, 0, 0]])
-    with pytest.warns(ContactResolutionWarning, match=r"only 4\.\d steps per n3-n3 contact.*restitution will be about"):
+    with pytest.warns(ContactResolutionWarning, match=r"only 4\.\d steps per n3-n3 contact.*restitution of a collision will be between 0\.7\d\d and 0\.8\d\d"):
         DEM(sp, st, dt=1e-5)
 
 

@@ -1,0 +1,244 @@
+"""Case files (TOML) and the built-in cases.
+
+A case file maps one to one onto the script API's constructors::
+
+    name = "drum-default"
+
+    [time]
+    step = 1.0e-5                 # Δt [s]
+    revolutions = 2.0             # or: duration = 2.15  (seconds)
+    gravity = [0.0, 0.0, -9.81]
+
+    [[species]]                   # one table per species (Species' fields)
+    name = "N3"
+    diameter = 3.3e-3
+    density = 1140.0
+    restitution = 0.77
+    friction = 0.4
+    normal_stiffness = 5.0e4
+
+    [drum]                        # the closed drum, axis x, z up
+    diameter = 0.050
+    length = 0.090
+    revolutions_per_second = 0.93
+
+    [fill]
+    method = "lattice"            # or "random"
+    arrangement = "mixed"         # or "axial", "layered"
+    counts = { N3 = 1000 }
+    seed = 0
+
+    [output]
+    snapshot_interval = 0.05      # seconds of simulated time between snapshots
+
+Every key is checked: an unknown key names the nearest valid one, a wrong type or
+value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from particles.species import Species
+from particles.walls import Drum, Plane
+
+BUILTIN_CASES = ("drum-default",)
+
+
+class CaseError(ValueError):
+    """A case that cannot run, with a one-line message naming the key."""
+
+
+def _unknown(where: str, key: str, valid) -> CaseError:
+    near = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    return CaseError(f"{where}: unknown key {key!r}{hint}; valid keys: {', '.join(sorted(valid))}")
+
+
+def _table(data, where: str, schema: dict, required=()) -> dict:
+    if not isinstance(data, dict):
+        raise CaseError(f"{where} must be a table; got {type(data).__name__}")
+    for key in data:
+        if key not in schema:
+            raise _unknown(where, key, schema)
+    for key in required:
+        if key not in data:
+            raise CaseError(f"{where}: missing key {key!r}")
+    out = {}
+    for key, value in data.items():
+        kind = schema[key]
+        out[key] = _typed(f"{where}.{key}", value, kind)
+    return out
+
+
+def _typed(where, value, kind):
+    if kind == "number":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a number")
+        if not math.isfinite(value):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a finite number")
+        return float(value)
+    if kind == "positive":
+        v = _typed(where, value, "number")
+        if v <= 0:
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a number > 0")
+        return v
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: an integer")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a string")
+        return value
+    if kind == "vec3":
+        if not (isinstance(value, list) and len(value) == 3):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a list of 3 numbers")
+        return tuple(_typed(where, v, "number") for v in value)
+    if kind == "counts":
+        if not isinstance(value, dict):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a table species-name = count")
+        for k, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise CaseError(f"{where}.{k} = {v!r} is invalid; allowed: an integer >= 0")
+        return dict(value)
+    if kind == "list":
+        if not isinstance(value, list):
+            raise CaseError(f"{where} must be a list of tables; got {type(value).__name__}")
+        return value
+    raise AssertionError(kind)
+
+
+SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list", "drum": "table",
+          "walls": "list", "fill": "table", "output": "table", "neighbours": "table"}
+TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
+SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
+           "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
+           "wall_restitution": "number", "wall_friction": "number"}
+DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": "number",
+        "centre": "vec3", "axis": "vec3"}
+PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
+FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
+OUTPUT = {"snapshot_interval": "positive", "snapshots": "int"}
+NEIGHBOURS = {"skin": "positive"}
+
+
+@dataclass
+class Case:
+    """A validated case: everything a run needs."""
+
+    name: str
+    dt: float
+    steps: int
+    gravity: tuple
+    species: list[Species]
+    drum: Drum | None
+    planes: list[Plane]
+    fill: dict
+    snapshot_every: int
+    skin: float | None = None
+    description: str = ""
+    source: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def walls(self) -> list:
+        return ([self.drum] if self.drum is not None else []) + list(self.planes)
+
+
+def parse_case(data: dict, where: str = "case") -> Case:
+    top = dict(data)
+    for key in top:
+        if key not in SCHEMA:
+            raise _unknown(where, key, SCHEMA)
+    name = _typed("name", top.get("name", "case"), "str")
+    t = _table(top.get("time", {}), "time", TIME, required=("step",))
+    species = []
+    raw_species = _typed("species", top.get("species", []), "list")
+    if not raw_species:
+        raise CaseError("species: at least one [[species]] table is needed")
+    for k, s in enumerate(raw_species):
+        s = _table(s, f"species[{k}]", SPECIES, required=("name", "diameter", "density", "restitution",
+                                                            "friction", "normal_stiffness"))
+        try:
+            species.append(Species(**s))
+        except ValueError as exc:
+            raise CaseError(str(exc)) from None
+    names = [s.name for s in species]
+    if len(set(names)) != len(names):
+        raise CaseError(f"species: names must be unique; got {names}")
+    drum = None
+    if "drum" in top:
+        d = _table(top["drum"], "drum", DRUM, required=("diameter", "length"))
+        rps = d.pop("revolutions_per_second", 0.0)
+        drum = Drum(angular_velocity=2 * math.pi * rps, **d)
+    planes = []
+    for k, w in enumerate(_typed("walls", top.get("walls", []), "list")):
+        w = _table(w, f"walls[{k}]", PLANE, required=("type", "point", "normal"))
+        if w.pop("type") != "plane":
+            raise CaseError(f"walls[{k}].type is invalid; allowed: 'plane' (the drum has its own [drum] table)")
+        planes.append(Plane(**w))
+    if drum is None and not planes:
+        raise CaseError("case has no walls: give a [drum] table or [[walls]] planes")
+    dt = t["step"]
+    if "duration" in t and "revolutions" in t:
+        raise CaseError("time: give duration or revolutions, not both")
+    if "revolutions" in t:
+        if drum is None or drum.angular_velocity == 0:
+            raise CaseError("time.revolutions needs a turning [drum] (revolutions_per_second != 0)")
+        duration = t["revolutions"] * 2 * math.pi / abs(drum.angular_velocity)
+    elif "duration" in t:
+        duration = t["duration"]
+    else:
+        raise CaseError("time: missing key 'duration' (or 'revolutions')")
+    steps = max(1, int(round(duration / dt)))
+    f = _table(top.get("fill", {}), "fill", FILL, required=("counts",))
+    for sp_name in f["counts"]:
+        if sp_name not in names:
+            raise _unknown("fill.counts", sp_name, names)
+    counts = [f["counts"].get(n, 0) for n in names]
+    if drum is None:
+        raise CaseError("fill needs a [drum] to fill (fills of other domains are not available yet)")
+    fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
+            "counts": counts, "seed": f.get("seed", 0), "gap": f.get("gap", 0.05)}
+    from .fill import ARRANGEMENTS, METHODS
+    if fill["method"] not in METHODS:
+        raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
+    if fill["arrangement"] not in ARRANGEMENTS:
+        raise CaseError(f"fill.arrangement = {fill['arrangement']!r} is unknown; valid: {', '.join(ARRANGEMENTS)}")
+    o = _table(top.get("output", {}), "output", OUTPUT)
+    if "snapshot_interval" in o and "snapshots" in o:
+        raise CaseError("output: give snapshot_interval or snapshots, not both")
+    if "snapshots" in o:
+        if o["snapshots"] <= 0:
+            raise CaseError(f"output.snapshots = {o['snapshots']} is invalid; allowed: an integer > 0")
+        every = max(1, steps // o["snapshots"])
+    else:
+        every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
+    nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
+    return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
+                species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
+                skin=nb.get("skin"), description=_typed("description", top.get("description", ""), "str"),
+                source=data)
+
+
+def load_case(spec: str) -> Case:
+    """A built-in case by name, or a TOML file by path."""
+    if spec in BUILTIN_CASES:
+        text = resources.files("coupling").joinpath("cases", f"{spec}.toml").read_text()
+        where = spec
+    else:
+        path = Path(spec)
+        if not path.exists():
+            raise CaseError(f"case {spec!r} is neither a file nor a built-in case; built-in: "
+                            f"{', '.join(BUILTIN_CASES)}")
+        text = path.read_text()
+        where = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{where}: not valid TOML: {exc}") from None
+    return parse_case(data, where)

@@ -1,0 +1,114 @@
+"""The ``bfcdem`` command line.
+
+    bfcdem run                    # the built-in default case (drum-default)
+    bfcdem run CASE.toml          # a case file
+    bfcdem run drum-default --out results/run1 --quiet
+    bfcdem cases                  # list the built-in cases
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+from .case import BUILTIN_CASES, CaseError, load_case
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    print(f"bfcdem: warning: {message}", file=sys.stderr, flush=True)
+
+
+def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) -> int:
+    from particles.dem import SimulationError
+    from particles.timestep import TimeStepError
+
+    from .fill import fill_drum
+    from .output import SnapshotWriter, bed_png, new_run_folder
+    from .simulation import Simulation
+
+    case = load_case(case_spec)
+    total = case.steps if steps is None else steps
+    try:
+        state = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
+                          arrangement=case.fill["arrangement"], seed=case.fill["seed"], gap=case.fill["gap"])
+    except ValueError as exc:
+        raise CaseError(f"fill: {exc}") from None
+    sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin)
+    sim.add_state(state)
+    try:
+        sim._start()
+    except TimeStepError as exc:
+        raise CaseError(f"time.step: {exc}") from None
+    folder = new_run_folder(out, case.name)
+    names = [s.name for s in case.species]
+    writer = SnapshotWriter(folder, names)
+    writer.write(0.0, sim.state())
+    sim.every(case.snapshot_every, lambda s: writer.write(s.time, s.state()))
+    n = sim.n_particles
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=total, unit="step", desc=case.name, dynamic_ncols=True, file=sys.stderr)
+
+    def progress(done, total_steps, elapsed):
+        if bar is not None:
+            bar.update(done - bar.n)
+            rate = n * done / elapsed if elapsed > 0 else 0.0
+            bar.set_postfix_str(f"{rate:.3g} particle-steps/s, t={sim.time:.3f} s, "
+                                f"{sim.dem.n_contacts} contacts")
+
+    t0 = time.perf_counter()
+    try:
+        sim.run(steps=total, progress=progress)
+    except SimulationError as exc:
+        if bar is not None:
+            bar.close()
+        print(f"bfcdem: error: {exc}; snapshots up to t = {writer.entries[-1][0]:.4g} s are in {folder}",
+              file=sys.stderr)
+        return 1
+    elapsed = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    final = sim.state()
+    if writer.entries[-1][0] != sim.time:
+        writer.write(sim.time, final)
+    bed_png(folder / "bed.png", final, names, drum=case.drum,
+            title=f"{case.name}: t = {sim.time:.3f} s, {n} particles")
+    print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles in {elapsed:.1f} s "
+          f"({n * total / elapsed:.3g} particle-steps/s)")
+    print(f"bfcdem: output in {folder} (particles.pvd for ParaView, bed.png)")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="bfcdem", description="Parallel DEM on boundary-fitted grids")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="run a case (default: the built-in drum-default)")
+    p_run.add_argument("case", nargs="?", default="drum-default",
+                       help=f"a case file (TOML) or a built-in case: {', '.join(BUILTIN_CASES)}")
+    p_run.add_argument("--out", default=None, help="output folder (new or empty); default bfcdem-output/NAME-TIME")
+    p_run.add_argument("--steps", type=int, default=None, help="run this many steps instead of the case's")
+    p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    sub.add_parser("cases", help="list the built-in cases")
+    args = parser.parse_args(argv)
+    warnings.showwarning = _warning_line
+    if args.command == "cases":
+        for name in BUILTIN_CASES:
+            print(f"{name}: {load_case(name).description}")
+        return 0
+    if args.steps is not None and args.steps <= 0:
+        print(f"bfcdem: error: --steps = {args.steps} is invalid; allowed: an integer > 0", file=sys.stderr)
+        return 2
+    try:
+        return run_case(args.case, args.out, args.quiet, args.steps)
+    except (CaseError, FileExistsError) as exc:
+        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

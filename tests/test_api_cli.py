@@ -1,0 +1,129 @@
+"""The script API, case files and the command line."""
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from coupling import CaseError, Simulation, Species, parse_case
+from coupling.output import read_snapshot
+
+
+def test_readme_two_sphere_collision():
+    glass = Species("glass", diameter=2e-3, density=2500.0, restitution=0.9, friction=0.3,
+                    normal_stiffness=1e5)
+    sim = Simulation([glass], dt=1e-7, gravity=(0, 0, 0))
+    sim.add_particles("glass", positions=[[0, 0, 0], [2.05e-3, 0, 0]],
+                      velocities=[[0.5, 0, 0], [-0.5, 0, 0]])
+    sim.run(steps=3000)
+    s = sim.state()
+    assert s["ids"].tolist() == [0, 1]
+    e = (s["velocity"][1, 0] - s["velocity"][0, 0]) / 1.0
+    assert e == pytest.approx(0.9, rel=5e-3)
+    assert len(sim.contacts().pairs) == 0          # they have separated
+
+
+def test_contacts_report_pairs_overlaps_and_forces():
+    sp = Species("s", diameter=2e-3, density=1000.0, restitution=0.5, friction=0.3, normal_stiffness=1e4)
+    sim = Simulation([sp], dt=1e-6, gravity=(0, 0, 0))
+    sim.add_particles("s", positions=[[0, 0, 0], [1.99e-3, 0, 0], [5e-3, 0, 0]])
+    sim.run(steps=1)
+    c = sim.contacts()
+    assert c.pairs.tolist() == [[0, 1]]
+    x = sim.state()["position"]
+    assert c.overlap[0] == pytest.approx(2e-3 - np.linalg.norm(x[1] - x[0]), rel=1e-12)
+    # repulsive: the force on particle 0 points away from particle 1 (−x), ≈ k δ
+    assert c.force[0, 0] == pytest.approx(-1e4 * c.overlap[0], rel=0.05)
+
+
+def test_unknown_species_name_lists_valid_ones():
+    sp = Species("s", diameter=2e-3, density=1000.0, restitution=0.5, friction=0.3, normal_stiffness=1e4)
+    sim = Simulation([sp])
+    with pytest.raises(ValueError, match=r"species 'glas' is unknown; valid: s"):
+        sim.add_particles("glas", positions=[[0, 0, 0]])
+
+
+CASE = """
+name = "tiny"
+[time]
+step = 1.0e-5
+duration = 0.004
+[[species]]
+name = "N3"
+diameter = 3.3e-3
+density = 1140.0
+restitution = 0.77
+friction = 0.4
+normal_stiffness = 5.0e4
+[drum]
+diameter = 0.05
+length = 0.03
+revolutions_per_second = 0.93
+[fill]
+counts = { N3 = 40 }
+[output]
+snapshots = 4
+"""
+
+
+def _parse(text):
+    import tomllib
+    return parse_case(tomllib.loads(text))
+
+
+def test_case_parses_and_counts_steps():
+    case = _parse(CASE)
+    assert case.steps == 400
+    assert case.snapshot_every == 100
+    assert case.drum.angular_velocity == pytest.approx(0.93 * 2 * np.pi)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("[drum]", "[drum]\ndiametre = 1.0"), r"drum: unknown key 'diametre' \(did you mean 'diameter'\?\)"),
+    (("step = 1.0e-5", "step = -1.0"), r"time.step = -1.0 is invalid; allowed: a number > 0"),
+    (("restitution = 0.77", "restitution = 1.2"), r"restitution = 1.2 is invalid; allowed: 0 < e <= 1"),
+    (("counts = { N3 = 40 }", "counts = { N4 = 40 }"), r"fill.counts: unknown key 'N4' \(did you mean 'N3'\?\)"),
+    (("density = 1140.0", 'density = "heavy"'), r"species\[0\].density = 'heavy' is invalid; allowed: a number"),
+    (("[fill]", '[fill]\nmethod = "poured"'), r"fill.method = 'poured' is unknown; valid: lattice, random"),
+])
+def test_case_errors_name_the_key(edit, message):
+    text = CASE.replace(*edit)
+    with pytest.raises(CaseError, match=message):
+        _parse(text)
+
+
+def run_cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_cli_runs_a_case_file_and_writes_paraview_files(tmp_path):
+    (tmp_path / "tiny.toml").write_text(CASE)
+    out = tmp_path / "out"
+    r = run_cli("run", "tiny.toml", "--out", str(out), "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert f"output in {out}" in r.stdout
+    snaps = sorted(out.glob("particles_*.vtu"))
+    assert len(snaps) == 5
+    last = read_snapshot(snaps[-1])
+    assert last["position"].shape == (40, 3)
+    assert sorted(last["id"].tolist()) == list(range(40))
+    assert (out / "bed.png").stat().st_size > 1000
+    assert "particles_000004.vtu" in (out / "particles.pvd").read_text()
+    # a second run into the same folder is refused and overwrites nothing
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    r2 = run_cli("run", "tiny.toml", "--out", str(out), "--quiet", cwd=tmp_path)
+    assert r2.returncode == 2
+    assert "exists and is not empty" in r2.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+
+def test_cli_bad_case_is_one_line_exit_2(tmp_path):
+    (tmp_path / "bad.toml").write_text(CASE.replace("[drum]", "[drum]\nradius = 0.02"))
+    r = run_cli("run", "bad.toml", "--quiet", cwd=tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bfcdem: error: drum: unknown key 'radius'")
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "bfcdem-output").exists()

@@ -113,13 +113,15 @@ def _to_fixed(x, inv_quantum):
 
 @njit(cache=True)
 def pair_forces(position, velocity, angular_velocity, radius, species, ids,
-                row_start, neighbour, history, kn, kt, cn, ct, mu, dt,
+                row_start, neighbour, history, touching, kn, kt, cn, ct, mu, dt,
                 force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
     """Add every particle–particle contact of the half neighbour list to the sums.
 
     ``row_start``/``neighbour``: CSR half list (row i holds the j of each candidate
-    pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame.
+    pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame, valid
+    while ``touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
+    byte of memory traffic, not 24).
     Returns (number of contacts, number of forces beyond ``force_limit``).
     With ``report`` the history is left untouched and each entry's force on the
     lower-id particle and its overlap are written to ``report_force``/``report_overlap``.
@@ -130,6 +132,20 @@ def pair_forces(position, velocity, angular_velocity, radius, species, ids,
     for i in range(n):
         for k in range(row_start[i], row_start[i + 1]):
             j = neighbour[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            dz = position[j, 2] - position[i, 2]
+            rsum = radius[i] + radius[j]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= rsum * rsum:
+                if touching[k] and not report:
+                    touching[k] = 0
+                if report:
+                    report_overlap[k] = 0.0
+                    report_force[k, 0] = 0.0
+                    report_force[k, 1] = 0.0
+                    report_force[k, 2] = 0.0
+                continue
             # canonical orientation: A has the lower global id
             if ids[i] < ids[j]:
                 a = i
@@ -137,25 +153,17 @@ def pair_forces(position, velocity, angular_velocity, radius, species, ids,
             else:
                 a = j
                 b = i
-            dx = position[b, 0] - position[a, 0]
-            dy = position[b, 1] - position[a, 1]
-            dz = position[b, 2] - position[a, 2]
+                dx = -dx
+                dy = -dy
+                dz = -dz
             ra = radius[a]
             rb = radius[b]
-            rsum = ra + rb
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 >= rsum * rsum:
-                if history[k, 0] != 0.0 or history[k, 1] != 0.0 or history[k, 2] != 0.0:
-                    if not report:
-                        history[k, 0] = 0.0
-                        history[k, 1] = 0.0
-                        history[k, 2] = 0.0
-                if report:
-                    report_overlap[k] = 0.0
-                    report_force[k, 0] = 0.0
-                    report_force[k, 1] = 0.0
-                    report_force[k, 2] = 0.0
-                continue
+            if not touching[k]:
+                history[k, 0] = 0.0
+                history[k, 1] = 0.0
+                history[k, 2] = 0.0
+                if not report:
+                    touching[k] = 1
             dist = math.sqrt(d2)
             inv = 1.0 / dist
             nx = dx * inv

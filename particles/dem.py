@@ -25,8 +25,8 @@ DEFAULT_SKIN_FRACTION = 0.3
 def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, mass, inertia,
              species, ids, force_acc, torque_acc, force_quantum, torque_quantum, force_limit, gravity,
              external_force, external_torque, first_kick, dt, reference,
-             row_start, neighbour, history, kn, kt, cn, ct, mu,
-             wall_row_start, wall_element, wall_history, element_type, element_params,
+             row_start, neighbour, history, touching, kn, kt, cn, ct, mu,
+             wall_row_start, wall_element, wall_history, wall_touching, element_type, element_params,
              wkn, wkt, wcn, wct, wmu):
     """Up to ``n_steps`` whole steps without leaving compiled code.
 
@@ -47,11 +47,12 @@ def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, 
         if not worst < half_skin2:
             return step + 1, False, nc, nw, 0
         nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, species, ids,
-                                      row_start, neighbour, history, kn, kt, cn, ct, mu, dt,
+                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, dt,
                                       force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
                                       force_limit, False, empty_f, empty_o)
         nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, species,
-                                          wall_row_start, wall_element, wall_history, element_type,
+                                          wall_row_start, wall_element, wall_history, wall_touching,
+                                          element_type,
                                           element_params, wkn, wkt, wcn, wct, wmu, dt, force_acc,
                                           torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
                                           force_limit, False, empty_f, empty_o)
@@ -130,9 +131,11 @@ class DEM:
         self._row_start = np.zeros(n + 1, np.int64)
         self._neighbour = np.zeros(0, np.int32)
         self._history = np.zeros((0, 3))
+        self._touching = np.zeros(0, np.uint8)
         self._wall_row_start = np.zeros(n + 1, np.int64)
         self._wall_element = np.zeros(0, np.int64)
         self._wall_history = np.zeros((0, 3))
+        self._wall_touching = np.zeros(0, np.uint8)
         self._synchronized = True
         self.rebuild()
         self.compute_forces()
@@ -145,25 +148,41 @@ class DEM:
             self.external_torque = np.zeros((self.state.n, 3))
 
     # -- neighbour lists -----------------------------------------------------------
-    def rebuild(self):
-        """Renumber particles in cell order, rebuild the pair and wall lists, keep history."""
+    def contact_records(self):
+        """(pairs, history, wall keys, wall history): every contact's tangential spring,
+        keyed by global ids (and wall element)."""
         st = self.state
+        pairs, hist = neighbours.touching_records(self._row_start, self._neighbour, self._history,
+                                                  self._touching, st.ids)
+        wkeys, whist = walls_mod.wall_touching_records(self._wall_row_start, self._wall_element,
+                                                       self._wall_history, self._wall_touching, st.ids)
+        return pairs, hist, wkeys, whist
+
+    def rebuild(self, records=None):
+        """Renumber particles in cell order, rebuild the pair and wall lists and put every
+        contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
+        st = self.state
+        pairs, hist, wkeys, whist = self.contact_records() if len(self._row_start) == st.n + 1 \
+            else (np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
+        if records is not None:
+            pairs = np.concatenate([pairs, records[0]]); hist = np.concatenate([hist, records[1]])
+            wkeys = np.concatenate([wkeys, records[2]]); whist = np.concatenate([whist, records[3]])
         grids = neighbours.CellGrids(st.position, st.radius, self.skin)
         order = grids.cell_particles.copy()
         st.reorder(order)
-        if self.external_force.shape[0] == st.n:
+        if self.external_force.shape[0] == len(order):
             self.external_force = np.ascontiguousarray(self.external_force[order])
             self.external_torque = np.ascontiguousarray(self.external_torque[order])
-        self.force_acc = np.ascontiguousarray(self.force_acc[order])
-        self.torque_acc = np.ascontiguousarray(self.torque_acc[order])
+        if self.force_acc.shape[0] == len(order):
+            self.force_acc = np.ascontiguousarray(self.force_acc[order])
+            self.torque_acc = np.ascontiguousarray(self.torque_acc[order])
+        else:
+            self.force_acc = np.zeros((st.n, 3), np.int64)
+            self.torque_acc = np.zeros((st.n, 3), np.int64)
         grids.level = np.ascontiguousarray(grids.level[order])
         grids.cell_particles = np.arange(st.n, dtype=np.int64)
         row_start, neighbour, _ = neighbours.build_half_list(
             st.position, st.radius, self.skin, capacity_hint=int(1.2 * len(self._neighbour)), grids=grids)
-        history = np.zeros((len(neighbour), 3))
-        neighbours.transfer_history(self._row_start, self._neighbour, self._history,
-                                    row_start, neighbour, history, order)
-        self._row_start, self._neighbour, self._history = row_start, neighbour, history
         capacity = max(int(1.2 * len(self._wall_element)), 64)
         while True:
             wrs, wel, overflow = walls_mod.build_wall_list(
@@ -172,11 +191,18 @@ class DEM:
             if not overflow:
                 break
             capacity *= 2
-        wel = wel[: wrs[-1]].copy()
-        whist = np.zeros((len(wel), 3))
-        walls_mod.transfer_wall_history(self._wall_row_start, self._wall_element, self._wall_history,
-                                        wrs, wel, whist, order)
-        self._wall_row_start, self._wall_element, self._wall_history = wrs, wel, whist
+        self._row_start, self._neighbour = row_start, neighbour
+        self._history = np.zeros((len(neighbour), 3))
+        self._touching = np.zeros(len(neighbour), np.uint8)
+        self._wall_row_start, self._wall_element = wrs, wel[: wrs[-1]].copy()
+        self._wall_history = np.zeros((len(self._wall_element), 3))
+        self._wall_touching = np.zeros(len(self._wall_element), np.uint8)
+        if len(pairs) or len(wkeys):
+            index = neighbours.index_of_ids(st.ids)
+            neighbours.restore_records(pairs, hist, index, self._row_start, self._neighbour,
+                                       self._history, self._touching)
+            walls_mod.restore_wall_records(wkeys, whist, index, self._wall_row_start, self._wall_element,
+                                           self._wall_history, self._wall_touching)
         self._reference = st.position.copy()
         self.rebuilds += 1
 
@@ -186,12 +212,12 @@ class DEM:
         empty = np.zeros((0, 3))
         nc, bad = contact.pair_forces(
             st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
-            self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct, t.mu, self.dt,
-            self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
+            self._row_start, self._neighbour, self._history, self._touching,
+            t.kn, t.kt, t.cn, t.ct, t.mu, self.dt, self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
             self.force_limit, False, empty, np.zeros(0))
         nw, bad_w = walls_mod.wall_forces(
             st.position, st.velocity, st.angular_velocity, st.radius, st.species,
-            self._wall_row_start, self._wall_element, self._wall_history,
+            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             self.walls.element_type, self.walls.element_params,
             t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
             self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
@@ -238,8 +264,9 @@ class DEM:
                 st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
                 self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
                 self.external_force, self.external_torque, kick, self.dt, self._reference,
-                self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct, t.mu,
-                self._wall_row_start, self._wall_element, self._wall_history,
+                self._row_start, self._neighbour, self._history, self._touching,
+                t.kn, t.kt, t.cn, t.ct, t.mu,
+                self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
                 w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu)
             if taken:
                 self.n_contacts, self.n_wall_contacts = nc, nw
@@ -293,9 +320,9 @@ class DEM:
             self.external_torque[:] = 0.0
         # dashpots and tangential springs see the new velocities from the next step on;
         # the history is kept as it is, only this step's forces are recomputed
-        history, wall_history = self._history.copy(), self._wall_history.copy()
+        saved = [a.copy() for a in (self._history, self._touching, self._wall_history, self._wall_touching)]
         self.compute_forces()
-        self._history, self._wall_history = history, wall_history
+        self._history, self._touching, self._wall_history, self._wall_touching = saved
 
     def contacts(self) -> Contacts:
         """The contacts in force now (overlap > 0), with the forces last applied."""
@@ -303,14 +330,14 @@ class DEM:
         K = len(self._neighbour)
         pf = np.zeros((K, 3)); po = np.zeros(K)
         contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
-                            self._row_start, self._neighbour, self._history, t.kn, t.kt, t.cn, t.ct,
-                            t.mu, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
+                            self._row_start, self._neighbour, self._history, self._touching,
+                            t.kn, t.kt, t.cn, t.ct, t.mu, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
                             True, pf, po)
         W = len(self._wall_element)
         wf = np.zeros((W, 3)); wo = np.zeros(W)
         walls_mod.wall_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species,
                               self._wall_row_start, self._wall_element, self._wall_history,
-                              self.walls.element_type, self.walls.element_params,
+                              self._wall_touching, self.walls.element_type, self.walls.element_params,
                               t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
                               self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit, True, wf, wo)
         rows = np.repeat(np.arange(st.n), np.diff(self._row_start))
@@ -353,6 +380,6 @@ class DEM:
 
     def memory_bytes(self) -> int:
         arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque,
-                  self._row_start, self._neighbour, self._history, self._wall_row_start,
-                  self._wall_element, self._wall_history, self._reference]
+                  self._row_start, self._neighbour, self._history, self._touching, self._wall_row_start,
+                  self._wall_element, self._wall_history, self._wall_touching, self._reference]
         return self.state.nbytes() + sum(a.nbytes for a in arrays)

@@ -14,8 +14,9 @@ scheme is the multilevel grid of Ogarko & Luding (2012).
 The Verlet half list (CSR: ``row_start``, ``neighbour``) keeps every pair closer
 than r_i + r_j + skin and is rebuilt only when some particle has moved more than half
 the skin since the last build, so no contact can be missed in between.  Each entry
-carries the pair's tangential history; a rebuild carries the history of every
-surviving pair over to the new list.  At each rebuild the particles are renumbered
+carries the pair's tangential history; a rebuild carries the history of every pair in
+contact over to the new list as records keyed by the pair's global ids (the same
+records a migrating particle takes to another rank and a checkpoint stores).  At each rebuild the particles are renumbered
 in cell order so that neighbours sit close in memory.
 """
 from __future__ import annotations
@@ -103,13 +104,23 @@ def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, di
             z0 = max(int((zi - reach - origin[2]) / h), 0)
             z1 = min(int((zi + reach - origin[2]) / h), dims[L, 2] - 1)
             base = level_cell_offset[L]
-            for ix in range(x0, x1 + 1):
-                for iy in range(y0, y1 + 1):
+            # within its own level a particle scans only the cells at or after its own
+            # in linear order (a pair of cells is then scanned once, from its first cell)
+            same = L == Li
+            ixo = min(max(int((xi - origin[0]) / h), 0), dims[L, 0] - 1)
+            iyo = min(max(int((yi - origin[1]) / h), 0), dims[L, 1] - 1)
+            izo = min(max(int((zi - origin[2]) / h), 0), dims[L, 2] - 1)
+            own = base + (ixo * dims[L, 1] + iyo) * dims[L, 2] + izo
+            xa = max(x0, ixo) if same else x0
+            for ix in range(xa, x1 + 1):
+                ya = max(y0, iyo) if (same and ix == ixo) else y0
+                for iy in range(ya, y1 + 1):
+                    za = max(z0, izo) if (same and ix == ixo and iy == iyo) else z0
                     c0 = base + (ix * dims[L, 1] + iy) * dims[L, 2]
-                    for c in range(c0 + z0, c0 + z1 + 1):
+                    for c in range(c0 + za, c0 + z1 + 1):
                         for s in range(cell_start[c], cell_start[c + 1]):
                             j = cell_particles[s]
-                            if L == Li and j <= i:
+                            if same and c == own and j <= i:
                                 continue
                             dx = position[j, 0] - xi
                             dy = position[j, 1] - yi
@@ -126,37 +137,71 @@ def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, di
 
 
 @njit(cache=True)
-def transfer_history(old_row_start, old_neighbour, old_history, new_row_start, new_neighbour,
-                     new_history, old_index):
-    """Copy each surviving pair's history from the old list into the new one.
-
-    ``old_index[p]``: the old local index of the particle now at p.  A pair may sit in
-    either particle's row of the old list; the history is in the lower-id frame, so
-    it copies without change."""
-    n = new_row_start.shape[0] - 1
+def touching_records(row_start, neighbour, history, touching, ids):
+    """The pairs in contact as records keyed by global ids: (pairs (T, 2) with the lower
+    id first, history (T, 3) in the lower id's frame).  Records survive renumbering,
+    migration between ranks and checkpoints."""
+    n = row_start.shape[0] - 1
+    count = 0
+    for k in range(row_start[n]):
+        if touching[k]:
+            count += 1
+    pairs = np.empty((count, 2), np.int64)
+    hist = np.empty((count, 3))
+    t = 0
     for i in range(n):
-        oi = old_index[i]
-        for k in range(new_row_start[i], new_row_start[i + 1]):
-            oj = old_index[new_neighbour[k]]
-            new_history[k, 0] = 0.0
-            new_history[k, 1] = 0.0
-            new_history[k, 2] = 0.0
-            found = False
-            if oi < old_row_start.shape[0] - 1:
-                for m in range(old_row_start[oi], old_row_start[oi + 1]):
-                    if old_neighbour[m] == oj:
-                        new_history[k, 0] = old_history[m, 0]
-                        new_history[k, 1] = old_history[m, 1]
-                        new_history[k, 2] = old_history[m, 2]
-                        found = True
-                        break
-            if not found and oj < old_row_start.shape[0] - 1:
-                for m in range(old_row_start[oj], old_row_start[oj + 1]):
-                    if old_neighbour[m] == oi:
-                        new_history[k, 0] = old_history[m, 0]
-                        new_history[k, 1] = old_history[m, 1]
-                        new_history[k, 2] = old_history[m, 2]
-                        break
+        for k in range(row_start[i], row_start[i + 1]):
+            if touching[k]:
+                a = ids[i]
+                b = ids[neighbour[k]]
+                pairs[t, 0] = min(a, b)
+                pairs[t, 1] = max(a, b)
+                hist[t, 0] = history[k, 0]
+                hist[t, 1] = history[k, 1]
+                hist[t, 2] = history[k, 2]
+                t += 1
+    return pairs, hist
+
+
+@njit(cache=True)
+def restore_records(pairs, hist, index_of_id, row_start, neighbour, history, touching):
+    """Put contact records back into a list.  ``index_of_id[gid]`` is the particle's
+    local index (−1 if it is not here); records whose pair is not in the list are
+    dropped (the pair has parted by more than the skin).  Returns how many were kept."""
+    kept = 0
+    n_map = index_of_id.shape[0]
+    for t in range(pairs.shape[0]):
+        if pairs[t, 0] >= n_map or pairs[t, 1] >= n_map:
+            continue
+        a = index_of_id[pairs[t, 0]]
+        b = index_of_id[pairs[t, 1]]
+        if a < 0 or b < 0:
+            continue
+        found = -1
+        for k in range(row_start[a], row_start[a + 1]):
+            if neighbour[k] == b:
+                found = k
+                break
+        if found < 0:
+            for k in range(row_start[b], row_start[b + 1]):
+                if neighbour[k] == a:
+                    found = k
+                    break
+        if found >= 0:
+            touching[found] = 1
+            history[found, 0] = hist[t, 0]
+            history[found, 1] = hist[t, 1]
+            history[found, 2] = hist[t, 2]
+            kept += 1
+    return kept
+
+
+def index_of_ids(ids: np.ndarray, size: int | None = None) -> np.ndarray:
+    """Dense map global id → local index (−1 where absent)."""
+    size = int(ids.max()) + 1 if size is None and len(ids) else (size or 0)
+    out = np.full(size, -1, np.int64)
+    out[ids] = np.arange(len(ids))
+    return out
 
 
 @njit(cache=True)

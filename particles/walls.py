@@ -163,11 +163,11 @@ class WallSet:
 
 
 @njit(cache=True)
-def _closest_on_triangle(px, py, pz, p):
-    """Closest point of triangle p[9:18] to (px, py, pz) (Ericson's region tests)."""
-    ax, ay, az = p[9], p[10], p[11]
-    bx, by, bz = p[12], p[13], p[14]
-    cx, cy, cz = p[15], p[16], p[17]
+def _closest_on_triangle(px, py, pz, P, e):
+    """Closest point of triangle P[e, 9:18] to (px, py, pz) (Ericson's region tests)."""
+    ax, ay, az = P[e, 9], P[e, 10], P[e, 11]
+    bx, by, bz = P[e, 12], P[e, 13], P[e, 14]
+    cx, cy, cz = P[e, 15], P[e, 16], P[e, 17]
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
     apx, apy, apz = px - ax, py - ay, pz - az
@@ -204,45 +204,45 @@ def _closest_on_triangle(px, py, pz, p):
 
 
 @njit(cache=True)
-def element_gap(etype, p, x, y, z):
+def element_gap(etype, P, e, x, y, z):
     """(signed gap between the element and a point, unit normal from the point to the
     element, contact point).  The sphere touches when gap < radius."""
     if etype == PLANE:
-        nx, ny, nz = p[12], p[13], p[14]
-        dist = (x - p[9]) * nx + (y - p[10]) * ny + (z - p[11]) * nz
+        nx, ny, nz = P[e, 12], P[e, 13], P[e, 14]
+        dist = (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz
         return dist, -nx, -ny, -nz, x - dist * nx, y - dist * ny, z - dist * nz
     if etype == CYLINDER:
-        ax, ay, az = p[12], p[13], p[14]
-        rx, ry, rz = x - p[9], y - p[10], z - p[11]
+        ax, ay, az = P[e, 12], P[e, 13], P[e, 14]
+        rx, ry, rz = x - P[e, 9], y - P[e, 10], z - P[e, 11]
         s = rx * ax + ry * ay + rz * az
-        if abs(s) > p[16]:
+        if abs(s) > P[e, 16]:
             return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         qx, qy, qz = rx - s * ax, ry - s * ay, rz - s * az
         rho = math.sqrt(qx * qx + qy * qy + qz * qz)
         if rho == 0.0:
             return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         ux, uy, uz = qx / rho, qy / rho, qz / rho
-        R = p[15]
+        R = P[e, 15]
         return (R - rho, ux, uy, uz,
-                p[9] + s * ax + R * ux, p[10] + s * ay + R * uy, p[11] + s * az + R * uz)
+                P[e, 9] + s * ax + R * ux, P[e, 10] + s * ay + R * uy, P[e, 11] + s * az + R * uz)
     if etype == DISK:
-        nx, ny, nz = p[12], p[13], p[14]
-        dist = (x - p[9]) * nx + (y - p[10]) * ny + (z - p[11]) * nz
+        nx, ny, nz = P[e, 12], P[e, 13], P[e, 14]
+        dist = (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz
         cx, cy, cz = x - dist * nx, y - dist * ny, z - dist * nz
-        ex, ey, ez = cx - p[9], cy - p[10], cz - p[11]
-        if ex * ex + ey * ey + ez * ez > p[15] * p[15]:
+        ex, ey, ez = cx - P[e, 9], cy - P[e, 10], cz - P[e, 11]
+        if ex * ex + ey * ey + ez * ez > P[e, 15] * P[e, 15]:
             return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         return dist, -nx, -ny, -nz, cx, cy, cz
     # TRIANGLE: one-sided, the sphere must be on the normal's side
-    cx, cy, cz = _closest_on_triangle(x, y, z, p)
+    cx, cy, cz = _closest_on_triangle(x, y, z, P, e)
     dx, dy, dz = cx - x, cy - y, cz - z
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-    e1x, e1y, e1z = p[12] - p[9], p[13] - p[10], p[14] - p[11]
-    e2x, e2y, e2z = p[15] - p[9], p[16] - p[10], p[17] - p[11]
+    e1x, e1y, e1z = P[e, 12] - P[e, 9], P[e, 13] - P[e, 10], P[e, 14] - P[e, 11]
+    e2x, e2y, e2z = P[e, 15] - P[e, 9], P[e, 16] - P[e, 10], P[e, 17] - P[e, 11]
     nx = e1y * e2z - e1z * e2y
     ny = e1z * e2x - e1x * e2z
     nz = e1x * e2y - e1y * e2x
-    if (x - p[9]) * nx + (y - p[10]) * ny + (z - p[11]) * nz < 0.0 or dist == 0.0:
+    if (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz < 0.0 or dist == 0.0:
         return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     return dist, dx / dist, dy / dist, dz / dist, cx, cy, cz
 
@@ -259,7 +259,7 @@ def build_wall_list(position, radius, element_type, element_params, skin, capaci
     for i in range(n):
         row_start[i] = pos
         for e in range(n_el):
-            gap = element_gap(element_type[e], element_params[e],
+            gap = element_gap(element_type[e], element_params, e,
                               position[i, 0], position[i, 1], position[i, 2])[0]
             if gap < radius[i] + skin:
                 if pos >= capacity:
@@ -273,7 +273,7 @@ def build_wall_list(position, radius, element_type, element_params, skin, capaci
 
 @njit(cache=True)
 def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_start,
-                wall_element, wall_history, element_type, element_params,
+                wall_element, wall_history, wall_touching, element_type, element_params,
                 kn, kt, cn, ct, mu, dt, force_acc, torque_acc,
                 inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
@@ -286,28 +286,32 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
     for i in range(n):
         for k in range(wall_row_start[i], wall_row_start[i + 1]):
             e = wall_element[k]
-            p = element_params[e]
-            gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], p,
+            gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], element_params, e,
                                                       position[i, 0], position[i, 1], position[i, 2])
             r = radius[i]
             overlap = r - gap
             if overlap <= 0.0:
                 if not report:
-                    wall_history[k, 0] = 0.0
-                    wall_history[k, 1] = 0.0
-                    wall_history[k, 2] = 0.0
+                    wall_touching[k] = 0
                 else:
                     report_overlap[k] = 0.0
                     report_force[k, 0] = 0.0
                     report_force[k, 1] = 0.0
                     report_force[k, 2] = 0.0
                 continue
+            if not wall_touching[k]:
+                wall_history[k, 0] = 0.0
+                wall_history[k, 1] = 0.0
+                wall_history[k, 2] = 0.0
+                if not report:
+                    wall_touching[k] = 1
             lever = r - overlap
             # wall velocity at the contact point: v₀ + Ω × (x_c − origin)
-            ox, oy, oz = cx - p[6], cy - p[7], cz - p[8]
-            wvx = p[0] + p[4] * oz - p[5] * oy
-            wvy = p[1] + p[5] * ox - p[3] * oz
-            wvz = p[2] + p[3] * oy - p[4] * ox
+            P = element_params
+            ox, oy, oz = cx - P[e, 6], cy - P[e, 7], cz - P[e, 8]
+            wvx = P[e, 0] + P[e, 4] * oz - P[e, 5] * oy
+            wvy = P[e, 1] + P[e, 5] * ox - P[e, 3] * oz
+            wvz = P[e, 2] + P[e, 3] * oy - P[e, 4] * ox
             wx = lever * angular_velocity[i, 0]
             wy = lever * angular_velocity[i, 1]
             wz = lever * angular_velocity[i, 2]
@@ -338,20 +342,44 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
 
 
 @njit(cache=True)
-def transfer_wall_history(old_row_start, old_element, old_history, new_row_start, new_element,
-                          new_history, old_index):
-    n = new_row_start.shape[0] - 1
+def wall_touching_records(row_start, element, history, touching, ids):
+    """Particle–wall contacts as records: (particle id, element) (T, 2) and history (T, 3)."""
+    n = row_start.shape[0] - 1
+    count = 0
+    for k in range(row_start[n]):
+        if touching[k]:
+            count += 1
+    keys = np.empty((count, 2), np.int64)
+    hist = np.empty((count, 3))
+    t = 0
     for i in range(n):
-        oi = old_index[i]
-        for k in range(new_row_start[i], new_row_start[i + 1]):
-            new_history[k, 0] = 0.0
-            new_history[k, 1] = 0.0
-            new_history[k, 2] = 0.0
-            if oi >= old_row_start.shape[0] - 1:
-                continue
-            for m in range(old_row_start[oi], old_row_start[oi + 1]):
-                if old_element[m] == new_element[k]:
-                    new_history[k, 0] = old_history[m, 0]
-                    new_history[k, 1] = old_history[m, 1]
-                    new_history[k, 2] = old_history[m, 2]
-                    break
+        for k in range(row_start[i], row_start[i + 1]):
+            if touching[k]:
+                keys[t, 0] = ids[i]
+                keys[t, 1] = element[k]
+                hist[t, 0] = history[k, 0]
+                hist[t, 1] = history[k, 1]
+                hist[t, 2] = history[k, 2]
+                t += 1
+    return keys, hist
+
+
+@njit(cache=True)
+def restore_wall_records(keys, hist, index_of_id, row_start, element, history, touching):
+    kept = 0
+    n_map = index_of_id.shape[0]
+    for t in range(keys.shape[0]):
+        if keys[t, 0] >= n_map:
+            continue
+        i = index_of_id[keys[t, 0]]
+        if i < 0:
+            continue
+        for k in range(row_start[i], row_start[i + 1]):
+            if element[k] == keys[t, 1]:
+                touching[k] = 1
+                history[k, 0] = hist[t, 0]
+                history[k, 1] = hist[t, 1]
+                history[k, 2] = hist[t, 2]
+                kept += 1
+                break
+    return kept

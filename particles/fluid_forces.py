@@ -1,0 +1,337 @@
+"""Fluid forces and torques on spheres from the fluid velocity and vorticity at them.
+
+At each particle (radius r, diameter d = 2r, volume V = 4/3 π r³) the fluid velocity
+u_f and vorticity ω_f have been interpolated (SPEC §3).  With
+
+    relative velocity   u_r = u_f − v_p
+    relative rotation   Ω   = ½ ω_f − ω_p
+    particle Reynolds number      Re_p = ρ_f d |u_r| / μ
+    rotational Reynolds number    Re_R = ρ_f d² |Ω| / μ
+
+the fluid acts on the particle with (equations (1)–(2) of SPEC §2)
+
+    drag              F_D  = (π/8) ρ_f d² C_D |u_r| u_r = 3π μ d f(Re_p) u_r,
+                             f = C_D Re_p / 24 (f = 1 is Stokes drag)
+    rotational lift   F_LR = (π/8) ρ_f d² C_LR |u_r| (Ω × u_r) / |Ω|
+                           = (π/8) ρ_f d³ g(Re_p, Re_R) (Ω × u_r),
+                             g = C_LR / (Re_R/Re_p) (g = 1 is Rubinow–Keller)
+    damping torque    T_L  = (ρ_f/2) r⁵ C_R |Ω| Ω = 8π μ r³ h(Re_R) Ω,
+                             h = C_R Re_R / (64π) (h = 1 is the Stokes rotlet)
+    buoyancy          F_B  = −ρ_f V g       (g the gravity vector; the DEM adds m g)
+
+Each law is chosen by name from :data:`DRAG_LAWS`, :data:`LIFT_LAWS`,
+:data:`TORQUE_LAWS`; an unknown name raises a ValueError listing the valid ones.
+The laws are written as the dimensionless factors f, g, h so that every one is regular
+at zero relative motion.
+
+Numba specialisation and caching
+--------------------------------
+Closures returned by a factory are recompiled in every process: numba writes their
+cache files but never hits them (checked with numba 0.68; it also fills ``__pycache__``
+with a new file per process).  So the physics lives in one cached kernel,
+:func:`fluid_force_kernel`, that takes integer law codes and marks them
+``numba.literally``: numba compiles (and caches on disk) one specialisation per law
+combination, with the law branches pruned at compile time — no branching on
+configuration remains in the particle loop.  :func:`make_fluid_force_kernel` returns a
+thin, uncached ``@njit`` closure with the codes baked in; compiling that wrapper costs
+a fraction of a second per process and the kernel itself comes from the cache.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numba import literally, njit
+
+__all__ = [
+    "DRAG_LAWS", "LIFT_LAWS", "TORQUE_LAWS",
+    "stokes_drag_factor", "schiller_naumann_drag_factor", "schiller_naumann_drag_coefficient",
+    "rubinow_keller_lift_factor", "oesterle_bui_dinh_lift_factor",
+    "oesterle_bui_dinh_lift_coefficient",
+    "stokes_torque_factor", "dennis_singh_ingham_torque_factor",
+    "dennis_singh_ingham_torque_coefficient",
+    "fluid_force_kernel", "make_fluid_force_kernel", "law_codes", "FluidForceModel",
+]
+
+
+# --------------------------------------------------------------------------- drag laws
+
+@njit(cache=True)
+def stokes_drag_factor(reynolds):
+    """Stokes drag, f = 1, i.e. C_D = 24/Re_p and F_D = 3π μ d u_r.
+
+    Source: G. G. Stokes (1851), Trans. Camb. Phil. Soc. 9, 8.
+    Validity: creeping flow, Re_p ≪ 1 (about 10 % low at Re_p = 1).
+    """
+    return 1.0
+
+
+@njit(cache=True)
+def schiller_naumann_drag_coefficient(reynolds):
+    """C_D = 24/Re_p (1 + 0.15 Re_p^0.687) for Re_p ≤ 1000, 0.44 above (Newton regime).
+
+    Source: L. Schiller and A. Naumann (1933), Z. Ver. Dtsch. Ing. 77, 318; the 0.44
+    plateau as in Clift, Grace & Weber, *Bubbles, Drops and Particles* (1978).
+    Validity: rigid sphere, steady, Re_p < 2×10⁵ (below the drag crisis); within
+    about 5 % of the standard drag curve for Re_p < 1000.  At Re_p = 1000 the two
+    branches differ by 0.39 % (0.4383 vs 0.44).
+    """
+    if reynolds <= 1000.0:
+        return 24.0 / reynolds * (1.0 + 0.15 * reynolds**0.687)
+    return 0.44
+
+
+@njit(cache=True)
+def schiller_naumann_drag_factor(reynolds):
+    """f = C_D Re_p / 24 of Schiller–Naumann (see :func:`schiller_naumann_drag_coefficient`)."""
+    if reynolds <= 1000.0:
+        return 1.0 + 0.15 * reynolds**0.687
+    return 0.44 * reynolds / 24.0
+
+
+# --------------------------------------------------------------------------- lift laws
+
+@njit(cache=True)
+def rubinow_keller_lift_factor(reynolds, rotational_reynolds):
+    """Rubinow–Keller rotational lift, g = 1: F_LR = π r³ ρ_f (Ω × u_r), C_LR = Re_R/Re_p.
+
+    Source: S. I. Rubinow and J. B. Keller (1961), J. Fluid Mech. 11, 447.
+    Validity: Re_p ≪ 1 (first order in Re_p).
+    """
+    return 1.0
+
+
+@njit(cache=True)
+def oesterle_bui_dinh_lift_coefficient(reynolds, rotational_reynolds):
+    """C_LR = 0.45 + (Re_R/Re_p − 0.45) exp(−0.05684 Re_R^0.4 Re_p^0.3).
+
+    Source: B. Oesterlé and T. Bui Dinh (1998), Exp. Fluids 25, 16.
+    Validity: fitted for 10 < Re_p < 140 and spin parameter d|Ω|/(2|u_r|) of about
+    1 to 6; it tends to Rubinow–Keller (C_LR → Re_R/Re_p) as Re_p, Re_R → 0.
+    Needs Re_p > 0.
+    """
+    spin_ratio = rotational_reynolds / reynolds
+    return 0.45 + (spin_ratio - 0.45) * math.exp(-0.05684 * rotational_reynolds**0.4
+                                                 * reynolds**0.3)
+
+
+@njit(cache=True)
+def oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds):
+    """g = C_LR / (Re_R/Re_p) of Oesterlé & Bui Dinh; needs Re_p > 0 and Re_R > 0."""
+    spin_ratio = rotational_reynolds / reynolds
+    return oesterle_bui_dinh_lift_coefficient(reynolds, rotational_reynolds) / spin_ratio
+
+
+# ------------------------------------------------------------------------- torque laws
+
+@njit(cache=True)
+def stokes_torque_factor(rotational_reynolds):
+    """Stokes (rotlet) torque, h = 1: T_L = 8π μ r³ Ω, i.e. C_R = 64π/Re_R.
+
+    Source: H. Lamb, *Hydrodynamics*, 6th ed. (1932), §334.
+    Validity: Re_R ≪ 1; used up to Re_R = 32 by Dennis, Singh & Ingham (1980).
+    """
+    return 1.0
+
+
+@njit(cache=True)
+def dennis_singh_ingham_torque_coefficient(rotational_reynolds):
+    """C_R = 64π/Re_R for Re_R ≤ 32, 12.9/Re_R^½ + 128.4/Re_R for Re_R > 32.
+
+    Source: S. C. R. Dennis, S. N. Singh and D. B. Ingham (1980), J. Fluid Mech. 101,
+    257 (numerical solutions for a sphere rotating in a fluid at rest), in the form
+    used by M. Sommerfeld (e.g. Crowe, Schwarzkopf, Sommerfeld & Tsuji, *Multiphase
+    Flows with Droplets and Particles*, 2nd ed., 2012).
+    Validity: 32 < Re_R < 1000 for the correlation; extrapolated beyond 1000.  At
+    Re_R = 32 the branches differ by 0.16 %.
+    """
+    if rotational_reynolds <= 32.0:
+        return 64.0 * math.pi / rotational_reynolds
+    return 12.9 / math.sqrt(rotational_reynolds) + 128.4 / rotational_reynolds
+
+
+@njit(cache=True)
+def dennis_singh_ingham_torque_factor(rotational_reynolds):
+    """h = C_R Re_R / (64π) of Dennis, Singh & Ingham (see the coefficient)."""
+    if rotational_reynolds <= 32.0:
+        return 1.0
+    return (12.9 * math.sqrt(rotational_reynolds) + 128.4) / (64.0 * math.pi)
+
+
+# ------------------------------------------------------------------------- registries
+
+#: name -> (integer code used by the kernel, dimensionless factor function)
+DRAG_LAWS = {
+    "stokes": (0, stokes_drag_factor),
+    "schiller-naumann": (1, schiller_naumann_drag_factor),
+}
+LIFT_LAWS = {
+    "none": (0, None),
+    "rubinow-keller": (1, rubinow_keller_lift_factor),
+    "oesterle-bui-dinh": (2, oesterle_bui_dinh_lift_factor),
+}
+TORQUE_LAWS = {
+    "none": (0, None),
+    "stokes": (1, stokes_torque_factor),
+    "dennis-singh-ingham": (2, dennis_singh_ingham_torque_factor),
+}
+_REGISTRIES = {"drag": DRAG_LAWS, "lift": LIFT_LAWS, "torque": TORQUE_LAWS}
+
+
+def _law_code(kind: str, name: str) -> int:
+    laws = _REGISTRIES[kind]
+    if name not in laws:
+        valid = ", ".join(repr(n) for n in laws)
+        raise ValueError(f"unknown {kind} law {name!r}; valid: {valid}")
+    return laws[name][0]
+
+
+def law_codes(drag: str, lift: str, torque: str) -> tuple[int, int, int]:
+    """The kernel's integer codes for the named laws (ValueError on unknown names)."""
+    return _law_code("drag", drag), _law_code("lift", lift), _law_code("torque", torque)
+
+
+# ----------------------------------------------------------------------------- kernel
+
+@njit(cache=True)
+def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
+                       fluid_velocity, fluid_vorticity, velocity, angular_velocity,
+                       radius, mass, fluid_density, fluid_viscosity, gravity,
+                       force_out, torque_out):
+    """Add F_D + F_LR + F_B to ``force_out`` and T_L to ``torque_out`` (all (N, 3)).
+
+    ``drag_law``, ``lift_law``, ``torque_law`` are the codes of :func:`law_codes`,
+    ``buoyancy`` 0 or 1; each distinct combination is compiled (and cached) once with
+    its branches removed.  ``mass`` is not read by the present laws; it is part of the
+    signature so that laws that need it (added mass, response-time limiters) can be
+    added without changing callers.
+    """
+    literally(drag_law)
+    literally(lift_law)
+    literally(torque_law)
+    literally(buoyancy)
+    rho = fluid_density
+    mu = fluid_viscosity
+    for p in range(radius.shape[0]):
+        r = radius[p]
+        d = 2.0 * r
+        # u_r = u_f − v_p
+        urx = fluid_velocity[p, 0] - velocity[p, 0]
+        ury = fluid_velocity[p, 1] - velocity[p, 1]
+        urz = fluid_velocity[p, 2] - velocity[p, 2]
+        # Ω = ½ ω_f − ω_p
+        ox = 0.5 * fluid_vorticity[p, 0] - angular_velocity[p, 0]
+        oy = 0.5 * fluid_vorticity[p, 1] - angular_velocity[p, 1]
+        oz = 0.5 * fluid_vorticity[p, 2] - angular_velocity[p, 2]
+        speed = math.sqrt(urx * urx + ury * ury + urz * urz)
+        spin = math.sqrt(ox * ox + oy * oy + oz * oz)
+        reynolds = rho * d * speed / mu
+        rotational_reynolds = rho * d * d * spin / mu
+
+        # drag  F_D = 3π μ d f(Re_p) u_r
+        if drag_law == 0:
+            f = stokes_drag_factor(reynolds)
+        else:
+            f = schiller_naumann_drag_factor(reynolds)
+        drag = 3.0 * math.pi * mu * d * f
+        fx = drag * urx
+        fy = drag * ury
+        fz = drag * urz
+
+        # lift  F_LR = (π/8) ρ_f d³ g (Ω × u_r)
+        if lift_law != 0 and speed > 0.0 and spin > 0.0:
+            if lift_law == 1:
+                g = rubinow_keller_lift_factor(reynolds, rotational_reynolds)
+            else:
+                g = oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds)
+            lift = 0.125 * math.pi * rho * d * d * d * g
+            fx += lift * (oy * urz - oz * ury)
+            fy += lift * (oz * urx - ox * urz)
+            fz += lift * (ox * ury - oy * urx)
+
+        # buoyancy  F_B = −ρ_f V g
+        if buoyancy != 0:
+            displaced_mass = rho * (4.0 / 3.0) * math.pi * r * r * r
+            fx -= displaced_mass * gravity[0]
+            fy -= displaced_mass * gravity[1]
+            fz -= displaced_mass * gravity[2]
+
+        force_out[p, 0] += fx
+        force_out[p, 1] += fy
+        force_out[p, 2] += fz
+
+        # damping torque  T_L = 8π μ r³ h(Re_R) Ω
+        if torque_law != 0:
+            if torque_law == 1:
+                h = stokes_torque_factor(rotational_reynolds)
+            else:
+                h = dennis_singh_ingham_torque_factor(rotational_reynolds)
+            damping = 8.0 * math.pi * mu * r * r * r * h
+            torque_out[p, 0] += damping * ox
+            torque_out[p, 1] += damping * oy
+            torque_out[p, 2] += damping * oz
+
+
+def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterle-bui-dinh",
+                            torque: str = "dennis-singh-ingham", buoyancy: bool = True):
+    """An ``@njit`` function for the named laws, with signature
+
+        kernel(fluid_velocity (N,3), fluid_vorticity (N,3), velocity (N,3),
+               angular_velocity (N,3), radius (N,), mass (N,), fluid_density,
+               fluid_viscosity, gravity (3,), force_out (N,3), torque_out (N,3))
+
+    It ADDS the fluid force F_D + F_LR + F_B to ``force_out`` and the damping torque
+    T_L to ``torque_out``; the DEM adds the weight m g itself.  All arrays float64,
+    C-contiguous.  The wrapper is compiled per process (not cacheable, see the module
+    docstring); the kernel it calls is cached.
+    """
+    drag_law, lift_law, torque_law = law_codes(drag, lift, torque)
+    with_buoyancy = 1 if buoyancy else 0
+
+    @njit
+    def kernel(fluid_velocity, fluid_vorticity, velocity, angular_velocity, radius, mass,
+               fluid_density, fluid_viscosity, gravity, force_out, torque_out):
+        fluid_force_kernel(drag_law, lift_law, torque_law, with_buoyancy,
+                           fluid_velocity, fluid_vorticity, velocity, angular_velocity,
+                           radius, mass, fluid_density, fluid_viscosity, gravity,
+                           force_out, torque_out)
+
+    return kernel
+
+
+@dataclass(frozen=True)
+class FluidForceModel:
+    """The fluid-force laws of a run, by name, and the fluid they act in.
+
+    ``FluidForceModel(AIR, drag="schiller-naumann", lift="oesterle-bui-dinh",
+    torque="dennis-singh-ingham")``; names are checked on construction.
+    """
+
+    fluid: object
+    drag: str = "schiller-naumann"
+    lift: str = "oesterle-bui-dinh"
+    torque: str = "dennis-singh-ingham"
+    buoyancy: bool = True
+
+    def __post_init__(self):
+        law_codes(self.drag, self.lift, self.torque)
+        for attr in ("density", "viscosity"):
+            if not hasattr(self.fluid, attr):
+                raise ValueError(f"fluid = {self.fluid!r} is invalid; allowed: a fluid.Fluid "
+                                 f"(with density and viscosity)")
+        if not isinstance(self.buoyancy, bool):
+            raise ValueError(f"buoyancy = {self.buoyancy!r} is invalid; allowed: True or False")
+
+    @cached_property
+    def kernel(self):
+        """The compiled kernel of :func:`make_fluid_force_kernel` for these laws."""
+        return make_fluid_force_kernel(self.drag, self.lift, self.torque, self.buoyancy)
+
+    def add_to(self, fluid_velocity, fluid_vorticity, velocity, angular_velocity, radius, mass,
+               gravity, force_out, torque_out) -> None:
+        """Add the fluid force and torque to ``force_out`` / ``torque_out`` in place."""
+        self.kernel(fluid_velocity, fluid_vorticity, velocity, angular_velocity, radius, mass,
+                    float(self.fluid.density), float(self.fluid.viscosity),
+                    np.ascontiguousarray(gravity, dtype=np.float64), force_out, torque_out)

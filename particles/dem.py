@@ -113,6 +113,7 @@ class DEM:
         if len(np.unique(state.ids)) != state.n:
             raise ValueError("particle ids must be unique")
         self.state = state
+        self.n_owned = state.n       # rows from n_owned on are ghosts (parallel runs only)
         self.walls = walls_mod.WallSet(list(walls))
         k_max = max(float(self.tables.kn.max()), float(self.tables.wall_kn.max()))
         r_max = max(s.radius for s in self.species)
@@ -158,17 +159,19 @@ class DEM:
                                                        self._wall_history, self._wall_touching, st.ids)
         return pairs, hist, wkeys, whist
 
-    def rebuild(self, records=None):
-        """Renumber particles in cell order, rebuild the pair and wall lists and put every
-        contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
+    def _records(self, extra=None):
+        """This rank's contact records, merged with ``extra`` (migrated, checkpointed)."""
+        if len(self._row_start) == self.state.n + 1:
+            recs = self.contact_records()
+        else:
+            recs = (np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
+        if extra is not None:
+            recs = tuple(np.concatenate([a, b]) for a, b in zip(recs, extra))
+        return recs
+
+    def _apply_order(self, order: np.ndarray):
+        """Permute the particles (and their per-particle arrays) by ``order``."""
         st = self.state
-        pairs, hist, wkeys, whist = self.contact_records() if len(self._row_start) == st.n + 1 \
-            else (np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
-        if records is not None:
-            pairs = np.concatenate([pairs, records[0]]); hist = np.concatenate([hist, records[1]])
-            wkeys = np.concatenate([wkeys, records[2]]); whist = np.concatenate([whist, records[3]])
-        grids = neighbours.CellGrids(st.position, st.radius, self.skin)
-        order = grids.cell_particles.copy()
         st.reorder(order)
         if self.external_force.shape[0] == len(order):
             self.external_force = np.ascontiguousarray(self.external_force[order])
@@ -179,14 +182,33 @@ class DEM:
         else:
             self.force_acc = np.zeros((st.n, 3), np.int64)
             self.torque_acc = np.zeros((st.n, 3), np.int64)
+
+    def rebuild(self, records=None):
+        """Renumber particles in cell order, rebuild the pair and wall lists and put every
+        contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
+        records = self._records(records)
+        st = self.state
+        grids = neighbours.CellGrids(st.position, st.radius, self.skin)
+        order = grids.cell_particles.copy()
+        self._apply_order(order)
         grids.level = np.ascontiguousarray(grids.level[order])
         grids.cell_particles = np.arange(st.n, dtype=np.int64)
+        self._build_lists(records, grids)
+
+    def _build_lists(self, records, grids=None):
+        """Pair list over all local particles (no ghost–ghost pairs), wall list over the
+        owned ones, histories restored from ``records``."""
+        st = self.state
+        n_own = self.n_owned
+        if grids is None:
+            grids = neighbours.CellGrids(st.position, st.radius, self.skin)
         row_start, neighbour, _ = neighbours.build_half_list(
-            st.position, st.radius, self.skin, capacity_hint=int(1.2 * len(self._neighbour)), grids=grids)
+            st.position, st.radius, self.skin, capacity_hint=int(1.2 * len(self._neighbour)), grids=grids,
+            n_owned=n_own)
         capacity = max(int(1.2 * len(self._wall_element)), 64)
         while True:
             wrs, wel, overflow = walls_mod.build_wall_list(
-                st.position, st.radius, self.walls.element_type, self.walls.element_params,
+                st.position[:n_own], st.radius[:n_own], self.walls.element_type, self.walls.element_params,
                 self.skin, capacity)
             if not overflow:
                 break
@@ -197,18 +219,22 @@ class DEM:
         self._wall_row_start, self._wall_element = wrs, wel[: wrs[-1]].copy()
         self._wall_history = np.zeros((len(self._wall_element), 3))
         self._wall_touching = np.zeros(len(self._wall_element), np.uint8)
+        pairs, hist, wkeys, whist = records
         if len(pairs) or len(wkeys):
             index = neighbours.index_of_ids(st.ids)
             neighbours.restore_records(pairs, hist, index, self._row_start, self._neighbour,
                                        self._history, self._touching)
             walls_mod.restore_wall_records(wkeys, whist, index, self._wall_row_start, self._wall_element,
                                            self._wall_history, self._wall_touching)
-        self._reference = st.position.copy()
+        self._reference = st.position[:n_own].copy()
         self.rebuilds += 1
 
     # -- forces --------------------------------------------------------------------
     def compute_forces(self):
         st, t = self.state, self.tables
+        if self.n_owned < st.n:          # forces on ghosts are their owners' business
+            self.force_acc[self.n_owned:] = 0
+            self.torque_acc[self.n_owned:] = 0
         empty = np.zeros((0, 3))
         nc, bad = contact.pair_forces(
             st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,

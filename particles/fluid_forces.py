@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numba import literally, njit
@@ -284,12 +284,15 @@ def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterl
 
     It ADDS the fluid force F_D + F_LR + F_B to ``force_out`` and the damping torque
     T_L to ``torque_out``; the DEM adds the weight m g itself.  All arrays float64,
-    C-contiguous.  The wrapper is compiled per process (not cacheable, see the module
-    docstring); the kernel it calls is cached.
+    C-contiguous.  The wrapper is compiled once per process and law combination (it
+    is not cacheable on disk, see the module docstring); the kernel it calls is cached.
     """
     drag_law, lift_law, torque_law = law_codes(drag, lift, torque)
-    with_buoyancy = 1 if buoyancy else 0
+    return _kernel_for_codes(drag_law, lift_law, torque_law, 1 if buoyancy else 0)
 
+
+@lru_cache(maxsize=None)
+def _kernel_for_codes(drag_law: int, lift_law: int, torque_law: int, with_buoyancy: int):
     @njit
     def kernel(fluid_velocity, fluid_vorticity, velocity, angular_velocity, radius, mass,
                fluid_density, fluid_viscosity, gravity, force_out, torque_out):

@@ -78,8 +78,9 @@ def _bin_levels(position, level, n_levels, origin, cell_size, dims, level_cell_o
 
 @njit(cache=True)
 def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, dims,
-            level_cell_offset, cell_start, cell_particles, skin, capacity):
-    """Half Verlet list in CSR form, or (row_start, None-sized) with overflow flag."""
+            level_cell_offset, cell_start, cell_particles, skin, capacity, n_owned):
+    """Half Verlet list in CSR form, with an overflow flag.  Particles from ``n_owned``
+    on are ghosts (copies of another rank's particles): ghost–ghost pairs are skipped."""
     n = position.shape[0]
     row_start = np.empty(n + 1, np.int64)
     neighbour = np.empty(capacity, np.int32)
@@ -121,6 +122,8 @@ def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, di
                         for s in range(cell_start[c], cell_start[c + 1]):
                             j = cell_particles[s]
                             if same and c == own and j <= i:
+                                continue
+                            if i >= n_owned and j >= n_owned:
                                 continue
                             dx = position[j, 0] - xi
                             dy = position[j, 1] - yi
@@ -240,8 +243,9 @@ class CellGrids:
 
 
 def build_half_list(position: np.ndarray, radius: np.ndarray, skin: float,
-                    capacity_hint: int = 0, grids: "CellGrids | None" = None):
-    """(row_start, neighbour, grids): every pair closer than r_i + r_j + skin, once."""
+                    capacity_hint: int = 0, grids: "CellGrids | None" = None, n_owned: int | None = None):
+    """(row_start, neighbour, grids): every pair closer than r_i + r_j + skin, once
+    (rows from ``n_owned`` on are ghosts; pairs of two ghosts are left out)."""
     if grids is None:
         grids = CellGrids(position, radius, skin)
     capacity = max(capacity_hint, 8 * len(position), 64)
@@ -249,7 +253,7 @@ def build_half_list(position: np.ndarray, radius: np.ndarray, skin: float,
         row_start, neighbour, overflow = _search(
             position, radius, grids.level, grids.n_levels, grids.level_rmax, grids.origin,
             grids.cell_size, grids.dims, grids.level_cell_offset, grids.cell_start,
-            grids.cell_particles, skin, capacity)
+            grids.cell_particles, skin, capacity, len(position) if n_owned is None else n_owned)
         if not overflow:
             return row_start, neighbour[: row_start[-1]].copy(), grids
         capacity *= 2

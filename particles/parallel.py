@@ -1,0 +1,309 @@
+"""The one MPI module: start-up, abort on error, the rank layout, exchange regions and
+migration (SPEC §1, §5).
+
+Each rank owns the particles whose centres lie in its sub-block and integrates them.
+Particles within an *exchange band* (the largest diameter plus the Verlet skin) of a
+shared boundary are copied to the neighbouring rank, which keeps them as ghosts beyond
+its boundary and computes their contacts with its own particles; ghosts are refreshed
+every step.  When the neighbour lists are rebuilt (all ranks together, when any
+particle anywhere has moved half the skin) particles that have left their sub-block
+move to the rank they entered, with the tangential history of their contacts.
+
+Why the answer does not depend on the number of ranks: a pair is always evaluated with
+the lower global id first from bitwise-identical inputs (ghosts are exact copies), so
+the two ranks that see a boundary pair compute the same force; and every particle sums
+its forces in 64-bit fixed point, so the order in which contacts arrive cannot change
+the sum (``particles.contact``).  Rebuild times do not enter the result either: a list
+only has to hold every pair in contact.
+
+Communication is peer to peer with numpy buffers (``Isend``/``Irecv``), never pickled
+objects; rank 0 only takes part in reductions and gathers output.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import neighbours, walls as walls_mod
+from .dem import DEM
+from .integrate import kick_drift
+from .state import PARTICLE_FIELDS, ParticleState
+
+FLOAT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.float64]
+INT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.int64]
+KINEMATIC_FIELDS = ("position", "velocity", "angular_velocity")
+
+
+def pin_threads():
+    """One numba/BLAS thread per rank (set before numpy/numba start their pools)."""
+    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def install_abort_hook():
+    """An uncaught exception on any rank aborts the whole job instead of hanging the others."""
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.Get_size() == 1:
+        return
+    previous = sys.excepthook
+
+    def hook(kind, value, tb):
+        previous(kind, value, tb)
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(1)
+
+    sys.excepthook = hook
+
+
+@dataclass(frozen=True)
+class SlabLayout:
+    """Sub-blocks that are slabs along a coordinate axis: rank r owns
+    cuts[r-1] <= x[axis] < cuts[r] (the outer slabs extend to infinity)."""
+
+    axis: int
+    cuts: tuple
+
+    @property
+    def n_ranks(self) -> int:
+        return len(self.cuts) + 1
+
+    @classmethod
+    def equal(cls, lower: float, upper: float, n_ranks: int, axis: int = 0) -> "SlabLayout":
+        """``n_ranks`` equal slabs of [lower, upper] along ``axis`` (the paper's axial blocks)."""
+        if not (isinstance(n_ranks, int) and n_ranks >= 1):
+            raise ValueError(f"number of sub-blocks = {n_ranks!r} is invalid; allowed: an integer >= 1")
+        edges = np.linspace(lower, upper, n_ranks + 1)
+        return cls(axis=axis, cuts=tuple(float(c) for c in edges[1:-1]))
+
+    @classmethod
+    def drum(cls, drum, n_ranks: int) -> "SlabLayout":
+        axis = np.asarray(drum.axis, float)
+        k = int(np.argmax(np.abs(axis)))
+        if not np.allclose(np.abs(axis) / np.linalg.norm(axis), np.eye(3)[k]):
+            raise ValueError("axial sub-blocks need a drum axis along x, y or z")
+        c = float(np.asarray(drum.centre, float)[k])
+        return cls.equal(c - 0.5 * drum.length, c + 0.5 * drum.length, n_ranks, axis=k)
+
+    def owner(self, position: np.ndarray) -> np.ndarray:
+        return np.searchsorted(np.asarray(self.cuts), position[:, self.axis], side="right").astype(np.int64)
+
+    def peers(self, rank: int) -> list[int]:
+        return [p for p in (rank - 1, rank + 1) if 0 <= p < self.n_ranks]
+
+    def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
+        """Rows within ``band`` of the boundary shared with ``peer`` (the exchange region)."""
+        x = position[:, self.axis]
+        if peer == rank + 1:
+            return np.flatnonzero(x >= self.cuts[rank] - band)
+        return np.flatnonzero(x < self.cuts[rank - 1] + band)
+
+
+def _pack(state: ParticleState, rows: np.ndarray):
+    f = np.concatenate([getattr(state, k)[rows].reshape(len(rows), PARTICLE_FIELDS[k][1])
+                        for k in FLOAT_FIELDS], axis=1)
+    i = np.stack([getattr(state, k)[rows] for k in INT_FIELDS], axis=1)
+    return np.ascontiguousarray(f), np.ascontiguousarray(i)
+
+
+def _unpack(f: np.ndarray, i: np.ndarray) -> ParticleState:
+    kw, col = {}, 0
+    for k in FLOAT_FIELDS:
+        width = PARTICLE_FIELDS[k][1]
+        kw[k] = f[:, col:col + width] if width == 3 else f[:, col]
+        col += width
+    for c, k in enumerate(INT_FIELDS):
+        kw[k] = i[:, c]
+    return ParticleState(**kw)
+
+
+class Exchanger:
+    """Counts-then-data exchange of numpy blocks with the peer ranks."""
+
+    def __init__(self, comm, peers):
+        self.comm = comm
+        self.peers = list(peers)
+
+    def exchange(self, blocks: dict, dtypes: tuple, tag: int) -> dict:
+        """``blocks[peer]``: tuple of 2-D arrays (rows, width) per dtype; returns the same
+        per peer, received."""
+        from mpi4py import MPI
+
+        comm = self.comm
+        nblk = len(dtypes)
+        counts_out = {p: np.array([b.shape[0] for b in blocks[p]] + [b.shape[1] for b in blocks[p]], np.int64)
+                      for p in self.peers}
+        counts_in = {p: np.empty(2 * nblk, np.int64) for p in self.peers}
+        reqs = []
+        for p in self.peers:
+            reqs.append(comm.Irecv(counts_in[p], source=p, tag=tag))
+            reqs.append(comm.Isend(counts_out[p], dest=p, tag=tag))
+        MPI.Request.Waitall(reqs)
+        received = {p: tuple(np.empty((counts_in[p][k], counts_in[p][nblk + k]), dtypes[k])
+                             for k in range(nblk)) for p in self.peers}
+        reqs = []
+        for p in self.peers:
+            for k in range(nblk):
+                if received[p][k].size:
+                    reqs.append(comm.Irecv(received[p][k], source=p, tag=tag + 1 + k))
+                if blocks[p][k].size:
+                    reqs.append(comm.Isend(np.ascontiguousarray(blocks[p][k]), dest=p, tag=tag + 1 + k))
+        MPI.Request.Waitall(reqs)
+        return received
+
+
+class ParallelDEM(DEM):
+    """The DEM on one rank of a domain-decomposed run.
+
+    Every rank is given the same global initial ``state`` and keeps the particles of its
+    sub-block.  ``layout`` assigns sub-blocks to ranks (one per rank)."""
+
+    def __init__(self, species, state: ParticleState, layout: SlabLayout, walls=(), dt: float = 1e-5,
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, comm=None, check_dt: bool = True):
+        from mpi4py import MPI
+
+        self.comm = MPI.COMM_WORLD if comm is None else comm
+        self.rank = self.comm.Get_rank()
+        if layout.n_ranks != self.comm.Get_size():
+            raise ValueError(f"the layout has {layout.n_ranks} sub-blocks for {self.comm.Get_size()} ranks; "
+                             f"allowed: one sub-block per rank")
+        self.layout = layout
+        self.peers = layout.peers(self.rank)
+        self.exchanger = Exchanger(self.comm, self.peers)
+        self.n_global = state.n
+        mine = np.flatnonzero(layout.owner(state.position) == self.rank)
+        self._ghost_rows: dict[int, np.ndarray] = {}
+        self._ghost_slots: dict[int, slice] = {}
+        self._max_radius = float(max(s.radius for s in species))
+        super().__init__(species, state.take(mine), walls=walls, dt=dt, gravity=gravity, skin=skin,
+                         check_dt=check_dt)
+
+    @property
+    def band(self) -> float:
+        """Width of the exchange region: the largest diameter plus the skin."""
+        return 2.0 * self._max_radius + self.skin
+
+    # -- collective rebuild: migration, exchange regions, lists ----------------
+    def rebuild(self, records=None):
+        st = self.state
+        recs = self._records(records)
+        # the ghosts go; the owned particles stay (their forces are summed: acc is zero here)
+        n_own = self.n_owned
+        owned = st.take(np.arange(n_own))
+        # migration: particles that left this sub-block move to the rank they entered,
+        # with every contact record that involves them
+        dest = self.layout.owner(owned.position)
+        leaving = dest != self.rank
+        bad = leaving & ~np.isin(dest, self.peers)
+        if np.any(bad):
+            p = int(np.flatnonzero(bad)[0])
+            raise RuntimeError(f"particle id {int(owned.ids[p])} jumped past a neighbouring sub-block "
+                               f"(at {owned.position[p].tolist()}): the sub-blocks are thinner than a step's travel")
+        blocks = {}
+        for peer in self.peers:
+            rows = np.flatnonzero(dest == peer)
+            f, i = _pack(owned, rows)
+            gone = owned.ids[rows]
+            sel = np.isin(recs[0][:, 0], gone) | np.isin(recs[0][:, 1], gone)
+            wsel = np.isin(recs[2][:, 0], gone)
+            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel])
+        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64)
+        got = self.exchanger.exchange(blocks, dtypes, tag=100)
+        parts = [owned.take(np.flatnonzero(~leaving))]
+        extra = []
+        for peer in self.peers:
+            f, i, h, pr, wh, wk = got[peer]
+            parts.append(_unpack(f, i))
+            extra.append((pr, h, wk, wh))
+        owned = ParticleState.concatenate(parts)
+        recs = tuple(np.concatenate([recs[k]] + [e[k] for e in extra]) for k in range(4))
+        # owned particles in cell order, for locality
+        order = neighbours.CellGrids(owned.position, owned.radius, self.skin).cell_particles
+        owned.reorder(order)
+        # exchange regions: copies of the particles near each shared boundary
+        self._ghost_rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band)
+                            for p in self.peers}
+        got = self.exchanger.exchange({p: _pack(owned, self._ghost_rows[p]) for p in self.peers},
+                                      (np.float64, np.int64), tag=200)
+        parts, start = [owned], owned.n
+        for p in self.peers:
+            g = _unpack(*got[p])
+            parts.append(g)
+            self._ghost_slots[p] = slice(start, start + g.n)
+            start += g.n
+        self.state = ParticleState.concatenate(parts)
+        self.n_owned = owned.n
+        self.force_acc = np.zeros((self.state.n, 3), np.int64)
+        self.torque_acc = np.zeros((self.state.n, 3), np.int64)
+        if self.external_force.shape[0]:
+            self.external_force = np.zeros((self.state.n, 3))
+            self.external_torque = np.zeros((self.state.n, 3))
+        self._build_lists(recs)
+
+    def _refresh_ghosts(self):
+        """Send the exchange regions' new positions, velocities and spins (every step)."""
+        st = self.state
+        blocks = {p: (np.concatenate([getattr(st, k)[self._ghost_rows[p]] for k in KINEMATIC_FIELDS], axis=1),)
+                  for p in self.peers}
+        got = self.exchanger.exchange(blocks, (np.float64,), tag=300)
+        for p in self.peers:
+            rows = self._ghost_slots[p]
+            data = got[p][0]
+            st.position[rows] = data[:, 0:3]
+            st.velocity[rows] = data[:, 3:6]
+            st.angular_velocity[rows] = data[:, 6:9]
+
+    # -- stepping --------------------------------------------------------------
+    def step(self, n: int = 1):
+        from mpi4py import MPI
+
+        st = self.state
+        half_skin2 = (0.5 * self.skin) ** 2
+        worst = np.zeros(1)
+        for _ in range(int(n)):
+            st = self.state
+            m = self.n_owned
+            kick = 0.5 * self.dt if self._synchronized else self.dt
+            local = kick_drift(st.position[:m], st.velocity[:m], st.angular_velocity[:m], st.mass[:m],
+                               st.inertia[:m], self.force_acc[:m], self.torque_acc[:m], self.force_quantum,
+                               self.torque_quantum, self.gravity, self.external_force[:m],
+                               self.external_torque[:m], kick, self.dt, self._reference)
+            self._synchronized = False
+            self.step_count += 1
+            self.time = self.step_count * self.dt
+            self.comm.Allreduce(np.array([local if local == local else np.inf]), worst, op=MPI.MAX)
+            if not worst[0] < half_skin2:
+                if not np.all(np.isfinite(self.state.position[:m])):
+                    self._raise_non_finite()
+                self.rebuild()
+            else:
+                self._refresh_ghosts()
+            self.compute_forces()
+
+    # -- reading the state across ranks -----------------------------------------
+    def gather(self, root: int = 0):
+        """The owned particles of every rank on ``root``, sorted by id, with synchronized
+        velocities (None elsewhere)."""
+        st = self.state
+        m = self.n_owned
+        v, w = self.synchronized_velocities()
+        local = st.take(np.arange(m))
+        local.velocity, local.angular_velocity = v[:m], w[:m]
+        f, i = _pack(local, np.arange(m))
+        counts = self.comm.gather(m, root=root)
+        if self.rank == root:
+            fb = np.empty((sum(counts), f.shape[1])); ib = np.empty((sum(counts), i.shape[1]), np.int64)
+        else:
+            fb = ib = None
+        self.comm.Gatherv(f, (fb, [c * f.shape[1] for c in counts]) if self.rank == root else None, root=root)
+        self.comm.Gatherv(i, (ib, [c * i.shape[1] for c in counts]) if self.rank == root else None, root=root)
+        if self.rank != root:
+            return None
+        out = _unpack(fb, ib)
+        return out.take(np.argsort(out.ids, kind="stable"))
+
+    def global_count(self) -> int:
+        return int(self.comm.allreduce(self.n_owned))

@@ -1,0 +1,120 @@
+"""Runs a test case on 1..N MPI ranks and writes the final state (run by test_mpi.py).
+
+    mpiexec -n 4 python -m mpi4py tests/mpi_cases.py drum OUT.npz [--steps 2000] [--serial]
+
+Every step it checks on rank 0 that the global particle count and the set of ids are
+unchanged; it writes the final particle states (sorted by id), the number of
+migrations seen and, for the belt case, the tangential springs.
+"""
+import argparse
+import math
+import sys
+import warnings
+
+import numpy as np
+
+from particles.parallel import install_abort_hook, pin_threads
+
+pin_threads()
+install_abort_hook()
+
+from mpi4py import MPI  # noqa: E402
+
+from coupling.fill import fill_drum  # noqa: E402
+from particles.dem import DEM  # noqa: E402
+from particles.parallel import ParallelDEM, SlabLayout  # noqa: E402
+from particles.species import Species  # noqa: E402
+from particles.state import ParticleState  # noqa: E402
+from particles.timestep import ContactResolutionWarning  # noqa: E402
+from particles.walls import Drum, Plane  # noqa: E402
+
+warnings.simplefilter("ignore", ContactResolutionWarning)
+
+
+def drum_case():
+    """A dense, agitated and turning bed of two species across the axial sub-blocks."""
+    sp = [Species("N3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4), Species("A3", 3.3e-3, 3600.0, 0.82, 0.4, 5e4)]
+    drum = Drum(0.05, 0.09, angular_velocity=3 * 2 * math.pi)
+    st = fill_drum(drum, sp, [300, 300], method="lattice", seed=7, gap=0.01, jitter=0.004)
+    rng = np.random.default_rng(7)
+    st.velocity[:] = rng.normal(0, 0.3, st.velocity.shape)      # agitated: crossings all the time
+    layout_for = lambda n: SlabLayout.drum(drum, n)
+    return sp, [drum], st, 1e-5, layout_for, (0.0, 0.0, -9.81)
+
+
+def belt_case():
+    """Two spheres carried across the cuts by a belt and a side wall moving with it, under
+    gravity tilted against the motion: the lower sphere sits on the belt against the wall,
+    the upper one on top of it against the wall, both held by friction, so the
+    particle–wall and particle–particle springs stay stretched while they cross."""
+    sp = [Species("s", 2e-3, 2500.0, 0.5, 0.9, 1e5)]
+    r = 1e-3
+    v = (0.5, 0.0, 0.0)
+    walls = [Plane((0, 0, 0), (0, 0, 1), velocity=v), Plane((0, -r, 0), (0, 1, 0), velocity=v)]
+    st = ParticleState.from_species(sp, [0, 0], [[-1.0e-3, -1e-7, r - 1e-7], [-1.0e-3, -1e-7, 3 * r - 3e-7]],
+                                    velocity=[v, v])
+    g = 9.81
+    gravity = (-0.3 * g, -0.3 * g, -0.9 * g)
+    layout_for = lambda n: SlabLayout.equal(-4e-3, 4e-3, n)
+    return sp, walls, st, 2e-6, layout_for, gravity
+
+
+CASES = {"drum": drum_case, "belt": belt_case}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("out")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--serial", action="store_true", help="plain serial DEM (no MPI layer)")
+    args = ap.parse_args()
+    comm = MPI.COMM_WORLD
+    sp, walls, st, dt, layout_for, gravity = CASES[args.case]()
+    ids0 = np.sort(st.ids)
+    if args.serial:
+        dem = DEM(sp, st, walls=walls, dt=dt, gravity=gravity)
+        contacts = 0
+        for _ in range(args.steps):
+            dem.step(1)
+            contacts += dem.n_contacts
+        v, w = dem.synchronized_velocities()
+        s = dem.state
+        o = np.argsort(s.ids)
+        final = dict(ids=s.ids[o], position=s.position[o], velocity=v[o], angular_velocity=w[o])
+        records = dem.contact_records()
+        np.savez(args.out, migrations=0, contacts=contacts, pair_keys=records[0], pair_hist=records[1],
+                 wall_keys=records[2], wall_hist=records[3], **final)
+        return
+    dem = ParallelDEM(sp, st, layout_for(comm.Get_size()), walls=walls,
+                      dt=dt, gravity=gravity)
+    migrations = 0
+    contacts = 0
+    prev_owned = None
+    for step in range(args.steps):
+        dem.step(1)
+        contacts += dem.n_contacts      # boundary pairs are counted on both sides
+        owned_ids = np.sort(dem.state.ids[: dem.n_owned])
+        all_ids = comm.gather(owned_ids, root=0)
+        if comm.Get_rank() == 0:
+            got = np.sort(np.concatenate(all_ids))
+            if not np.array_equal(got, ids0):
+                raise SystemExit(f"step {step + 1}: particle ids changed: {len(got)} of {len(ids0)}")
+        if prev_owned is not None:
+            migrations += int(np.setdiff1d(owned_ids, prev_owned).size)
+        prev_owned = owned_ids
+    migrations = comm.allreduce(migrations)
+    contacts = comm.allreduce(contacts)
+    out = dem.gather()
+    recs = dem.contact_records()
+    all_recs = comm.gather(recs, root=0)
+    if comm.Get_rank() == 0:
+        pk = np.concatenate([r[0] for r in all_recs]); ph = np.concatenate([r[1] for r in all_recs])
+        wk = np.concatenate([r[2] for r in all_recs]); wh = np.concatenate([r[3] for r in all_recs])
+        np.savez(args.out, ids=out.ids, position=out.position, velocity=out.velocity,
+                 angular_velocity=out.angular_velocity, migrations=migrations, contacts=contacts,
+                 pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

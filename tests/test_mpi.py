@@ -1,0 +1,89 @@
+"""Domain decomposition over MPI: the same answer on 1, 2 and 4 ranks, nothing lost.
+
+Each case runs in a subprocess under ``mpiexec -n N python -m mpi4py`` (4 ranks are
+oversubscribed on a 2-core machine), with a timeout, and is compared bitwise with the
+plain serial DEM.
+"""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.mpi
+
+HERE = Path(__file__).resolve().parent
+DRIVER = HERE / "mpi_cases.py"
+
+
+def mpiexec():
+    found = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
+    if found is None:
+        pytest.fail("mpiexec not found: the mpich wheel should install it beside the Python executable")
+    return found
+
+
+def run(case, ranks, out, steps, serial=False, timeout=600):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    if serial:
+        cmd = [sys.executable, str(DRIVER), case, str(out), "--steps", str(steps), "--serial"]
+    else:
+        cmd = [mpiexec(), "-n", str(ranks), sys.executable, "-m", "mpi4py", str(DRIVER), case, str(out),
+               "--steps", str(steps)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=HERE.parent)
+    assert r.returncode == 0, f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}"
+    return dict(np.load(out))
+
+
+FIELDS = ("ids", "position", "velocity", "angular_velocity")
+
+
+@pytest.fixture(scope="module")
+def drum_runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("drum")
+    serial = run("drum", 1, d / "s.npz", 2000, serial=True)
+    return serial, {n: run("drum", n, d / f"r{n}.npz", 2000) for n in (1, 2, 4)}
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 4])
+def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
+    serial, runs = drum_runs
+    got = runs[ranks]
+    for key in FIELDS:
+        assert np.array_equal(got[key], serial[key]), key
+    # the case really tests something: many contacts, and particles crossing sub-blocks
+    assert serial["contacts"] > 10000
+    if ranks > 1:
+        assert got["migrations"] >= 10
+
+
+def test_contact_history_survives_migration(tmp_path):
+    serial = run("belt", 1, tmp_path / "s.npz", 2000, serial=True)
+    assert len(serial["pair_keys"]) == 1 and np.linalg.norm(serial["pair_hist"]) > 0
+    assert np.all(serial["position"][:, 0] > 0)          # both crossed the cut at x = 0
+    for ranks in (2, 4):
+        got = run("belt", ranks, tmp_path / f"r{ranks}.npz", 2000)
+        assert got["migrations"] == 2
+        for key in FIELDS:
+            assert np.array_equal(got[key], serial[key]), (ranks, key)
+        assert np.array_equal(got["pair_hist"], serial["pair_hist"])
+        assert np.array_equal(got["wall_hist"], serial["wall_hist"])
+
+
+def test_error_on_one_rank_aborts_the_job(tmp_path):
+    script = tmp_path / "fail.py"
+    script.write_text(
+        "from particles.parallel import install_abort_hook\n"
+        "install_abort_hook()\n"
+        "from mpi4py import MPI\n"
+        "import time\n"
+        "if MPI.COMM_WORLD.Get_rank() == 1:\n"
+        "    raise RuntimeError('rank 1 fails')\n"
+        "MPI.COMM_WORLD.Barrier()\n")
+    r = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120, cwd=HERE.parent)
+    assert r.returncode != 0
+    assert "rank 1 fails" in r.stderr

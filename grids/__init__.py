@@ -1,0 +1,24 @@
+"""bfcdem.grids — multi-block boundary-fitted-coordinate (BFC) grids.
+
+Geometry and fluid fields on structured curvilinear blocks, nothing about particles:
+blocks and their metrics (C = ∂ξ/∂x), multi-block connectivity and face kinds, grid
+generation by cubic splines and transfinite interpolation, node fields (contravariant
+velocity U = C·u_f, mapped vorticity Γ = C·ω), point location and batched
+interpolation at particles in mapped space, wall triangles for the DEM, meshio I/O.
+"""
+from .block import FACE_KINDS, FACE_NAMES, Block, Face, GridError
+from .multiblock import Connection, MultiBlockGrid
+from . import builders, fields, generation, walls
+from .builders import box, drum, pipe, pipe_bend, t_junction
+from .fields import NodeFields
+from .sampling import Location, LocationCache, ParticleSampler
+from .walls import WallTriangles, boundary_triangles, wall_triangles
+
+__all__ = [
+    "FACE_KINDS", "FACE_NAMES", "Block", "Face", "GridError",
+    "Connection", "MultiBlockGrid",
+    "builders", "box", "drum", "pipe", "pipe_bend", "t_junction",
+    "fields", "generation", "walls", "NodeFields",
+    "Location", "LocationCache", "ParticleSampler",
+    "WallTriangles", "boundary_triangles", "wall_triangles",
+]

@@ -1,0 +1,622 @@
+"""Point location and interpolation of fluid fields at particles (the hot path).
+
+The paper's procedure (SPEC §3), for a particle at x_p:
+
+1. the grid node x_g nearest to x_p (a KD-tree over all nodes; cold start only);
+2. eq. (3): X_p = C_g (x_p − x_g) + X_g, a first guess of the mapped position;
+3. refinement: Newton iteration on the trilinear map of the cell containing X_p,
+   walking to the neighbouring cell (or, across a connection, block) while the
+   solution lies outside the cell, until x(X_p) = x_p to round-off; a walk that leaves
+   through a wall, inlet or outlet face reports the point as outside;
+4. U = C·u_f, Γ = C·ω and C itself interpolated trilinearly in mapped space at X_p;
+   u_f(x_p) = C_p⁻¹ U_p and ω(x_p) = C_p⁻¹ Γ_p.
+
+A plain physical-space interpolation (the same trilinear weights applied to u_f and
+ω directly) is kept beside it, ``method="physical"``, for comparison.
+
+In a time loop each particle's block, cell and local coordinates are kept in a
+:class:`LocationCache` and reused as the next first guess, so the KD-tree is only
+needed for a cold start. Kernels are ``@njit(cache=True)`` loops over contiguous
+float64 arrays; Python only orchestrates.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import warnings
+
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .block import FACE_NAMES
+from .fields import NodeFields
+from .multiblock import MultiBlockGrid
+
+INSIDE, OUTSIDE, FAILED = 0, 1, 2
+#: a point is inside a cell if its local coordinates are within [−EPS, 1 + EPS]
+EPS_INSIDE = 1e-10
+_NEWTON_TOL = 1e-12
+_MAX_NEWTON = 25
+_MAX_WALK = 200
+#: steps a walk may slide along a wall/inlet/outlet face it is pressed against
+_MAX_PRESSED = 6
+#: nearest nodes tried (in different blocks where they coincide) before a point is declared outside
+_CONFIRM_CANDIDATES = 8
+_KIND_CODE = {"wall": 0, "connection": 1, "inlet": 2, "outlet": 3}
+_CONNECTION = 1
+METHODS = ("mapped", "physical")
+
+# per-node record: x (0:3), U (3:6), Γ (6:9), C row-major (9:18)
+_REC = 18
+
+
+# ============================================================================ kernels
+
+
+@numba.njit(cache=True, inline="always")
+def _trilinear_coefficients(rec, base, si, sj, coef):
+    """coef[0..7, d]: x_d(s,t,r) = c0 + c1 s + c2 t + c3 r + c4 st + c5 sr + c6 tr + c7 str."""
+    n000 = base
+    n100 = base + si
+    n010 = base + sj
+    n110 = base + si + sj
+    n001 = base + 1
+    n101 = base + si + 1
+    n011 = base + sj + 1
+    n111 = base + si + sj + 1
+    for d in range(3):
+        x000 = rec[n000, d]
+        x100 = rec[n100, d]
+        x010 = rec[n010, d]
+        x110 = rec[n110, d]
+        x001 = rec[n001, d]
+        x101 = rec[n101, d]
+        x011 = rec[n011, d]
+        x111 = rec[n111, d]
+        coef[0, d] = x000
+        coef[1, d] = x100 - x000
+        coef[2, d] = x010 - x000
+        coef[3, d] = x001 - x000
+        coef[4, d] = x110 - x100 - x010 + x000
+        coef[5, d] = x101 - x100 - x001 + x000
+        coef[6, d] = x011 - x010 - x001 + x000
+        coef[7, d] = x111 - x110 - x101 - x011 + x100 + x010 + x001 - x000
+
+
+@numba.njit(cache=True, inline="always")
+def _newton(coef, x0, x1, x2, s):
+    """Solve the cell's trilinear map x(s) = x_p for s (in place). Returns True when
+    converged; stops early (False) when the iterate is clearly outside the cell."""
+    for it in range(_MAX_NEWTON):
+        a, b, c = s[0], s[1], s[2]
+        f0 = coef[0, 0] + coef[1, 0] * a + coef[2, 0] * b + coef[3, 0] * c + coef[4, 0] * a * b + coef[5, 0] * a * c + coef[6, 0] * b * c + coef[7, 0] * a * b * c - x0
+        f1 = coef[0, 1] + coef[1, 1] * a + coef[2, 1] * b + coef[3, 1] * c + coef[4, 1] * a * b + coef[5, 1] * a * c + coef[6, 1] * b * c + coef[7, 1] * a * b * c - x1
+        f2 = coef[0, 2] + coef[1, 2] * a + coef[2, 2] * b + coef[3, 2] * c + coef[4, 2] * a * b + coef[5, 2] * a * c + coef[6, 2] * b * c + coef[7, 2] * a * b * c - x2
+        # Jacobian columns ∂x/∂s, ∂x/∂t, ∂x/∂r
+        j00 = coef[1, 0] + coef[4, 0] * b + coef[5, 0] * c + coef[7, 0] * b * c
+        j10 = coef[1, 1] + coef[4, 1] * b + coef[5, 1] * c + coef[7, 1] * b * c
+        j20 = coef[1, 2] + coef[4, 2] * b + coef[5, 2] * c + coef[7, 2] * b * c
+        j01 = coef[2, 0] + coef[4, 0] * a + coef[6, 0] * c + coef[7, 0] * a * c
+        j11 = coef[2, 1] + coef[4, 1] * a + coef[6, 1] * c + coef[7, 1] * a * c
+        j21 = coef[2, 2] + coef[4, 2] * a + coef[6, 2] * c + coef[7, 2] * a * c
+        j02 = coef[3, 0] + coef[5, 0] * a + coef[6, 0] * b + coef[7, 0] * a * b
+        j12 = coef[3, 1] + coef[5, 1] * a + coef[6, 1] * b + coef[7, 1] * a * b
+        j22 = coef[3, 2] + coef[5, 2] * a + coef[6, 2] * b + coef[7, 2] * a * b
+        c00 = j11 * j22 - j12 * j21
+        c01 = j02 * j21 - j01 * j22
+        c02 = j01 * j12 - j02 * j11
+        det = j00 * c00 + j10 * c01 + j20 * c02
+        if det == 0.0:
+            return False
+        inv = 1.0 / det
+        c10 = j12 * j20 - j10 * j22
+        c11 = j00 * j22 - j02 * j20
+        c12 = j02 * j10 - j00 * j12
+        c20 = j10 * j21 - j11 * j20
+        c21 = j01 * j20 - j00 * j21
+        c22 = j00 * j11 - j01 * j10
+        d0 = -(c00 * f0 + c01 * f1 + c02 * f2) * inv
+        d1 = -(c10 * f0 + c11 * f1 + c12 * f2) * inv
+        d2 = -(c20 * f0 + c21 * f1 + c22 * f2) * inv
+        s[0] = a + d0
+        s[1] = b + d1
+        s[2] = c + d2
+        step = max(abs(d0), abs(d1), abs(d2))
+        if step < _NEWTON_TOL:
+            return True
+        if it >= 2:
+            lo = min(s[0], s[1], s[2])
+            hi = max(s[0], s[1], s[2])
+            if lo < -0.5 or hi > 1.5:
+                return False
+        for d in range(3):  # keep the iterate near the cell
+            if s[d] < -2.0:
+                s[d] = -2.0
+            elif s[d] > 3.0:
+                s[d] = 3.0
+    return False
+
+
+@numba.njit(cache=True)
+def _walk(x0, x1, x2, b, cell, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move):
+    """Locate one point starting from block b, cell (in/out) and local s (in/out).
+    Returns (status, block)."""
+    pressed = 0
+    for step in range(_MAX_WALK):
+        nj = dims[b, 1]
+        nk = dims[b, 2]
+        base = offset[b] + (cell[0] * nj + cell[1]) * nk + cell[2]
+        _trilinear_coefficients(rec, base, nj * nk, nk, coef)
+        converged = _newton(coef, x0, x1, x2, s)
+        any_move = False
+        for a in range(3):
+            if s[a] < -EPS_INSIDE:
+                move[a] = -1
+                any_move = True
+            elif s[a] > 1.0 + EPS_INSIDE:
+                move[a] = 1
+                any_move = True
+            else:
+                move[a] = 0
+        if not any_move:
+            if converged:
+                return INSIDE, b
+            return FAILED, b
+        # converged to more than a cell beyond a wall/inlet/outlet face of a boundary cell:
+        # outside (a near point walks on instead, and outside verdicts are cross-checked
+        # from other start nodes by the caller)
+        # A walk that keeps pressing against such a face while sliding along it (far
+        # points, whose extended trilinear maps do not converge) also ends outside.
+        against_wall = False
+        for a in range(3):
+            if move[a] != 0:
+                face = 2 * a + (1 if move[a] > 0 else 0)
+                at_face = cell[a] == 0 if move[a] < 0 else cell[a] == dims[b, a] - 2
+                if at_face and kinds[b, face] != _CONNECTION:
+                    against_wall = True
+                    far = s[a] < -1.0 if move[a] < 0 else s[a] > 2.0
+                    if converged and far:
+                        return OUTSIDE, b
+        if against_wall:
+            pressed += 1
+            if pressed > _MAX_PRESSED:
+                return OUTSIDE, b
+        else:
+            pressed = 0
+        # first move within the block
+        moved = False
+        for a in range(3):
+            if move[a] != 0:
+                c = cell[a] + move[a]
+                if c >= 0 and c <= dims[b, a] - 2:
+                    cell[a] = c
+                    s[a] -= move[a]
+                    moved = True
+        if moved:
+            continue
+        # every requested move crosses a block face: take a connection if there is one
+        crossed = False
+        for a in range(3):
+            if move[a] == 0:
+                continue
+            face = 2 * a + (1 if move[a] > 0 else 0)
+            if kinds[b, face] != _CONNECTION:
+                continue
+            nb = nb_block[b, face]
+            v0 = cell[0]
+            v1 = cell[1]
+            v2 = cell[2]
+            if a == 0:
+                v0 += move[a]
+            elif a == 1:
+                v1 += move[a]
+            else:
+                v2 += move[a]
+            s[a] -= move[a]
+            t0 = s[0]
+            t1 = s[1]
+            t2 = s[2]
+            for r in range(3):
+                flip = 0
+                val = nb_off[b, face, r]
+                loc = 0.0
+                for q in range(3):
+                    p = nb_perm[b, face, r, q]
+                    if p != 0:
+                        vq = v0 if q == 0 else (v1 if q == 1 else v2)
+                        tq = t0 if q == 0 else (t1 if q == 1 else t2)
+                        val += p * vq
+                        if p < 0:
+                            flip = 1
+                            loc = 1.0 - tq
+                        else:
+                            loc = tq
+                cell[r] = val - flip
+                s[r] = loc
+            b = nb
+            for r in range(3):  # guard against an inconsistent map
+                if cell[r] < 0:
+                    cell[r] = 0
+                elif cell[r] > dims[b, r] - 2:
+                    cell[r] = dims[b, r] - 2
+            crossed = True
+            break
+        if not crossed:
+            return OUTSIDE, b
+    return FAILED, b
+
+
+@numba.njit(cache=True, inline="always")
+def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
+    """U, Γ, C trilinear in mapped space; u = C_p⁻¹ U_p, ω = C_p⁻¹ Γ_p."""
+    a, b, c = s[0], s[1], s[2]
+    a1, b1, c1 = 1.0 - a, 1.0 - b, 1.0 - c
+    w0 = a1 * b1 * c1
+    w1 = a1 * b1 * c
+    w2 = a1 * b * c1
+    w3 = a1 * b * c
+    w4 = a * b1 * c1
+    w5 = a * b1 * c
+    w6 = a * b * c1
+    w7 = a * b * c
+    n0 = base
+    n1 = base + 1
+    n2 = base + sj
+    n3 = base + sj + 1
+    n4 = base + si
+    n5 = base + si + 1
+    n6 = base + si + sj
+    n7 = base + si + sj + 1
+    u0 = (w0 * rec[n0, 3] + w1 * rec[n1, 3] + w2 * rec[n2, 3] + w3 * rec[n3, 3] + w4 * rec[n4, 3] + w5 * rec[n5, 3] + w6 * rec[n6, 3] + w7 * rec[n7, 3])
+    u1 = (w0 * rec[n0, 4] + w1 * rec[n1, 4] + w2 * rec[n2, 4] + w3 * rec[n3, 4] + w4 * rec[n4, 4] + w5 * rec[n5, 4] + w6 * rec[n6, 4] + w7 * rec[n7, 4])
+    u2 = (w0 * rec[n0, 5] + w1 * rec[n1, 5] + w2 * rec[n2, 5] + w3 * rec[n3, 5] + w4 * rec[n4, 5] + w5 * rec[n5, 5] + w6 * rec[n6, 5] + w7 * rec[n7, 5])
+    g0 = (w0 * rec[n0, 6] + w1 * rec[n1, 6] + w2 * rec[n2, 6] + w3 * rec[n3, 6] + w4 * rec[n4, 6] + w5 * rec[n5, 6] + w6 * rec[n6, 6] + w7 * rec[n7, 6])
+    g1 = (w0 * rec[n0, 7] + w1 * rec[n1, 7] + w2 * rec[n2, 7] + w3 * rec[n3, 7] + w4 * rec[n4, 7] + w5 * rec[n5, 7] + w6 * rec[n6, 7] + w7 * rec[n7, 7])
+    g2 = (w0 * rec[n0, 8] + w1 * rec[n1, 8] + w2 * rec[n2, 8] + w3 * rec[n3, 8] + w4 * rec[n4, 8] + w5 * rec[n5, 8] + w6 * rec[n6, 8] + w7 * rec[n7, 8])
+    m00 = (w0 * rec[n0, 9] + w1 * rec[n1, 9] + w2 * rec[n2, 9] + w3 * rec[n3, 9] + w4 * rec[n4, 9] + w5 * rec[n5, 9] + w6 * rec[n6, 9] + w7 * rec[n7, 9])
+    m01 = (w0 * rec[n0, 10] + w1 * rec[n1, 10] + w2 * rec[n2, 10] + w3 * rec[n3, 10] + w4 * rec[n4, 10] + w5 * rec[n5, 10] + w6 * rec[n6, 10] + w7 * rec[n7, 10])
+    m02 = (w0 * rec[n0, 11] + w1 * rec[n1, 11] + w2 * rec[n2, 11] + w3 * rec[n3, 11] + w4 * rec[n4, 11] + w5 * rec[n5, 11] + w6 * rec[n6, 11] + w7 * rec[n7, 11])
+    m10 = (w0 * rec[n0, 12] + w1 * rec[n1, 12] + w2 * rec[n2, 12] + w3 * rec[n3, 12] + w4 * rec[n4, 12] + w5 * rec[n5, 12] + w6 * rec[n6, 12] + w7 * rec[n7, 12])
+    m11 = (w0 * rec[n0, 13] + w1 * rec[n1, 13] + w2 * rec[n2, 13] + w3 * rec[n3, 13] + w4 * rec[n4, 13] + w5 * rec[n5, 13] + w6 * rec[n6, 13] + w7 * rec[n7, 13])
+    m12 = (w0 * rec[n0, 14] + w1 * rec[n1, 14] + w2 * rec[n2, 14] + w3 * rec[n3, 14] + w4 * rec[n4, 14] + w5 * rec[n5, 14] + w6 * rec[n6, 14] + w7 * rec[n7, 14])
+    m20 = (w0 * rec[n0, 15] + w1 * rec[n1, 15] + w2 * rec[n2, 15] + w3 * rec[n3, 15] + w4 * rec[n4, 15] + w5 * rec[n5, 15] + w6 * rec[n6, 15] + w7 * rec[n7, 15])
+    m21 = (w0 * rec[n0, 16] + w1 * rec[n1, 16] + w2 * rec[n2, 16] + w3 * rec[n3, 16] + w4 * rec[n4, 16] + w5 * rec[n5, 16] + w6 * rec[n6, 16] + w7 * rec[n7, 16])
+    m22 = (w0 * rec[n0, 17] + w1 * rec[n1, 17] + w2 * rec[n2, 17] + w3 * rec[n3, 17] + w4 * rec[n4, 17] + w5 * rec[n5, 17] + w6 * rec[n6, 17] + w7 * rec[n7, 17])
+    i00 = m11 * m22 - m12 * m21
+    i01 = m02 * m21 - m01 * m22
+    i02 = m01 * m12 - m02 * m11
+    i10 = m12 * m20 - m10 * m22
+    i11 = m00 * m22 - m02 * m20
+    i12 = m02 * m10 - m00 * m12
+    i20 = m10 * m21 - m11 * m20
+    i21 = m01 * m20 - m00 * m21
+    i22 = m00 * m11 - m01 * m10
+    inv = 1.0 / (m00 * i00 + m01 * i10 + m02 * i20)
+    out_u[p, 0] = (i00 * u0 + i01 * u1 + i02 * u2) * inv
+    out_u[p, 1] = (i10 * u0 + i11 * u1 + i12 * u2) * inv
+    out_u[p, 2] = (i20 * u0 + i21 * u1 + i22 * u2) * inv
+    out_w[p, 0] = (i00 * g0 + i01 * g1 + i02 * g2) * inv
+    out_w[p, 1] = (i10 * g0 + i11 * g1 + i12 * g2) * inv
+    out_w[p, 2] = (i20 * g0 + i21 * g1 + i22 * g2) * inv
+
+
+@numba.njit(cache=True, inline="always")
+def _interpolate_physical(phys, base, si, sj, s, out_u, out_w, p):
+    """u_f and ω trilinear in the cell's isoparametric coordinates."""
+    a, b, c = s[0], s[1], s[2]
+    a1, b1, c1 = 1.0 - a, 1.0 - b, 1.0 - c
+    w0 = a1 * b1 * c1
+    w1 = a1 * b1 * c
+    w2 = a1 * b * c1
+    w3 = a1 * b * c
+    w4 = a * b1 * c1
+    w5 = a * b1 * c
+    w6 = a * b * c1
+    w7 = a * b * c
+    n0 = base
+    n1 = base + 1
+    n2 = base + sj
+    n3 = base + sj + 1
+    n4 = base + si
+    n5 = base + si + 1
+    n6 = base + si + sj
+    n7 = base + si + sj + 1
+    out_u[p, 0] = w0 * phys[n0, 0] + w1 * phys[n1, 0] + w2 * phys[n2, 0] + w3 * phys[n3, 0] + w4 * phys[n4, 0] + w5 * phys[n5, 0] + w6 * phys[n6, 0] + w7 * phys[n7, 0]
+    out_u[p, 1] = w0 * phys[n0, 1] + w1 * phys[n1, 1] + w2 * phys[n2, 1] + w3 * phys[n3, 1] + w4 * phys[n4, 1] + w5 * phys[n5, 1] + w6 * phys[n6, 1] + w7 * phys[n7, 1]
+    out_u[p, 2] = w0 * phys[n0, 2] + w1 * phys[n1, 2] + w2 * phys[n2, 2] + w3 * phys[n3, 2] + w4 * phys[n4, 2] + w5 * phys[n5, 2] + w6 * phys[n6, 2] + w7 * phys[n7, 2]
+    out_w[p, 0] = w0 * phys[n0, 3] + w1 * phys[n1, 3] + w2 * phys[n2, 3] + w3 * phys[n3, 3] + w4 * phys[n4, 3] + w5 * phys[n5, 3] + w6 * phys[n6, 3] + w7 * phys[n7, 3]
+    out_w[p, 1] = w0 * phys[n0, 4] + w1 * phys[n1, 4] + w2 * phys[n2, 4] + w3 * phys[n3, 4] + w4 * phys[n4, 4] + w5 * phys[n5, 4] + w6 * phys[n6, 4] + w7 * phys[n7, 4]
+    out_w[p, 2] = w0 * phys[n0, 5] + w1 * phys[n1, 5] + w2 * phys[n2, 5] + w3 * phys[n3, 5] + w4 * phys[n4, 5] + w5 * phys[n5, 5] + w6 * phys[n6, 5] + w7 * phys[n7, 5]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds, nb_block, nb_perm, nb_off,
+                   method, out_u, out_w):
+    """Locate every particle from its cached guess; method 0 mapped, 1 physical,
+    −1 locate only. Updates blk, cell, local in place.
+
+    Fast path: Newton in the cached cell; only when the point has left it does the
+    walk (:func:`_walk`) run."""
+    coef = np.empty((8, 3))
+    move = np.empty(3, dtype=np.int64)
+    c = np.empty(3, dtype=np.int64)
+    s = np.empty(3)
+    nan = np.nan
+    for p in range(pos.shape[0]):
+        b = blk[p]
+        if b < 0:
+            status[p] = FAILED
+            continue
+        for d in range(3):
+            c[d] = cell[p, d]
+            s[d] = local[p, d]
+        x0 = pos[p, 0]
+        x1 = pos[p, 1]
+        x2 = pos[p, 2]
+        nj = dims[b, 1]
+        nk = dims[b, 2]
+        base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+        _trilinear_coefficients(rec, base, nj * nk, nk, coef)
+        st = FAILED
+        if _newton(coef, x0, x1, x2, s):
+            lo = min(s[0], s[1], s[2])
+            hi = max(s[0], s[1], s[2])
+            if lo >= -EPS_INSIDE and hi <= 1.0 + EPS_INSIDE:
+                st = INSIDE
+        if st != INSIDE:
+            st, b = _walk(x0, x1, x2, b, c, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move)
+        status[p] = st
+        blk[p] = b
+        for d in range(3):
+            cell[p, d] = c[d]
+            local[p, d] = s[d]
+        if method < 0:
+            continue
+        if st != INSIDE:
+            for d in range(3):
+                out_u[p, d] = nan
+                out_w[p, d] = nan
+            continue
+        nj = dims[b, 1]
+        nk = dims[b, 2]
+        base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+        if method == 0:
+            _interpolate_mapped(rec, base, nj * nk, nk, s, out_u, out_w, p)
+        else:
+            _interpolate_physical(phys, base, nj * nk, nk, s, out_u, out_w, p)
+
+
+@numba.njit(cache=True)
+def _first_guess(pos, nearest, rec, dims, offset, blk, cell, local):
+    """Eq. (3) from the nearest node g: X_p = C_g (x_p − x_g) + X_g; its cell and local
+    coordinates become the start of the walk."""
+    for p in range(pos.shape[0]):
+        g = nearest[p]
+        b = np.searchsorted(offset, g, side="right") - 1
+        r = g - offset[b]
+        nj = dims[b, 1]
+        nk = dims[b, 2]
+        ig = r // (nj * nk)
+        jg = (r // nk) % nj
+        kg = r % nk
+        dx0 = pos[p, 0] - rec[g, 0]
+        dx1 = pos[p, 1] - rec[g, 1]
+        dx2 = pos[p, 2] - rec[g, 2]
+        blk[p] = b
+        for a in range(3):
+            xg = ig if a == 0 else (jg if a == 1 else kg)
+            X = rec[g, 9 + 3 * a] * dx0 + rec[g, 10 + 3 * a] * dx1 + rec[g, 11 + 3 * a] * dx2 + xg
+            c = int(np.floor(X))
+            if c < 0:
+                c = 0
+            elif c > dims[b, a] - 2:
+                c = dims[b, a] - 2
+            t = X - c
+            if t < -0.5:
+                t = -0.5
+            elif t > 1.5:
+                t = 1.5
+            cell[p, a] = c
+            local[p, a] = t
+
+
+# ============================================================================ Python side
+@dataclass
+class LocationCache:
+    """Per-particle location guesses kept between calls (block −1 = unknown).
+
+    Reorder or subset it with the same index as the particle arrays (:meth:`take`)
+    when the DEM sorts or migrates particles; new particles join with block −1.
+    """
+
+    block: np.ndarray  # (N,) int64
+    cell: np.ndarray  # (N, 3) int64
+    local: np.ndarray  # (N, 3) float64
+
+    @classmethod
+    def cold(cls, n: int) -> "LocationCache":
+        return cls(np.full(n, -1, dtype=np.int64), np.zeros((n, 3), dtype=np.int64), np.full((n, 3), 0.5))
+
+    def __len__(self):
+        return len(self.block)
+
+    def take(self, index) -> "LocationCache":
+        index = np.asarray(index)
+        return LocationCache(np.ascontiguousarray(self.block[index]), np.ascontiguousarray(self.cell[index]),
+                             np.ascontiguousarray(self.local[index]))
+
+    def concatenate(self, other: "LocationCache") -> "LocationCache":
+        return LocationCache(np.concatenate([self.block, other.block]), np.concatenate([self.cell, other.cell]),
+                             np.concatenate([self.local, other.local]))
+
+
+@dataclass(frozen=True)
+class Location:
+    """Where points are: block index, cell (i, j, k), mapped coordinates ξ = cell +
+    local (exact for the cell's trilinear map), and which points are outside the grid
+    (their other entries are meaningless)."""
+
+    block: np.ndarray
+    cell: np.ndarray
+    mapped: np.ndarray
+    outside: np.ndarray
+
+    @property
+    def local(self) -> np.ndarray:
+        return self.mapped - self.cell
+
+
+class ParticleSampler:
+    """Locate particles in a multi-block grid and interpolate the fluid there.
+
+    sampler = ParticleSampler(grid, fields)
+    u, w, inside = sampler.sample(positions)            # keeps an internal cache
+    u, w, inside = sampler.sample(positions, cache)     # or a cache you own
+    """
+
+    def __init__(self, grid: MultiBlockGrid, fields: NodeFields | None = None):
+        self.grid = grid
+        self.fields = fields
+        blocks = grid.blocks
+        nb = len(blocks)
+        self.dims = np.array([b.shape for b in blocks], dtype=np.int64)
+        counts = np.prod(self.dims, axis=1)
+        self.offset = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        n_nodes = int(counts.sum())
+        rec = np.zeros((n_nodes, _REC))
+        phys = np.zeros((n_nodes, 6))
+        for i, b in enumerate(blocks):
+            sl = slice(self.offset[i], self.offset[i] + counts[i])
+            rec[sl, 0:3] = b.nodes.reshape(-1, 3)
+            rec[sl, 9:18] = b.basis_matrix.reshape(-1, 9)
+            if fields is not None:
+                rec[sl, 3:6] = fields.contravariant_velocity[i].reshape(-1, 3)
+                rec[sl, 6:9] = fields.mapped_vorticity[i].reshape(-1, 3)
+                phys[sl, 0:3] = fields.velocity[i].reshape(-1, 3)
+                phys[sl, 3:6] = fields.vorticity[i].reshape(-1, 3)
+        self._rec = rec
+        self._phys = phys
+        self.kinds = np.zeros((nb, 6), dtype=np.int64)
+        self.nb_block = np.full((nb, 6), -1, dtype=np.int64)
+        self.nb_perm = np.zeros((nb, 6, 3, 3), dtype=np.int64)
+        self.nb_off = np.zeros((nb, 6, 3), dtype=np.int64)
+        for i, b in enumerate(blocks):
+            for f, fname in enumerate(FACE_NAMES):
+                self.kinds[i, f] = _KIND_CODE[b.faces[fname].kind]
+                c = grid.connections.get((b.name, fname))
+                if c is not None:
+                    self.nb_block[i, f] = grid.block_index(c.neighbour)
+                    self.nb_perm[i, f] = c.permutation
+                    self.nb_off[i, f] = c.offset
+        self._tree = cKDTree(rec[:, 0:3])
+        self._cache: LocationCache | None = None
+
+    # ------------------------------------------------------------ internals
+    def _kernel(self, pos, cache, status, method, out_u, out_w):
+        _locate_kernel(pos, cache.block, cache.cell, cache.local, status, self._rec, self._phys, self.dims,
+                       self.offset, self.kinds, self.nb_block, self.nb_perm, self.nb_off, method, out_u, out_w)
+
+    def _cold_start(self, pos, cache, index, rank=0):
+        if len(index) == 0:
+            return
+        k = rank + 1
+        _, nn = self._tree.query(pos[index], k=k)
+        nearest = np.ascontiguousarray(nn if k == 1 else nn[:, rank], dtype=np.int64)
+        blk = np.empty(len(index), dtype=np.int64)
+        cell = np.empty((len(index), 3), dtype=np.int64)
+        local = np.empty((len(index), 3))
+        _first_guess(np.ascontiguousarray(pos[index]), nearest, self._rec, self.dims, self.offset, blk, cell, local)
+        cache.block[index], cache.cell[index], cache.local[index] = blk, cell, local
+
+    def _run(self, pos, cache, method):
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions must be (N, 3); got {pos.shape}")
+        n = len(pos)
+        if len(cache) != n:
+            raise ValueError(f"the location cache holds {len(cache)} particles; {n} positions were given")
+        self._cold_start(pos, cache, np.flatnonzero(cache.block < 0))
+        status = np.empty(n, dtype=np.int64)
+        out_u = np.empty((n, 3))
+        out_w = np.empty((n, 3))
+        self._kernel(pos, cache, status, method, out_u, out_w)
+        bad = np.flatnonzero(status != INSIDE)
+        # confirm: restart from the nearest nodes (coincident nodes of other blocks too)
+        for rank in range(_CONFIRM_CANDIDATES):
+            if len(bad) == 0:
+                break
+            sub = cache.take(bad)
+            self._cold_start(pos[bad], sub, np.arange(len(bad)), rank=rank)
+            st = np.empty(len(bad), dtype=np.int64)
+            su = np.empty((len(bad), 3))
+            sw = np.empty((len(bad), 3))
+            _locate_kernel(np.ascontiguousarray(pos[bad]), sub.block, sub.cell, sub.local, st, self._rec,
+                           self._phys, self.dims, self.offset, self.kinds, self.nb_block, self.nb_perm,
+                           self.nb_off, method, su, sw)
+            ok = st == INSIDE
+            found = bad[ok]
+            cache.block[found], cache.cell[found], cache.local[found] = sub.block[ok], sub.cell[ok], sub.local[ok]
+            status[found] = INSIDE
+            out_u[found], out_w[found] = su[ok], sw[ok]
+            # a walk that ended outside outranks one that did not settle
+            rest = bad[~ok]
+            status[rest] = np.minimum(status[rest], st[~ok])
+            bad = rest
+        failed = int(np.count_nonzero(status == FAILED))
+        if failed:
+            warnings.warn(f"{failed} points could not be located (walk did not settle); reported as outside",
+                          RuntimeWarning, stacklevel=3)
+        return status, out_u, out_w
+
+    def _default_cache(self, n):
+        if self._cache is None or len(self._cache) != n:
+            self._cache = LocationCache.cold(n)
+        return self._cache
+
+    # ------------------------------------------------------------ public
+    def locate(self, positions, cache: LocationCache | None = None) -> Location:
+        """Block, cell and mapped coordinates of each point; ``outside`` marks points in
+        no block. Without a cache this is a cold start (KD-tree + eq. 3)."""
+        positions = np.asarray(positions, dtype=np.float64)
+        cache = LocationCache.cold(len(positions)) if cache is None else cache
+        status, _, _ = self._run(positions, cache, -1)
+        return Location(cache.block.copy(), cache.cell.copy(), cache.cell + cache.local, status != INSIDE)
+
+    def sample(self, positions, cache: LocationCache | None = None, method: str = "mapped"):
+        """Fluid velocity and vorticity at the particles.
+
+        Returns (fluid_velocity (N, 3), fluid_vorticity (N, 3), inside (N,) bool);
+        rows of particles outside the grid are NaN. ``cache`` keeps each particle's
+        cell between calls; by default the sampler keeps one for the last N used.
+        method: "mapped" (the paper's procedure, default) or "physical".
+        """
+        if self.fields is None:
+            raise ValueError("this sampler has no fields; build it with ParticleSampler(grid, fields)")
+        if method not in METHODS:
+            raise ValueError(f"unknown interpolation method {method!r}; valid: {', '.join(METHODS)}")
+        positions = np.asarray(positions, dtype=np.float64)
+        cache = self._default_cache(len(positions)) if cache is None else cache
+        status, u, w = self._run(positions, cache, 0 if method == "mapped" else 1)
+        return u, w, status == INSIDE
+
+    def mapped_values(self, location: Location):
+        """U_p, Γ_p and C_p (N, 3), (N, 3), (N, 3, 3): the trilinear mapped-space
+        interpolants at located points (NumPy; for inspection and tests, not the hot
+        path). Rows of outside points are NaN."""
+        if self.fields is None:
+            raise ValueError("this sampler has no fields")
+        inside = ~location.outside
+        b = np.where(inside, location.block, 0)
+        cell = np.where(inside[:, None], location.cell, 0)
+        s = np.where(inside[:, None], location.local, 0.0)
+        nj, nk = self.dims[b, 1], self.dims[b, 2]
+        base = self.offset[b] + (cell[:, 0] * nj + cell[:, 1]) * nk + cell[:, 2]
+        acc = np.zeros((len(b), 15))
+        for da in (0, 1):
+            for db in (0, 1):
+                for dc in (0, 1):
+                    w = ((s[:, 0] if da else 1 - s[:, 0]) * (s[:, 1] if db else 1 - s[:, 1])
+                         * (s[:, 2] if dc else 1 - s[:, 2]))
+                    acc += w[:, None] * self._rec[base + da * nj * nk + db * nk + dc, 3:18]
+        acc[~inside] = np.nan
+        return acc[:, 0:3], acc[:, 3:6], acc[:, 6:15].reshape(-1, 3, 3)

@@ -26,6 +26,7 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import neighbours, walls as walls_mod
 from .dem import DEM
@@ -118,6 +119,26 @@ def _unpack(f: np.ndarray, i: np.ndarray) -> ParticleState:
     for c, k in enumerate(INT_FIELDS):
         kw[k] = i[:, c]
     return ParticleState(**kw)
+
+
+@njit(cache=True)
+def _gather_kinematics(position, velocity, angular_velocity, rows, out):
+    for m in range(rows.shape[0]):
+        r = rows[m]
+        for c in range(3):
+            out[m, c] = position[r, c]
+            out[m, 3 + c] = velocity[r, c]
+            out[m, 6 + c] = angular_velocity[r, c]
+
+
+@njit(cache=True)
+def _scatter_kinematics(data, start, position, velocity, angular_velocity):
+    for m in range(data.shape[0]):
+        r = start + m
+        for c in range(3):
+            position[r, c] = data[m, c]
+            velocity[r, c] = data[m, 3 + c]
+            angular_velocity[r, c] = data[m, 6 + c]
 
 
 class Exchanger:
@@ -241,20 +262,30 @@ class ParallelDEM(DEM):
         if self.external_force.shape[0]:
             self.external_force = np.zeros((self.state.n, 3))
             self.external_torque = np.zeros((self.state.n, 3))
+        self._send_buffers = {p: np.empty((len(self._ghost_rows[p]), 9)) for p in self.peers}
+        self._recv_buffers = {p: np.empty((self._ghost_slots[p].stop - self._ghost_slots[p].start, 9))
+                              for p in self.peers}
         self._build_lists(recs)
 
     def _refresh_ghosts(self):
-        """Send the exchange regions' new positions, velocities and spins (every step)."""
+        """Send the exchange regions' new positions, velocities and spins (every step).
+
+        The sizes are fixed between rebuilds, so this is one Isend/Irecv pair per peer
+        into buffers allocated at the rebuild."""
+        from mpi4py import MPI
+
         st = self.state
-        blocks = {p: (np.concatenate([getattr(st, k)[self._ghost_rows[p]] for k in KINEMATIC_FIELDS], axis=1),)
-                  for p in self.peers}
-        got = self.exchanger.exchange(blocks, (np.float64,), tag=300)
+        reqs = []
         for p in self.peers:
-            rows = self._ghost_slots[p]
-            data = got[p][0]
-            st.position[rows] = data[:, 0:3]
-            st.velocity[rows] = data[:, 3:6]
-            st.angular_velocity[rows] = data[:, 6:9]
+            reqs.append(self.comm.Irecv(self._recv_buffers[p], source=p, tag=300))
+        for p in self.peers:
+            buf = self._send_buffers[p]
+            _gather_kinematics(st.position, st.velocity, st.angular_velocity, self._ghost_rows[p], buf)
+            reqs.append(self.comm.Isend(buf, dest=p, tag=300))
+        MPI.Request.Waitall(reqs)
+        for p in self.peers:
+            _scatter_kinematics(self._recv_buffers[p], self._ghost_slots[p].start,
+                                st.position, st.velocity, st.angular_velocity)
 
     # -- stepping --------------------------------------------------------------
     def step(self, n: int = 1):

@@ -31,6 +31,9 @@ A case file maps one to one onto the script API's constructors::
     [output]
     snapshot_interval = 0.05      # seconds of simulated time between snapshots
 
+    [parallel]
+    sub_blocks = 4                # equal axial sub-blocks of the drum, dealt to the MPI ranks
+
 Every key is checked: an unknown key names the nearest valid one, a wrong type or
 value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
 """
@@ -114,7 +117,7 @@ def _typed(where, value, kind):
 
 
 SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list", "drum": "table",
-          "walls": "list", "fill": "table", "output": "table", "neighbours": "table"}
+          "walls": "list", "fill": "table", "output": "table", "neighbours": "table", "parallel": "table"}
 TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
@@ -125,6 +128,7 @@ PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "veloc
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int"}
 NEIGHBOURS = {"skin": "positive"}
+PARALLEL = {"sub_blocks": "int"}
 
 
 @dataclass
@@ -141,6 +145,7 @@ class Case:
     fill: dict
     snapshot_every: int
     skin: float | None = None
+    sub_blocks: int = 1
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
 
@@ -219,9 +224,13 @@ def parse_case(data: dict, where: str = "case") -> Case:
     else:
         every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
+    par = _table(top.get("parallel", {}), "parallel", PARALLEL)
+    sub_blocks = par.get("sub_blocks", 1)
+    if sub_blocks < 1:
+        raise CaseError(f"parallel.sub_blocks = {sub_blocks} is invalid; allowed: an integer >= 1")
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
-                skin=nb.get("skin"), description=_typed("description", top.get("description", ""), "str"),
+                skin=nb.get("skin"), sub_blocks=sub_blocks, description=_typed("description", top.get("description", ""), "str"),
                 source=data)
 
 

@@ -22,6 +22,31 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(f"bfcdem: warning: {message}", file=sys.stderr, flush=True)
 
 
+def mpi_world_size() -> int:
+    """The size of the MPI job this process was started in (1 outside mpiexec)."""
+    for var in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS"):
+        if var in os.environ:
+            try:
+                return int(os.environ[var])
+            except ValueError:
+                pass
+    return 1
+
+
+def launch(argv: list[str], n_ranks: int) -> int:
+    """Run this command again under the installed MPI's mpiexec with ``n_ranks`` ranks."""
+    import shutil
+    import subprocess
+
+    mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
+    if mpiexec is None:
+        print("bfcdem: error: --np needs mpiexec (the mpich package installs it beside Python)", file=sys.stderr)
+        return 2
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    cmd = [mpiexec, "-n", str(n_ranks), sys.executable, "-m", "mpi4py", "-m", "coupling.cli", *argv]
+    return subprocess.call(cmd, env=env)
+
+
 def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) -> int:
     from particles.dem import SimulationError
     from particles.timestep import TimeStepError
@@ -31,23 +56,45 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
     from .simulation import Simulation
 
     case = load_case(case_spec)
+    size = mpi_world_size()
+    layout, rank = None, 0
+    if size > 1:
+        from particles.parallel import SlabLayout, install_abort_hook, pin_threads
+        pin_threads()
+        install_abort_hook()
+        from mpi4py import MPI
+        rank = MPI.COMM_WORLD.Get_rank()
+        try:
+            layout = SlabLayout.drum(case.drum, size, case.sub_blocks)
+        except ValueError as exc:
+            raise CaseError(f"parallel.sub_blocks: {exc}") from None
+        if rank != 0:
+            quiet = True
+            warnings.simplefilter("ignore")
     total = case.steps if steps is None else steps
     try:
         state = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
                           arrangement=case.fill["arrangement"], seed=case.fill["seed"], gap=case.fill["gap"])
     except ValueError as exc:
         raise CaseError(f"fill: {exc}") from None
-    sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin)
+    sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin,
+                     layout=layout)
     sim.add_state(state)
     try:
         sim._start()
     except TimeStepError as exc:
         raise CaseError(f"time.step: {exc}") from None
-    folder = new_run_folder(out, case.name)
+    folder = new_run_folder(out, case.name) if rank == 0 else None
     names = [s.name for s in case.species]
-    writer = SnapshotWriter(folder, names)
-    writer.write(0.0, sim.state())
-    sim.every(case.snapshot_every, lambda s: writer.write(s.time, s.state()))
+    writer = SnapshotWriter(folder, names) if rank == 0 else None
+
+    def snapshot(s):
+        state = s.state()            # collective in a parallel run
+        if writer is not None:
+            writer.write(s.time, state)
+
+    snapshot(sim)
+    sim.every(case.snapshot_every, snapshot)
     n = sim.n_particles
     bar = None
     if not quiet:
@@ -67,18 +114,25 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
     except SimulationError as exc:
         if bar is not None:
             bar.close()
-        print(f"bfcdem: error: {exc}; snapshots up to t = {writer.entries[-1][0]:.4g} s are in {folder}",
-              file=sys.stderr)
+        where = f"; snapshots up to t = {writer.entries[-1][0]:.4g} s are in {folder}" if writer else ""
+        print(f"bfcdem: error: {exc}{where}", file=sys.stderr)
+        if size > 1:
+            sys.stderr.flush()
+            from mpi4py import MPI
+            MPI.COMM_WORLD.Abort(1)
         return 1
     elapsed = time.perf_counter() - t0
     if bar is not None:
         bar.close()
     final = sim.state()
+    if rank != 0:
+        return 0
     if writer.entries[-1][0] != sim.time:
         writer.write(sim.time, final)
     bed_png(folder / "bed.png", final, names, drum=case.drum,
             title=f"{case.name}: t = {sim.time:.3f} s, {n} particles")
-    print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles in {elapsed:.1f} s "
+    ranks = f" on {size} ranks" if size > 1 else ""
+    print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in {elapsed:.1f} s "
           f"({n * total / elapsed:.3g} particle-steps/s)")
     print(f"bfcdem: output in {folder} (particles.pvd for ParaView, bed.png)")
     return 0
@@ -93,6 +147,9 @@ def main(argv=None) -> int:
     p_run.add_argument("--out", default=None, help="output folder (new or empty); default bfcdem-output/NAME-TIME")
     p_run.add_argument("--steps", type=int, default=None, help="run this many steps instead of the case's")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_run.add_argument("--np", type=int, default=None, metavar="N",
+                       help="run on N MPI ranks (launches the installed mpiexec); "
+                            "or start the whole command under mpiexec -n N")
     sub.add_parser("cases", help="list the built-in cases")
     args = parser.parse_args(argv)
     warnings.showwarning = _warning_line
@@ -103,6 +160,31 @@ def main(argv=None) -> int:
     if args.steps is not None and args.steps <= 0:
         print(f"bfcdem: error: --steps = {args.steps} is invalid; allowed: an integer > 0", file=sys.stderr)
         return 2
+    if args.np is not None:
+        if args.np < 1:
+            print(f"bfcdem: error: --np = {args.np} is invalid; allowed: an integer >= 1", file=sys.stderr)
+            return 2
+        if mpi_world_size() > 1:
+            print("bfcdem: error: --np is for starting a run; under mpiexec leave it out", file=sys.stderr)
+            return 2
+        if args.np > 1:
+            try:
+                case = load_case(args.case)
+                from particles.parallel import SlabLayout
+                SlabLayout.drum(case.drum, args.np, case.sub_blocks)     # a layout that does not fit fails here
+            except CaseError as exc:
+                print(f"bfcdem: error: {exc}", file=sys.stderr)
+                return 2
+            except ValueError as exc:
+                print(f"bfcdem: error: parallel.sub_blocks: {exc}", file=sys.stderr)
+                return 2
+            rest = [a for a in (argv if argv is not None else sys.argv[1:])]
+            i = rest.index("--np") if "--np" in rest else None
+            if i is not None:
+                del rest[i:i + 2]
+            else:
+                rest = [a for a in rest if not a.startswith("--np=")]
+            return launch(rest, args.np)
     try:
         return run_case(args.case, args.out, args.quiet, args.steps)
     except (CaseError, FileExistsError) as exc:

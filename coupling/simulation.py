@@ -30,10 +30,13 @@ class Simulation:
     dt : time step Δt [s]
     gravity : g [m/s²]
     skin : Verlet skin [m]; default 0.3 × the smallest diameter
+    layout : a ``particles.parallel.SlabLayout`` to run domain-decomposed over MPI
+        (every rank builds the same Simulation; each integrates its own sub-block)
+    comm : the MPI communicator (default COMM_WORLD) when ``layout`` is given
     """
 
     def __init__(self, species: list[Species], walls: Iterable = (), dt: float = 1e-5,
-                 gravity=(0.0, 0.0, -9.81), skin: float | None = None):
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, layout=None, comm=None):
         self.species = list(species)
         self._names = {s.name: k for k, s in enumerate(self.species)}
         self.walls = list(walls)
@@ -43,6 +46,8 @@ class Simulation:
         self._pending: list[ParticleState] = []
         self._next_id = 0
         self.dem: DEM | None = None
+        self.layout = layout
+        self.comm = comm
         self._observers: list[tuple[int, Callable]] = []
 
     # -- particles -------------------------------------------------------------
@@ -94,8 +99,13 @@ class Simulation:
     def _start(self):
         if self.dem is None:
             state = ParticleState.concatenate(self._pending) if self._pending else ParticleState.empty()
-            self.dem = DEM(self.species, state, walls=self.walls, dt=self.dt, gravity=self.gravity,
-                           skin=self.skin)
+            if self.layout is not None:
+                from particles.parallel import ParallelDEM
+                self.dem = ParallelDEM(self.species, state, self.layout, walls=self.walls, dt=self.dt,
+                                       gravity=self.gravity, skin=self.skin, comm=self.comm)
+            else:
+                self.dem = DEM(self.species, state, walls=self.walls, dt=self.dt, gravity=self.gravity,
+                               skin=self.skin)
             self._pending = []
 
     # -- running -----------------------------------------------------------------
@@ -145,11 +155,28 @@ class Simulation:
 
     @property
     def n_particles(self) -> int:
-        return self.dem.state.n if self.dem is not None else sum(s.n for s in self._pending)
+        """The number of particles in the whole run (all ranks)."""
+        if self.dem is None:
+            return sum(s.n for s in self._pending)
+        return self.dem.global_count() if self.layout is not None else self.dem.state.n
 
-    def state(self) -> dict[str, np.ndarray]:
-        """ids, species, radius, position, velocity, angular_velocity, sorted by id."""
+    @property
+    def is_root(self) -> bool:
+        """True on the rank that writes output (always in a serial run)."""
+        return self.layout is None or self.dem.rank == 0
+
+    def state(self) -> dict[str, np.ndarray] | None:
+        """ids, species, radius, position, velocity, angular_velocity, sorted by id.
+
+        In a parallel run every rank must call it; rank 0 gets the whole state, the
+        others None."""
         self._start()
+        if self.layout is not None:
+            st = self.dem.gather()
+            if st is None:
+                return None
+            return {"ids": st.ids, "species": st.species, "radius": st.radius, "position": st.position,
+                    "velocity": st.velocity, "angular_velocity": st.angular_velocity}
         st = self.dem.state
         v, w = self.dem.synchronized_velocities()
         order = np.argsort(st.ids, kind="stable")

@@ -81,13 +81,29 @@ class SlabLayout:
         return cls(axis=axis, cuts=tuple(float(c) for c in edges[1:-1]))
 
     @classmethod
-    def drum(cls, drum, n_ranks: int) -> "SlabLayout":
+    def grouped(cls, lower: float, upper: float, n_blocks: int, n_ranks: int, axis: int = 0) -> "SlabLayout":
+        """``n_blocks`` equal slabs of [lower, upper] dealt to ``n_ranks`` ranks in
+        contiguous groups of nearly equal size."""
+        if not (isinstance(n_blocks, int) and n_blocks >= 1):
+            raise ValueError(f"sub_blocks = {n_blocks!r} is invalid; allowed: an integer >= 1")
+        if not 1 <= n_ranks <= n_blocks:
+            raise ValueError(f"{n_ranks} ranks for {n_blocks} sub-blocks: each rank needs at least one "
+                             f"sub-block; allowed: 1 to {n_blocks} ranks")
+        edges = np.linspace(lower, upper, n_blocks + 1)
+        first = [round(r * n_blocks / n_ranks) for r in range(n_ranks + 1)]
+        return cls(axis=axis, cuts=tuple(float(edges[b]) for b in first[1:-1]))
+
+    @classmethod
+    def drum(cls, drum, n_ranks: int, n_blocks: int | None = None) -> "SlabLayout":
+        """The drum split into ``n_blocks`` equal axial sub-blocks (the paper's), dealt
+        to ``n_ranks`` ranks."""
         axis = np.asarray(drum.axis, float)
         k = int(np.argmax(np.abs(axis)))
         if not np.allclose(np.abs(axis) / np.linalg.norm(axis), np.eye(3)[k]):
             raise ValueError("axial sub-blocks need a drum axis along x, y or z")
         c = float(np.asarray(drum.centre, float)[k])
-        return cls.equal(c - 0.5 * drum.length, c + 0.5 * drum.length, n_ranks, axis=k)
+        return cls.grouped(c - 0.5 * drum.length, c + 0.5 * drum.length,
+                           n_ranks if n_blocks is None else n_blocks, n_ranks, axis=k)
 
     def owner(self, position: np.ndarray) -> np.ndarray:
         return np.searchsorted(np.asarray(self.cuts), position[:, self.axis], side="right").astype(np.int64)

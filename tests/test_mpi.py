@@ -87,3 +87,57 @@ def test_error_on_one_rank_aborts_the_job(tmp_path):
                        timeout=120, cwd=HERE.parent)
     assert r.returncode != 0
     assert "rank 1 fails" in r.stderr
+
+
+CASE = """
+name = "tiny"
+[time]
+step = 1.0e-5
+duration = 0.01
+[[species]]
+name = "N3"
+diameter = 3.3e-3
+density = 1140.0
+restitution = 0.77
+friction = 0.4
+normal_stiffness = 5.0e4
+[drum]
+diameter = 0.05
+length = 0.09
+revolutions_per_second = 0.93
+[fill]
+counts = { N3 = 200 }
+[output]
+snapshots = 2
+[parallel]
+sub_blocks = 4
+"""
+
+
+def cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_cli_np_matches_the_serial_run(tmp_path):
+    from coupling.output import read_snapshot
+    (tmp_path / "tiny.toml").write_text(CASE)
+    r1 = cli("run", "tiny.toml", "--out", "serial", "--quiet", cwd=tmp_path)
+    assert r1.returncode == 0, r1.stderr
+    r2 = cli("run", "tiny.toml", "--np", "2", "--out", "two", "--quiet", cwd=tmp_path)
+    assert r2.returncode == 0, r2.stderr
+    assert "on 2 ranks" in r2.stdout
+    a = read_snapshot(sorted((tmp_path / "serial").glob("particles_*.vtu"))[-1])
+    b = read_snapshot(sorted((tmp_path / "two").glob("particles_*.vtu"))[-1])
+    assert np.array_equal(a["id"], b["id"])
+    assert np.array_equal(a["position"], b["position"])
+    assert np.array_equal(a["velocity"], b["velocity"])
+
+
+def test_cli_layout_that_does_not_fit_is_a_clear_error(tmp_path):
+    (tmp_path / "tiny.toml").write_text(CASE)
+    r = cli("run", "tiny.toml", "--np", "5", "--quiet", cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("bfcdem: error: parallel.sub_blocks: 5 ranks for 4 sub-blocks: each rank "
+                                "needs at least one sub-block; allowed: 1 to 4 ranks")
+    assert not (tmp_path / "bfcdem-output").exists()

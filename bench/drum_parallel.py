@@ -1,0 +1,138 @@
+"""The paper's parallel-efficiency benchmark (SPEC §6.1, Figs. 4 and 5).
+
+The settled uniform drum beds of ``bench/drum_uniform.py`` (1 mm nylon, k_n = 5e4 N/m,
+Δt = 5e-7 s), 1,000 steps timed on 1 rank (the serial DEM) and on 2 (and 4) ranks, the
+drum split into equal axial sub-blocks.  Speed-up = 1-rank time / P-rank time.
+
+    python bench/drum_parallel.py --n 10000,30000,100000 --ranks 1,2
+
+Writes bench/results/drum_parallel.csv (n,ranks,steps,seconds,particle_steps_per_s,speedup)
+and drum_parallel.png (time against N, speed-up against N).  Each multi-rank run is a
+separate ``mpiexec -n P python -m mpi4py`` job; a run's time is the slowest rank's.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+RESULTS = HERE / "results"
+
+
+def worker(n: int, steps: int, repeats: int, soft_steps: int):
+    import time
+
+    from mpi4py import MPI
+
+    import drum_uniform as du
+    from particles.parallel import ParallelDEM, SlabLayout, install_abort_hook
+    install_abort_hook()
+    comm = MPI.COMM_WORLD
+    cache = RESULTS / "cache" / f"uni_{n}_{soft_steps}.npz"
+    data = np.load(cache)
+    from particles.state import ParticleState
+    state = ParticleState(**{k: data[k] for k in data.files})
+    best = np.inf
+    for _ in range(repeats):
+        dem = ParallelDEM(du.species_for(du.KN, False), state.take(np.arange(state.n)),
+                          SlabLayout.drum(du.DRUM, comm.Get_size()), walls=[du.DRUM], dt=du.DT)
+        dem.step(5)
+        comm.Barrier()
+        t0 = time.perf_counter()
+        dem.step(steps)
+        comm.Barrier()
+        best = min(best, comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+    owned = comm.gather(dem.n_owned)
+    if comm.Get_rank() == 0:
+        print(f"RESULT {best!r} {','.join(map(str, owned))}", flush=True)
+
+
+def serial_time(n, steps, repeats, soft_steps):
+    import drum_uniform as du
+    state = du.settled_bed(n, False, soft_steps, print)
+    seconds, _ = du.time_bed(state, False, steps, repeats)
+    return seconds
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", default="500,1000,3000,10000,30000,100000")
+    ap.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1 = the serial DEM)")
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        n, steps, soft = args.worker
+        return worker(n, steps, args.repeats, soft)
+    try:
+        ns = [int(x) for x in args.n.split(",")]
+        ranks = [int(x) for x in args.ranks.split(",")]
+    except ValueError:
+        ap.error("--n and --ranks take comma-separated integers")
+    if min(ns) <= 0 or min(ranks) <= 0:
+        ap.error("--n and --ranks must be positive")
+    mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
+    rows = []
+    for n in ns:
+        soft = 20000 if n >= 100000 else 30000
+        base = serial_time(n, args.steps, args.repeats, soft)
+        for p in ranks:
+            if p == 1:
+                seconds = base
+            else:
+                cmd = [mpiexec, "-n", str(p), sys.executable, "-m", "mpi4py", str(Path(__file__).resolve()),
+                       "--worker", str(n), str(args.steps), str(soft), "--repeats", str(args.repeats)]
+                r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+                line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
+                if r.returncode or not line:
+                    raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
+                seconds = float(line[0].split()[1])
+            row = dict(n=n, ranks=p, steps=args.steps, seconds=round(seconds, 4),
+                       particle_steps_per_s=f"{n * args.steps / seconds:.4g}", speedup=round(base / seconds, 3))
+            rows.append(row)
+            print(f"N={n:>7} ranks={p} {seconds:8.3f} s  {n * args.steps / seconds:.3g} particle-steps/s  "
+                  f"speed-up {base / seconds:.2f}", flush=True)
+    out = RESULTS / "drum_parallel.csv"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot(rows, out.with_suffix(".png"))
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+def plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for p in sorted({r["ranks"] for r in rows}):
+        sel = [r for r in rows if r["ranks"] == p]
+        n = [r["n"] for r in sel]
+        a.loglog(n, [r["seconds"] for r in sel], "o-", label=f"{p} rank{'s' if p > 1 else ''}")
+        if p > 1:
+            b.semilogx(n, [r["speedup"] for r in sel], "o-", label=f"{p} ranks")
+            b.axhline(p, color="k", lw=0.5, ls=":")
+    a.set_xlabel("particles N"); a.set_ylabel(f"seconds per {rows[0]['steps']} steps"); a.legend()
+    a.grid(True, which="both", alpha=0.3); a.set_title("time against N (Fig. 4)")
+    b.set_xlabel("particles N"); b.set_ylabel("speed-up (1-rank time / P-rank time)"); b.legend()
+    b.grid(True, which="both", alpha=0.3); b.set_title("speed-up against N (Fig. 5)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

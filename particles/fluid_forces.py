@@ -130,7 +130,8 @@ def oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds):
 def stokes_torque_factor(rotational_reynolds):
     """Stokes (rotlet) torque, h = 1: T_L = 8π μ r³ Ω, i.e. C_R = 64π/Re_R.
 
-    Source: H. Lamb, *Hydrodynamics*, 6th ed. (1932), §334.
+    Source: the creeping-flow rotating sphere (e.g. J. Happel and H. Brenner, *Low
+    Reynolds Number Hydrodynamics*, 1965).
     Validity: Re_R ≪ 1; used up to Re_R = 32 by Dennis, Singh & Ingham (1980).
     """
     return 1.0

@@ -54,31 +54,60 @@ def fill_drum(drum: Drum, species: list[Species], counts: list[int], method: str
     R, H = 0.5 * drum.diameter, 0.5 * drum.length
     d_max = max(s.diameter for s, c in zip(species, counts) if c > 0) if total else 1.0
     if method == "lattice":
-        a = (1.0 + gap) * d_max
-        r_site = 0.5 * d_max + jitter * d_max
-        xs = np.arange(-H + r_site, H - r_site + 1e-15, a)
-        ys = np.arange(-R + r_site, R - r_site + 1e-15, a)
-        X, Y, Z = np.meshgrid(xs, ys, ys, indexing="ij")
-        u, v, w = X.ravel(), Y.ravel(), Z.ravel()
-        inside = np.hypot(v, w) + r_site <= R
-        u, v, w = u[inside], v[inside], w[inside]
-        order = np.lexsort((u, v, w))       # lowest first (w is "up")
-        if len(order) < total:
-            raise ValueError(f"the drum holds only {len(order)} lattice sites of spacing {a:.3g} m; "
-                             f"asked for {total} particles")
-        order = order[:total]
-        u, v, w = u[order], v[order], w[order]
-        u = u + rng.uniform(-jitter, jitter, total) * d_max
-        v = v + rng.uniform(-jitter, jitter, total) * d_max
-        w = w + rng.uniform(-jitter, jitter, total) * d_max
-        local = np.stack([u, v, w], axis=1)
-        species_index = _arrange(counts, local, arrangement, rng)
+        local, species_index = _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement)
     else:
         species_index, local = _random_fill(species, counts, R, H, rng, gap)
         if arrangement != "mixed":
             species_index = _arrange(counts, local, arrangement, rng)
     position = centre + local[:, 0:1] * axis + local[:, 1:2] * side + local[:, 2:3] * up
     return ParticleState.from_species(species, species_index, position)
+
+
+def _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement):
+    """Sites of a simple-cubic lattice of *super-cells* of edge (1 + gap)·d_max, lowest
+    first; a super-cell holds one particle of the largest size or k³ of a smaller one
+    (k = how many fit along an edge), so a mixture packs as densely as its parts."""
+    total = int(sum(counts))
+    present = [s for s, c in enumerate(counts) if c > 0]
+    d_max = max(species[s].diameter for s in present) if present else 1.0
+    a = (1.0 + gap) * d_max
+    edge = a * (1.0 + 2.0 * jitter)          # room for the jitter of a full super-cell
+    xs = np.arange(-H + 0.5 * edge, H - 0.5 * edge + 1e-15, a)
+    ys = np.arange(-R + 0.5 * edge, R - 0.5 * edge + 1e-15, a)
+    X, Y, Z = np.meshgrid(xs, ys, ys, indexing="ij")
+    centres = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+    # a super-cell is usable when its whole cube lies inside the drum
+    corner = np.hypot(np.abs(centres[:, 1]) + 0.5 * edge, np.abs(centres[:, 2]) + 0.5 * edge)
+    centres = centres[corner <= R]
+    centres = centres[np.lexsort((centres[:, 0], centres[:, 1], centres[:, 2]))]
+    per_cell = {s: max(1, int(a // ((1.0 + gap) * species[s].diameter)) ** 3) for s in present}
+    # super-cells needed by each species, then dealt out (mixed: at random; axial/layered
+    # by position, see _arrange) from the bottom up
+    need = {s: -(-counts[s] // per_cell[s]) for s in present}
+    n_cells = sum(need.values())
+    if n_cells > len(centres):
+        raise ValueError(f"the drum holds only {len(centres)} lattice super-cells of edge {a:.3g} m; "
+                         f"the particles asked for need {n_cells}")
+    cells = centres[:n_cells]
+    owner = _arrange([need.get(s, 0) for s in range(len(counts))], cells, arrangement, rng)
+    positions, labels = [], []
+    for s in present:
+        k = round(per_cell[s] ** (1 / 3))
+        sub = (np.arange(k) + 0.5) / k - 0.5
+        offsets = a * np.stack(np.meshgrid(sub, sub, sub, indexing="ij"), axis=-1).reshape(-1, 3)
+        mine = cells[owner == s]
+        p = (mine[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+        p = p[np.lexsort((p[:, 0], p[:, 1], p[:, 2]))][: counts[s]]
+        positions.append(p)
+        labels.append(np.full(len(p), s, np.int64))
+    local = np.concatenate(positions) if positions else np.zeros((0, 3))
+    species_index = np.concatenate(labels) if labels else np.zeros(0, np.int64)
+    # jitter each particle within its site (by its own diameter, so that the gaps of
+    # every size stay positive), then order bottom-first
+    own = np.array([species[s].diameter for s in range(len(species))])[species_index]
+    local = local + rng.uniform(-jitter, jitter, local.shape) * own[:, None]
+    order = np.lexsort((local[:, 0], local[:, 1], local[:, 2]))
+    return local[order], species_index[order]
 
 
 def _arrange(counts, local, arrangement, rng):

@@ -127,3 +127,22 @@ def test_cli_bad_case_is_one_line_exit_2(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("bfcdem: error: drum: unknown key 'radius'")
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "bfcdem-output").exists()
+
+
+@pytest.mark.parametrize("counts, arrangement", [([12000, 12000], "mixed"), ([300, 300], "axial"),
+                                                  ([0, 500], "layered")])
+def test_lattice_fill_packs_mixtures_without_overlap(counts, arrangement):
+    from coupling import Drum, fill_drum
+    from scipy.spatial import cKDTree
+    drum = Drum(0.05, 0.09)
+    sp = [Species("small", diameter=1e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4),
+          Species("large", diameter=2e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4)]
+    st = fill_drum(drum, sp, counts, gap=0.1, jitter=0.04, arrangement=arrangement)
+    assert np.bincount(st.species, minlength=2).tolist() == counts
+    assert drum.contains(st.position, st.radius).all()
+    pairs = cKDTree(st.position).query_pairs(2e-3, output_type="ndarray")
+    d = np.linalg.norm(st.position[pairs[:, 0]] - st.position[pairs[:, 1]], axis=1)
+    assert np.all(d > st.radius[pairs[:, 0]] + st.radius[pairs[:, 1]])
+    assert np.all(np.abs(st.velocity) == 0)
+    if arrangement == "axial":
+        assert st.position[st.species == 0, 0].mean() < 0 < st.position[st.species == 1, 0].mean()

@@ -1,0 +1,163 @@
+"""One-way fluid coupling: the fluid on a BFC grid pushes the particles (SPEC §2–3).
+
+Every ``interval`` DEM steps the particles are located in the grid and the fluid
+velocity u_f and vorticity ω_f are interpolated at them (``grids.ParticleSampler``, the
+paper's mapped-space procedure by default); the fluid force (drag, Magnus lift,
+buoyancy) and the damping torque (``particles.fluid_forces``) are evaluated from them
+and the particles' velocities, and added to the contact forces of the same step.
+
+The coupling interval: the force is held over ``interval`` steps (a zeroth-order hold,
+the usual coupling interval of CFD–DEM).  Its error is of order interval·Δt/τ, τ the
+shortest particle response time (translational ρ_p d²/(18μ), rotational
+ρ_p d²/(60μ), Stokes estimates).  By default the interval is the largest with
+interval·Δt ≤ τ/1000, at most :data:`MAX_INTERVAL` — 1 for water and small grains,
+:data:`MAX_INTERVAL` for millimetre grains in air, where τ is seconds and Δt
+microseconds.  A time-dependent flow (``velocity`` a callable of (x, t)) has its node
+fields re-evaluated every ``field_interval`` steps.
+
+A particle outside the grid feels no fluid force (``outside="still"``) or stops the run
+(``outside="error"``).
+"""
+from __future__ import annotations
+
+import inspect
+import math
+
+import numpy as np
+
+from grids import NodeFields, ParticleSampler
+from grids.sampling import LocationCache
+from particles.dem import SimulationError
+from particles.fluid_forces import FluidForceModel
+from particles.neighbours import index_of_ids
+
+MAX_INTERVAL = 50
+OUTSIDE_POLICIES = ("still", "error")
+
+
+def response_times(species, fluid) -> float:
+    """The shortest Stokes response time of the species in ``fluid`` [s]."""
+    mu = fluid.viscosity
+    return min(min(s.density * s.diameter**2 / (18 * mu), s.density * s.diameter**2 / (60 * mu))
+               for s in species)
+
+
+class FluidCoupling:
+    """Adds fluid forces to a DEM run.
+
+    Parameters
+    ----------
+    grid : grids.MultiBlockGrid holding the fluid
+    velocity : node velocities (NodeFields, a solver's {block name: (ni, nj, nk, 3)}, or a
+        sequence of (ni, nj, nk, 3) per block),
+        a flow object with ``velocity(x)`` (and optionally ``vorticity(x)``, used exactly),
+        or a callable u(x) or u(x, t)
+    model : particles.fluid_forces.FluidForceModel (fluid and laws by name)
+    interval : DEM steps between fluid-force evaluations (default: from the response time)
+    field_interval : steps between re-evaluations of a time-dependent ``velocity(x, t)``
+    method : "mapped" (the paper's procedure) or "physical" interpolation
+    """
+
+    def __init__(self, grid, velocity, model: FluidForceModel, interval: int | None = None,
+                 field_interval: int = 100, method: str = "mapped", outside: str = "still"):
+        if outside not in OUTSIDE_POLICIES:
+            raise ValueError(f"fluid outside = {outside!r} is unknown; valid: {', '.join(OUTSIDE_POLICIES)}")
+        if interval is not None and not (isinstance(interval, int) and interval >= 1):
+            raise ValueError(f"fluid interval = {interval!r} is invalid; allowed: an integer >= 1 (steps)")
+        if not (isinstance(field_interval, int) and field_interval >= 1):
+            raise ValueError(f"fluid field_interval = {field_interval!r} is invalid; allowed: an integer >= 1")
+        self.grid = grid
+        self.model = model
+        self.method = method
+        self.outside = outside
+        self.interval = interval
+        self.field_interval = field_interval
+        self._velocity = velocity
+        self._time_dependent = callable(velocity) and not hasattr(velocity, "velocity") \
+            and len(inspect.signature(velocity).parameters) >= 2
+        self.fields = self._fields_at(0.0)
+        self.sampler = ParticleSampler(grid, self.fields)
+        self._cache = None
+        self._cache_ids = None
+        self._held = None
+        self._dem = None
+        self.evaluations = 0
+
+    def _fields_at(self, t: float) -> NodeFields:
+        v = self._velocity
+        if isinstance(v, NodeFields):
+            return v
+        if hasattr(v, "velocity"):
+            vort = getattr(v, "vorticity", None)
+            return NodeFields.from_function(self.grid, v.velocity, vort)
+        if callable(v):
+            f = (lambda x: v(x, t)) if self._time_dependent else v
+            return NodeFields.from_function(self.grid, f)
+        if isinstance(v, dict):          # a solver's {block name: node velocities}
+            missing = [b.name for b in self.grid.blocks if b.name not in v]
+            if missing:
+                raise ValueError(f"fluid velocity has no values for block(s) {', '.join(missing)}")
+            return NodeFields.from_arrays(self.grid, [v[b.name] for b in self.grid.blocks])
+        return NodeFields.from_arrays(self.grid, list(v))
+
+    def attach(self, dem) -> "FluidCoupling":
+        """Add this coupling's forces to ``dem`` from the next step on."""
+        if self.interval is None:
+            tau = response_times(dem.species, self.model.fluid)
+            self.interval = int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dem.dt))))
+        dem.enable_external_forces()
+        dem.external_forces.append(self)
+        self._dem = dem
+        self(dem)           # the forces of the current state belong to this step
+        return self
+
+    def _location_cache(self, dem, n: int) -> LocationCache:
+        """The per-particle location guesses, following the particles through renumbering
+        and migration by their global ids."""
+        ids = dem.state.ids[:n]
+        if self._cache is not None and self._cache_ids is not None and np.array_equal(self._cache_ids, ids):
+            return self._cache
+        fresh = LocationCache.cold(n)
+        if self._cache is not None and len(self._cache_ids):
+            where = index_of_ids(self._cache_ids, size=max(int(ids.max(initial=0)), int(self._cache_ids.max())) + 1)
+            old = where[ids]
+            known = old >= 0
+            fresh.block[known] = self._cache.block[old[known]]
+            fresh.cell[known] = self._cache.cell[old[known]]
+            fresh.local[known] = self._cache.local[old[known]]
+        self._cache, self._cache_ids = fresh, ids.copy()
+        return fresh
+
+    def __call__(self, dem):
+        st = dem.state
+        n = dem.n_owned
+        step = dem.step_count
+        if self._held is not None and step % self.interval != 0 and np.array_equal(self._held[0], st.ids[:n]):
+            dem.external_force[:n] += self._held[1]
+            dem.external_torque[:n] += self._held[2]
+            return
+        if self._time_dependent and step % self.field_interval == 0 and step > 0:
+            self.fields = self._fields_at(dem.time)
+            self.sampler = ParticleSampler(self.grid, self.fields)
+        cache = self._location_cache(dem, n)
+        u, w, inside = self.sampler.sample(st.position[:n], cache, self.method)
+        if not np.all(inside):
+            if self.outside == "error":
+                p = int(np.flatnonzero(~inside)[0])
+                raise SimulationError(f"step {step}: particle id {int(st.ids[p])} at {st.position[p].tolist()} "
+                                      f"is outside the fluid grid")
+            u = np.where(inside[:, None], u, 0.0)
+            w = np.where(inside[:, None], w, 0.0)
+        force = np.zeros((n, 3))
+        torque = np.zeros((n, 3))
+        self.model.add_to(np.ascontiguousarray(u), np.ascontiguousarray(w), st.velocity[:n],
+                          st.angular_velocity[:n], st.radius[:n], st.mass[:n], dem.gravity, force, torque)
+        outside_rows = ~inside
+        if np.any(outside_rows):
+            # outside the fluid nothing acts, not even buoyancy
+            force[outside_rows] = 0.0
+            torque[outside_rows] = 0.0
+        dem.external_force[:n] += force
+        dem.external_torque[:n] += torque
+        self._held = (st.ids[:n].copy(), force, torque)
+        self.evaluations += 1

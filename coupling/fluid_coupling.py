@@ -7,7 +7,8 @@ buoyancy) and the damping torque (``particles.fluid_forces``) are evaluated from
 and the particles' velocities, and added to the contact forces of the same step.
 
 The coupling interval: the force is held over ``interval`` steps (a zeroth-order hold,
-the usual coupling interval of CFD–DEM).  Its error is of order interval·Δt/τ, τ the
+the usual coupling interval of CFD–DEM; the DEM runs the steps in between in compiled
+code with the held force).  Its error is of order interval·Δt/τ, τ the
 shortest particle response time (translational ρ_p d²/(18μ), rotational
 ρ_p d²/(60μ), Stokes estimates).  By default the interval is the largest with
 interval·Δt ≤ τ/1000, at most :data:`MAX_INTERVAL` — 1 for water and small grains,
@@ -79,7 +80,7 @@ class FluidCoupling:
         self.sampler = ParticleSampler(grid, self.fields)
         self._cache = None
         self._cache_ids = None
-        self._held = None
+        self._field_step = 0
         self._dem = None
         self.evaluations = 0
 
@@ -107,6 +108,8 @@ class FluidCoupling:
             self.interval = int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dem.dt))))
         dem.enable_external_forces()
         dem.external_forces.append(self)
+        dem.external_interval = self.interval if len(dem.external_forces) == 1 \
+            else math.gcd(dem.external_interval, self.interval)
         self._dem = dem
         self(dem)           # the forces of the current state belong to this step
         return self
@@ -132,11 +135,8 @@ class FluidCoupling:
         st = dem.state
         n = dem.n_owned
         step = dem.step_count
-        if self._held is not None and step % self.interval != 0 and np.array_equal(self._held[0], st.ids[:n]):
-            dem.external_force[:n] += self._held[1]
-            dem.external_torque[:n] += self._held[2]
-            return
-        if self._time_dependent and step % self.field_interval == 0 and step > 0:
+        if self._time_dependent and step - self._field_step >= self.field_interval:
+            self._field_step = step
             self.fields = self._fields_at(dem.time)
             self.sampler = ParticleSampler(self.grid, self.fields)
         cache = self._location_cache(dem, n)
@@ -159,5 +159,4 @@ class FluidCoupling:
             torque[outside_rows] = 0.0
         dem.external_force[:n] += force
         dem.external_torque[:n] += torque
-        self._held = (st.ids[:n].copy(), force, torque)
         self.evaluations += 1

@@ -124,6 +124,7 @@ class DEM:
         self.external_force = np.zeros((0, 3))
         self.external_torque = np.zeros((0, 3))
         self.external_forces = []   # callables f(dem) adding into external_force/torque
+        self.external_interval = 1  # steps between evaluations of external_forces (held between)
         self.time = 0.0
         self.step_count = 0
         self.rebuilds = 0
@@ -230,7 +231,9 @@ class DEM:
         self.rebuilds += 1
 
     # -- forces --------------------------------------------------------------------
-    def compute_forces(self):
+    def compute_forces(self, external: bool = True):
+        """Contact forces of the current state; with ``external`` the external (fluid)
+        forces are evaluated anew, else the held ones stay."""
         st, t = self.state, self.tables
         if self.n_owned < st.n:          # forces on ghosts are their owners' business
             self.force_acc[self.n_owned:] = 0
@@ -248,8 +251,11 @@ class DEM:
             t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
             self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
             self.force_limit, False, empty, np.zeros(0))
-        for add in self.external_forces:
-            add(self)
+        if external and self.external_forces:
+            self.external_force[:] = 0.0
+            self.external_torque[:] = 0.0
+            for add in self.external_forces:
+                add(self)
         self.n_contacts, self.n_wall_contacts = nc, nw
         if bad or bad_w:
             raise SimulationError(
@@ -260,42 +266,52 @@ class DEM:
     def step(self, n: int = 1):
         """Advance ``n`` steps of Δt."""
         n = int(n)
-        if self.external_forces:
-            # forces from Python (fluid coupling) are added between the compiled steps
-            for _ in range(n):
-                self._advance(1)
-        else:
-            while n > 0:
+        while n > 0:
+            if self.external_forces:
+                # the external forces are evaluated (in Python) at the steps that are
+                # multiples of external_interval and held by the compiled steps between
+                r = (self.step_count + 1) % self.external_interval
+                between = 0 if r == 0 else self.external_interval - r
+                if between == 0:
+                    self._python_step()
+                    n -= 1
+                    continue
+                n -= self._advance(min(between, n))
+            else:
                 n -= self._advance(n)
 
+    def _python_step(self):
+        """One step with the external forces evaluated at its end."""
+        st = self.state
+        kick = 0.5 * self.dt if self._synchronized else self.dt
+        worst = kick_drift(st.position, st.velocity, st.angular_velocity, st.mass, st.inertia,
+                           self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
+                           self.gravity, self.external_force, self.external_torque,
+                           kick, self.dt, self._reference)
+        self._synchronized = False
+        self.step_count += 1
+        self.time = self.step_count * self.dt
+        if not worst < (0.5 * self.skin) ** 2:
+            if not np.all(np.isfinite(st.position)):
+                self._raise_non_finite()
+            self.rebuild()
+        self.compute_forces()
+
     def _advance(self, n: int) -> int:
+        """Up to ``n`` compiled steps (external forces held); returns the steps taken."""
         st, t, w = self.state, self.tables, self.walls
         kick = 0.5 * self.dt if self._synchronized else self.dt
-        if self.external_forces:
-            taken = 1
-            worst = kick_drift(st.position, st.velocity, st.angular_velocity, st.mass, st.inertia,
-                               self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
-                               self.gravity, self.external_force, self.external_torque,
-                               kick, self.dt, self._reference)
-            forced = False
-            if worst < (0.5 * self.skin) ** 2:
-                self._synchronized = False
-                self.step_count += 1
-                self.time = self.step_count * self.dt
-                self.compute_forces()
-                return 1
-        else:
-            taken, forced, nc, nw, bad = _advance(
-                n, (0.5 * self.skin) ** 2, st.position, st.velocity, st.angular_velocity, st.radius,
-                st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
-                self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
-                self.external_force, self.external_torque, kick, self.dt, self._reference,
-                self._row_start, self._neighbour, self._history, self._touching,
-                t.kn, t.kt, t.cn, t.ct, t.mu,
-                self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
-                w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu)
-            if taken:
-                self.n_contacts, self.n_wall_contacts = nc, nw
+        taken, forced, nc, nw, bad = _advance(
+            n, (0.5 * self.skin) ** 2, st.position, st.velocity, st.angular_velocity, st.radius,
+            st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
+            self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
+            self.external_force, self.external_torque, kick, self.dt, self._reference,
+            self._row_start, self._neighbour, self._history, self._touching,
+            t.kn, t.kt, t.cn, t.ct, t.mu,
+            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
+            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu)
+        if taken:
+            self.n_contacts, self.n_wall_contacts = nc, nw
         self._synchronized = False
         self.step_count += taken
         self.time = self.step_count * self.dt
@@ -309,7 +325,7 @@ class DEM:
         if not np.all(np.isfinite(st.position)):
             self._raise_non_finite()
         self.rebuild()
-        self.compute_forces()
+        self.compute_forces(external=False)
         return taken
 
     def _raise_non_finite(self):

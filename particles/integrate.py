@@ -25,10 +25,11 @@ from numba import njit
 def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
                force_quantum, torque_quantum, gravity, external_force, external_torque,
                kick, dt, reference):
-    """v += kick·a, ω += kick·α, x += Δt·v, then clear the sums.
+    """v += kick·a, ω += kick·α, x += Δt·v, then clear the contact sums.
 
     a = F/m + g with F the fixed-point contact sum plus ``external_force`` (an (N, 3)
-    array, or (0, 3) for none).  Returns the largest squared displacement from
+    array, or (0, 3) for none; it is held, not cleared: fluid forces are re-evaluated
+    only every coupling interval).  Returns the largest squared displacement from
     ``reference`` (the positions at the last neighbour-list build)."""
     n = position.shape[0]
     has_external = external_force.shape[0] == n and n > 0
@@ -48,12 +49,6 @@ def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, t
             tx += external_torque[p, 0]
             ty += external_torque[p, 1]
             tz += external_torque[p, 2]
-            external_force[p, 0] = 0.0
-            external_force[p, 1] = 0.0
-            external_force[p, 2] = 0.0
-            external_torque[p, 0] = 0.0
-            external_torque[p, 1] = 0.0
-            external_torque[p, 2] = 0.0
         force_acc[p, 0] = 0
         force_acc[p, 1] = 0
         force_acc[p, 2] = 0

@@ -322,13 +322,16 @@ class ParallelDEM(DEM):
             self.step_count += 1
             self.time = self.step_count * self.dt
             self.comm.Allreduce(np.array([local if local == local else np.inf]), worst, op=MPI.MAX)
-            if not worst[0] < half_skin2:
+            rebuilt = not worst[0] < half_skin2
+            if rebuilt:
                 if not np.all(np.isfinite(self.state.position[:m])):
                     self._raise_non_finite()
                 self.rebuild()
             else:
                 self._refresh_ghosts()
-            self.compute_forces()
+            # external (fluid) forces: evaluated every external_interval steps and after a
+            # rebuild (which renews the particle set), held in between
+            self.compute_forces(external=rebuilt or self.step_count % self.external_interval == 0)
 
     # -- reading the state across ranks -----------------------------------------
     def gather(self, root: int = 0):

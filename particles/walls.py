@@ -10,6 +10,49 @@ wall friction carries a bed (a rotating drum) as it should.
 The geometry is static; a moving wall is a surface velocity.  That is exact for the
 surfaces of revolution turning about their axis that bfcdem needs (the drum), and for
 planes sliding in their own plane.
+
+Triangle meshes
+---------------
+*Candidate search.*  At each rebuild the triangles are binned into a uniform cell
+grid (cell ≈ 2 r_max + skin) spanning their bounding boxes grown by r_max + skin: a
+triangle goes into every cell its grown box overlaps and that is near enough its
+plane.  A particle then tests only the triangles of its own cell (a particle outside
+the grid is out of reach of every triangle); the analytic elements, few, are tested
+for every particle.  The candidate set is exactly the brute-force one
+(``build_wall_list_brute_force``), each particle's elements in increasing index.
+
+*Edges and vertices.*  A triangle's contact is classed by where its closest point
+lies: the interior (a *face* contact), an edge or a vertex.  On a mesh, a sphere in
+contact with one triangle is usually also within reach of its neighbours: triangles
+sharing the edge or vertex beneath it report the same point, the neighbours of the
+triangle in face contact report points on their edges a little further away (within
+the contact patch), and in the shallow valley between two facets of a curved wall (a
+drum) the sphere overlaps both facets.  Of one particle's triangle contacts
+(overlap > 0):
+
+1. an edge or vertex contact is dropped when its contact point lies on (within
+   ``SAME_POINT_FRACTION`` × r of) a triangle with which the particle is in face
+   contact: the edge or vertex belongs to, or lies on, that face;
+2. then a contact is dropped when the particle has a deeper contact (smaller gap;
+   the lower element index among equal gaps) whose normal is within
+   ``FOLD_ANGLE_DEGREES`` of its own: both are the same flat or gently folded
+   surface, which touches a sphere once, at its deepest point.  The same point
+   reached through several triangles (a shared edge or vertex) has the same normal,
+   so it counts once too.
+
+So a sphere on a flat mesh gets exactly one contact, the same as on the plane,
+whatever the triangle, edge or vertex beneath it; a contact across a convex edge
+(the closest feature of the whole mesh) is counted once; and across a shallow
+concave fold the force stays continuous in magnitude (its direction turns by the
+fold angle where the deeper facet changes).  Contacts from clearly different
+directions are kept: the faces of a corner (folded by more than
+``FOLD_ANGLE_DEGREES``, such as the drum's end corner), a step edge beside a face.
+The rules are geometric, not topological (no adjacency is needed).  A dropped entry
+counts as not touching: its tangential history is cleared, and a contact that moves
+from one triangle to its neighbour starts a new spring (a loss of at most one spring
+length, μ f_n / k_t).  Both rules compare every pair of the particle's own
+candidates with a strict order, so the outcome does not depend on the particle
+memory order or on the order of the candidates.
 """
 from __future__ import annotations
 
@@ -162,9 +205,24 @@ class WallSet:
         return len(self.element_type)
 
 
+#: where the closest point of a triangle lies: its interior, an edge, a vertex
+FACE_REGION, EDGE_REGION, VERTEX_REGION = 0, 1, 2
+#: a contact point lies on a triangle when it is closer to it than this fraction of
+#: the particle radius
+SAME_POINT_FRACTION = 1e-6
+#: triangle bounding boxes are grown by (r_max + skin)(1 + BIN_MARGIN): rounding in the
+#: box and cell arithmetic can then only add candidates to test, never lose one
+BIN_MARGIN = 1e-6
+#: mesh contacts of one particle whose normals differ by less than this are one
+#: surface (a drum of 24 facets around or more folds by 15° or less); contacts
+#: further apart in direction (the drum's 90° end corner) are separate contacts
+FOLD_ANGLE_DEGREES = 20.0
+
+
 @njit(cache=True)
 def _closest_on_triangle(px, py, pz, P, e):
-    """Closest point of triangle P[e, 9:18] to (px, py, pz) (Ericson's region tests)."""
+    """Closest point of triangle P[e, 9:18] to (px, py, pz) and where it lies
+    (``FACE_REGION``, ``EDGE_REGION``, ``VERTEX_REGION``), by Ericson's region tests."""
     ax, ay, az = P[e, 9], P[e, 10], P[e, 11]
     bx, by, bz = P[e, 12], P[e, 13], P[e, 14]
     cx, cy, cz = P[e, 15], P[e, 16], P[e, 17]
@@ -174,33 +232,50 @@ def _closest_on_triangle(px, py, pz, P, e):
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz
     if d1 <= 0.0 and d2 <= 0.0:
-        return ax, ay, az
+        return ax, ay, az, VERTEX_REGION
     bpx, bpy, bpz = px - bx, py - by, pz - bz
     d3 = abx * bpx + aby * bpy + abz * bpz
     d4 = acx * bpx + acy * bpy + acz * bpz
     if d3 >= 0.0 and d4 <= d3:
-        return bx, by, bz
+        return bx, by, bz, VERTEX_REGION
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         v = d1 / (d1 - d3)
-        return ax + v * abx, ay + v * aby, az + v * abz
+        return ax + v * abx, ay + v * aby, az + v * abz, EDGE_REGION
     cpx, cpy, cpz = px - cx, py - cy, pz - cz
     d5 = abx * cpx + aby * cpy + abz * cpz
     d6 = acx * cpx + acy * cpy + acz * cpz
     if d6 >= 0.0 and d5 <= d6:
-        return cx, cy, cz
+        return cx, cy, cz, VERTEX_REGION
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         w = d2 / (d2 - d6)
-        return ax + w * acx, ay + w * acy, az + w * acz
+        return ax + w * acx, ay + w * acy, az + w * acz, EDGE_REGION
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), EDGE_REGION
     denom = 1.0 / (va + vb + vc)
     v = vb * denom
     w = vc * denom
-    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, FACE_REGION
+
+
+@njit(cache=True)
+def _triangle_gap(P, e, x, y, z):
+    """``element_gap`` of a triangle, plus the region of its closest point.  One-sided:
+    a point behind the triangle (against its normal) is out of reach."""
+    cx, cy, cz, region = _closest_on_triangle(x, y, z, P, e)
+    dx, dy, dz = cx - x, cy - y, cz - z
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    e1x, e1y, e1z = P[e, 12] - P[e, 9], P[e, 13] - P[e, 10], P[e, 14] - P[e, 11]
+    e2x, e2y, e2z = P[e, 15] - P[e, 9], P[e, 16] - P[e, 10], P[e, 17] - P[e, 11]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    if (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz < 0.0 or dist == 0.0:
+        return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, FACE_REGION
+    return dist, dx / dist, dy / dist, dz / dist, cx, cy, cz, region
 
 
 @njit(cache=True)
@@ -233,23 +308,16 @@ def element_gap(etype, P, e, x, y, z):
         if ex * ex + ey * ey + ez * ez > P[e, 15] * P[e, 15]:
             return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         return dist, -nx, -ny, -nz, cx, cy, cz
-    # TRIANGLE: one-sided, the sphere must be on the normal's side
-    cx, cy, cz = _closest_on_triangle(x, y, z, P, e)
-    dx, dy, dz = cx - x, cy - y, cz - z
-    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-    e1x, e1y, e1z = P[e, 12] - P[e, 9], P[e, 13] - P[e, 10], P[e, 14] - P[e, 11]
-    e2x, e2y, e2z = P[e, 15] - P[e, 9], P[e, 16] - P[e, 10], P[e, 17] - P[e, 11]
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
-    if (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz < 0.0 or dist == 0.0:
-        return 1e300, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    return dist, dx / dist, dy / dist, dz / dist, cx, cy, cz
+    gap, nx, ny, nz, cx, cy, cz, _ = _triangle_gap(P, e, x, y, z)
+    return gap, nx, ny, nz, cx, cy, cz
 
+
+# -- candidate lists -------------------------------------------------------------------
 
 @njit(cache=True)
-def build_wall_list(position, radius, element_type, element_params, skin, capacity):
-    """Candidate (particle, element) pairs within r + skin, in particle-major CSR."""
+def build_wall_list_brute_force(position, radius, element_type, element_params, skin, capacity):
+    """``build_wall_list`` by testing every element for every particle (O(N·E)): the
+    reference the binned search is checked against."""
     n = position.shape[0]
     n_el = element_type.shape[0]
     row_start = np.empty(n + 1, np.int64)
@@ -272,6 +340,210 @@ def build_wall_list(position, radius, element_type, element_params, skin, capaci
 
 
 @njit(cache=True)
+def _cell_range(lo, hi, origin, h, dims):
+    """Cells [first, last] (clamped to the grid) overlapped by the interval [lo, hi]."""
+    first = int(math.floor((lo - origin) / h))
+    last = int(math.floor((hi - origin) / h))
+    return max(first, 0), min(last, dims - 1)
+
+
+@njit(cache=True)
+def bin_triangles(element_params, triangles, reach, cell_size, max_cells):
+    """Uniform cell grid over the triangles ``triangles`` (element indices, increasing).
+
+    Each triangle goes into every cell that its bounding box grown by ``reach`` overlaps
+    and that lies within ``reach`` (plus the cell's half-diagonal) of its plane, so a
+    point within ``reach`` of a triangle finds that triangle in its own cell.  The grid
+    spans the grown boxes; ``cell_size`` is enlarged if it would need more than
+    ``max_cells`` cells.  Returns (lower corner (3,), cell size, dims (3,), CSR
+    cell_start (C+1,), cell_members: positions in ``triangles``, increasing in each
+    cell, and the grown boxes (T, 6): lower then upper corner).
+    """
+    P = element_params
+    T = triangles.shape[0]
+    box = np.empty((T, 6))
+    lower = np.full(3, np.inf)
+    upper = np.full(3, -np.inf)
+    for t in range(T):
+        e = triangles[t]
+        for d in range(3):
+            a, b, c = P[e, 9 + d], P[e, 12 + d], P[e, 15 + d]
+            box[t, d] = min(a, b, c) - reach
+            box[t, 3 + d] = max(a, b, c) + reach
+            lower[d] = min(lower[d], box[t, d])
+            upper[d] = max(upper[d], box[t, 3 + d])
+    dims = np.ones(3, np.int64)
+    h = cell_size
+    while True:
+        total = 1
+        for d in range(3):
+            dims[d] = int((upper[d] - lower[d]) / h) + 1 if T else 1
+            total *= dims[d]
+        if total <= max_cells:
+            break
+        h *= 1.25
+    slab = (reach + 0.5 * math.sqrt(3.0) * h) * (1.0 + BIN_MARGIN)
+    count = np.zeros(total + 1, np.int64)
+    cell_start = np.zeros(total + 1, np.int64)
+    for sweep in range(2):            # 0: count per cell, 1: fill
+        if sweep == 1:
+            for c in range(total):
+                cell_start[c + 1] = cell_start[c] + count[c]
+            cell_members = np.empty(cell_start[total], np.int64)
+            count[:] = 0
+        else:
+            cell_members = np.empty(0, np.int64)
+        for t in range(T):
+            e = triangles[t]
+            e1x, e1y, e1z = P[e, 12] - P[e, 9], P[e, 13] - P[e, 10], P[e, 14] - P[e, 11]
+            e2x, e2y, e2z = P[e, 15] - P[e, 9], P[e, 16] - P[e, 10], P[e, 17] - P[e, 11]
+            nx = e1y * e2z - e1z * e2y
+            ny = e1z * e2x - e1x * e2z
+            nz = e1x * e2y - e1y * e2x
+            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if norm > 0.0:
+                nx, ny, nz = nx / norm, ny / norm, nz / norm
+            i0, i1 = _cell_range(box[t, 0], box[t, 3], lower[0], h, dims[0])
+            j0, j1 = _cell_range(box[t, 1], box[t, 4], lower[1], h, dims[1])
+            k0, k1 = _cell_range(box[t, 2], box[t, 5], lower[2], h, dims[2])
+            for ci in range(i0, i1 + 1):
+                for cj in range(j0, j1 + 1):
+                    for ck in range(k0, k1 + 1):
+                        if norm > 0.0:
+                            dx = lower[0] + (ci + 0.5) * h - P[e, 9]
+                            dy = lower[1] + (cj + 0.5) * h - P[e, 10]
+                            dz = lower[2] + (ck + 0.5) * h - P[e, 11]
+                            if abs(nx * dx + ny * dy + nz * dz) > slab:
+                                continue
+                        c = (ci * dims[1] + cj) * dims[2] + ck
+                        if sweep == 1:
+                            cell_members[cell_start[c] + count[c]] = t
+                        count[c] += 1
+    return lower, h, dims, cell_start, cell_members, box
+
+
+@njit(cache=True)
+def build_wall_list(position, radius, element_type, element_params, skin, capacity):
+    """Candidate (particle, element) pairs within r + skin, in particle-major CSR, each
+    particle's elements in increasing index.  Returns (row_start, element, overflow);
+    on overflow the lists are incomplete and the caller retries with more capacity.
+
+    Analytic elements (few) are tested for every particle; triangles are binned into a
+    uniform cell grid (:func:`bin_triangles`, cell ≈ 2 r_max + skin) and a particle
+    tests only those listed in its own cell.  The set is exactly the brute-force one.
+    """
+    n = position.shape[0]
+    n_el = element_type.shape[0]
+    n_tri = 0
+    for e in range(n_el):
+        if element_type[e] == TRIANGLE:
+            n_tri += 1
+    analytic = np.empty(n_el - n_tri, np.int64)
+    triangles = np.empty(n_tri, np.int64)
+    a = 0
+    t = 0
+    for e in range(n_el):
+        if element_type[e] == TRIANGLE:
+            triangles[t] = e
+            t += 1
+        else:
+            analytic[a] = e
+            a += 1
+    r_max = 0.0
+    for i in range(n):
+        r_max = max(r_max, radius[i])
+    reach = (r_max + skin) * (1.0 + BIN_MARGIN)
+    lower, h, dims, cell_start, cell_members, box = bin_triangles(
+        element_params, triangles, reach, 2.0 * r_max + skin, max(4096, 8 * (n + n_tri)))
+    n_an = analytic.shape[0]
+    row_start = np.empty(n + 1, np.int64)
+    element = np.empty(capacity, np.int64)
+    pos = 0
+    for i in range(n):
+        row_start[i] = pos
+        x, y, z = position[i, 0], position[i, 1], position[i, 2]
+        first = 0
+        last = 0
+        if n_tri:
+            fx = (x - lower[0]) / h
+            fy = (y - lower[1]) / h
+            fz = (z - lower[2]) / h
+            if 0.0 <= fx < dims[0] and 0.0 <= fy < dims[1] and 0.0 <= fz < dims[2]:
+                c = (int(fx) * dims[1] + int(fy)) * dims[2] + int(fz)
+                first = cell_start[c]
+                last = cell_start[c + 1]
+        reach_i = radius[i] + skin
+        ia = 0
+        while ia < n_an or first < last:   # merge the two increasing index lists
+            if first >= last or (ia < n_an and analytic[ia] < triangles[cell_members[first]]):
+                e = analytic[ia]
+                ia += 1
+            else:
+                t = cell_members[first]
+                first += 1
+                e = triangles[t]
+                if not (box[t, 0] <= x <= box[t, 3] and box[t, 1] <= y <= box[t, 4]
+                        and box[t, 2] <= z <= box[t, 5]):
+                    continue             # out of the grown box: out of reach
+            if element_gap(element_type[e], element_params, e, x, y, z)[0] < reach_i:
+                if pos >= capacity:
+                    row_start[i + 1:] = pos
+                    return row_start, element, True
+                element[pos] = e
+                pos += 1
+    row_start[n] = pos
+    return row_start, element, False
+
+
+# -- forces ----------------------------------------------------------------------------
+
+@njit(cache=True)
+def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry, region, accept, drop,
+                                  tol2, cos_fold):
+    """Clear ``accept`` for the mesh contacts of one particle that repeat another (the
+    rules in the module docstring).  ``geometry[j]``: gap, normal, contact point of
+    candidate j; ``drop``: scratch of at least ``m`` flags.  ``tol2``: squared distance
+    within which a point lies on a triangle; ``cos_fold``: cos(FOLD_ANGLE_DEGREES)."""
+    # (1) an edge/vertex contact whose point lies on a triangle in face contact
+    for j in range(m):
+        drop[j] = False
+        if not accept[j] or region[j] == FACE_REGION or element_type[wall_element[k0 + j]] != TRIANGLE:
+            continue
+        px, py, pz = geometry[j, 4], geometry[j, 5], geometry[j, 6]
+        for q in range(m):
+            if q == j or not accept[q] or region[q] != FACE_REGION:
+                continue
+            eq = wall_element[k0 + q]
+            if element_type[eq] != TRIANGLE:
+                continue
+            cx, cy, cz, _ = _closest_on_triangle(px, py, pz, P, eq)
+            if (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2 <= tol2:
+                drop[j] = True
+                break
+    for j in range(m):
+        if drop[j]:
+            accept[j] = False
+            drop[j] = False
+    # (2) a contact with a deeper contact nearly along its own normal (all pairs are
+    # compared, so the outcome does not depend on the order)
+    for j in range(m):
+        if not accept[j] or element_type[wall_element[k0 + j]] != TRIANGLE:
+            continue
+        for q in range(m):
+            if q == j or not accept[q] or element_type[wall_element[k0 + q]] != TRIANGLE:
+                continue
+            cos_nq = (geometry[j, 1] * geometry[q, 1] + geometry[j, 2] * geometry[q, 2]
+                      + geometry[j, 3] * geometry[q, 3])
+            deeper = geometry[q, 0] < geometry[j, 0] or (geometry[q, 0] == geometry[j, 0] and q < j)
+            if cos_nq >= cos_fold and deeper:
+                drop[j] = True
+                break
+    for j in range(m):
+        if drop[j]:
+            accept[j] = False
+
+
+@njit(cache=True)
 def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_start,
                 wall_element, wall_history, wall_touching, element_type, element_params,
                 kn, kt, cn, ct, mu, dt, force_acc, torque_acc,
@@ -279,18 +551,53 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
                 report, report_force, report_overlap):
     """Add every particle–wall contact to the fixed-point sums.
 
-    Returns (number of contacts, number beyond ``force_limit``)."""
+    A particle's candidates are first measured (gap, normal, contact point, region);
+    when it touches more than one triangle, repeated mesh contacts are dropped
+    (module docstring) and count as not touching.  Returns (number of contacts,
+    number beyond ``force_limit``)."""
     n_contacts = 0
     n_bad = 0
     n = wall_row_start.shape[0] - 1
+    longest = 0
     for i in range(n):
-        for k in range(wall_row_start[i], wall_row_start[i + 1]):
+        longest = max(longest, wall_row_start[i + 1] - wall_row_start[i])
+    geometry = np.empty((longest, 7))
+    region = np.empty(longest, np.int64)
+    accept = np.empty(longest, np.bool_)
+    drop = np.empty(longest, np.bool_)
+    cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
+    P = element_params
+    for i in range(n):
+        k0 = wall_row_start[i]
+        m = wall_row_start[i + 1] - k0
+        r = radius[i]
+        x, y, z = position[i, 0], position[i, 1], position[i, 2]
+        n_mesh = 0
+        for j in range(m):
+            e = wall_element[k0 + j]
+            if element_type[e] == TRIANGLE:
+                gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
+            else:
+                gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], P, e, x, y, z)
+                reg = FACE_REGION
+            geometry[j, 0] = gap
+            geometry[j, 1] = nx
+            geometry[j, 2] = ny
+            geometry[j, 3] = nz
+            geometry[j, 4] = cx
+            geometry[j, 5] = cy
+            geometry[j, 6] = cz
+            region[j] = reg
+            accept[j] = r - gap > 0.0
+            if accept[j] and element_type[e] == TRIANGLE:
+                n_mesh += 1
+        if n_mesh > 1:
+            _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry, region, accept,
+                                          drop, (SAME_POINT_FRACTION * r) ** 2, cos_fold)
+        for j in range(m):
+            k = k0 + j
             e = wall_element[k]
-            gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], element_params, e,
-                                                      position[i, 0], position[i, 1], position[i, 2])
-            r = radius[i]
-            overlap = r - gap
-            if overlap <= 0.0:
+            if not accept[j]:
                 if not report:
                     wall_touching[k] = 0
                 else:
@@ -299,6 +606,9 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
                     report_force[k, 1] = 0.0
                     report_force[k, 2] = 0.0
                 continue
+            overlap = r - geometry[j, 0]
+            nx, ny, nz = geometry[j, 1], geometry[j, 2], geometry[j, 3]
+            cx, cy, cz = geometry[j, 4], geometry[j, 5], geometry[j, 6]
             if not wall_touching[k]:
                 wall_history[k, 0] = 0.0
                 wall_history[k, 1] = 0.0
@@ -307,7 +617,6 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
                     wall_touching[k] = 1
             lever = r - overlap
             # wall velocity at the contact point: v₀ + Ω × (x_c − origin)
-            P = element_params
             ox, oy, oz = cx - P[e, 6], cy - P[e, 7], cz - P[e, 8]
             wvx = P[e, 0] + P[e, 4] * oz - P[e, 5] * oy
             wvy = P[e, 1] + P[e, 5] * ox - P[e, 3] * oz

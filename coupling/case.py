@@ -109,6 +109,14 @@ def _typed(where, value, kind):
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CaseError(f"{where}.{k} = {v!r} is invalid; allowed: an integer >= 0")
         return dict(value)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: true or false")
+        return value
+    if kind == "dict":
+        if not isinstance(value, dict):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a table")
+        return dict(value)
     if kind == "list":
         if not isinstance(value, list):
             raise CaseError(f"{where} must be a list of tables; got {type(value).__name__}")
@@ -117,7 +125,8 @@ def _typed(where, value, kind):
 
 
 SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list", "drum": "table",
-          "walls": "list", "fill": "table", "output": "table", "neighbours": "table", "parallel": "table"}
+          "walls": "list", "fill": "table", "output": "table", "neighbours": "table", "parallel": "table",
+          "grid": "table", "fluid": "table", "release": "table"}
 TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
@@ -129,6 +138,15 @@ FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int"
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int"}
 NEIGHBOURS = {"skin": "positive"}
 PARALLEL = {"sub_blocks": "int"}
+GRID = {"builder": "str", "options": "dict"}
+GRID_BUILDERS = ("box", "drum", "pipe", "pipe_bend", "t_junction")
+FLUID = {"medium": "str", "density": "positive", "viscosity": "positive", "flow": "str",
+         "inlet_mean_velocity": "positive", "velocity": "vec3", "angular_velocity": "vec3", "file": "str",
+         "drag": "str", "lift": "str", "torque": "str", "buoyancy": "bool", "interval": "int",
+         "method": "str"}
+FLOWS = ("still", "uniform", "solid-body", "stokes", "navier-stokes", "file")
+MEDIA = ("air", "water")
+RELEASE = {"counts": "counts", "lower": "vec3", "upper": "vec3", "velocity": "vec3", "seed": "int"}
 
 
 @dataclass
@@ -146,6 +164,9 @@ class Case:
     snapshot_every: int
     skin: float | None = None
     sub_blocks: int = 1
+    grid: dict | None = None
+    fluid: dict | None = None
+    release: dict | None = None
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
 
@@ -186,8 +207,20 @@ def parse_case(data: dict, where: str = "case") -> Case:
         if w.pop("type") != "plane":
             raise CaseError(f"walls[{k}].type is invalid; allowed: 'plane' (the drum has its own [drum] table)")
         planes.append(Plane(**w))
-    if drum is None and not planes:
-        raise CaseError("case has no walls: give a [drum] table or [[walls]] planes")
+    grid = None
+    if "grid" in top:
+        grid = _table(top["grid"], "grid", GRID, required=("builder",))
+        if grid["builder"] not in GRID_BUILDERS:
+            raise CaseError(f"grid.builder = {grid['builder']!r} is unknown; valid: {', '.join(GRID_BUILDERS)}")
+        import inspect
+
+        import grids.builders
+        params = inspect.signature(getattr(grids.builders, grid["builder"])).parameters
+        for key in grid.get("options", {}):
+            if key not in params:
+                raise _unknown(f"grid.options ({grid['builder']})", key, [p for p in params])
+    if drum is None and not planes and grid is None:
+        raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or a [grid]")
     dt = t["step"]
     if "duration" in t and "revolutions" in t:
         raise CaseError("time: give duration or revolutions, not both")
@@ -200,20 +233,37 @@ def parse_case(data: dict, where: str = "case") -> Case:
     else:
         raise CaseError("time: missing key 'duration' (or 'revolutions')")
     steps = max(1, int(round(duration / dt)))
-    f = _table(top.get("fill", {}), "fill", FILL, required=("counts",))
-    for sp_name in f["counts"]:
-        if sp_name not in names:
-            raise _unknown("fill.counts", sp_name, names)
-    counts = [f["counts"].get(n, 0) for n in names]
-    if drum is None:
-        raise CaseError("fill needs a [drum] to fill (fills of other domains are not available yet)")
-    fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
-            "counts": counts, "seed": f.get("seed", 0), "gap": f.get("gap", 0.05)}
-    from .fill import ARRANGEMENTS, METHODS
-    if fill["method"] not in METHODS:
-        raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
-    if fill["arrangement"] not in ARRANGEMENTS:
-        raise CaseError(f"fill.arrangement = {fill['arrangement']!r} is unknown; valid: {', '.join(ARRANGEMENTS)}")
+    if ("fill" in top) == ("release" in top):
+        raise CaseError("give the particles by a [fill] of the drum or a [release] in a box, one of the two")
+    fill = release = None
+    if "fill" in top:
+        f = _table(top["fill"], "fill", FILL, required=("counts",))
+        for sp_name in f["counts"]:
+            if sp_name not in names:
+                raise _unknown("fill.counts", sp_name, names)
+        if drum is None:
+            raise CaseError("fill needs a [drum] to fill; elsewhere use a [release] box")
+        fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
+                "counts": [f["counts"].get(n, 0) for n in names], "seed": f.get("seed", 0),
+                "gap": f.get("gap", 0.05)}
+        from .fill import ARRANGEMENTS, METHODS
+        if fill["method"] not in METHODS:
+            raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
+        if fill["arrangement"] not in ARRANGEMENTS:
+            raise CaseError(f"fill.arrangement = {fill['arrangement']!r} is unknown; valid: {', '.join(ARRANGEMENTS)}")
+    else:
+        r = _table(top["release"], "release", RELEASE, required=("counts", "lower", "upper"))
+        for sp_name in r["counts"]:
+            if sp_name not in names:
+                raise _unknown("release.counts", sp_name, names)
+        if any(lo >= hi for lo, hi in zip(r["lower"], r["upper"])):
+            raise CaseError(f"release: lower {list(r['lower'])} must be below upper {list(r['upper'])} on every axis")
+        release = {"counts": [r["counts"].get(n, 0) for n in names], "lower": r["lower"], "upper": r["upper"],
+                   "velocity": r.get("velocity", (0.0, 0.0, 0.0)), "seed": r.get("seed", 0)}
+    fluid = None
+    if "fluid" in top:
+        fluid = _table(top["fluid"], "fluid", FLUID)
+        fluid = _check_fluid(fluid, grid, drum)
     o = _table(top.get("output", {}), "output", OUTPUT)
     if "snapshot_interval" in o and "snapshots" in o:
         raise CaseError("output: give snapshot_interval or snapshots, not both")
@@ -230,8 +280,49 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"parallel.sub_blocks = {sub_blocks} is invalid; allowed: an integer >= 1")
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
-                skin=nb.get("skin"), sub_blocks=sub_blocks, description=_typed("description", top.get("description", ""), "str"),
+                skin=nb.get("skin"), sub_blocks=sub_blocks, grid=grid, fluid=fluid, release=release,
+                description=_typed("description", top.get("description", ""), "str"),
                 source=data)
+
+
+def _check_fluid(f: dict, grid, drum) -> dict:
+    """Names and combinations of the [fluid] table; the defaults filled in."""
+    from particles.fluid_forces import law_codes
+    if "medium" in f:
+        if f["medium"] not in MEDIA:
+            raise CaseError(f"fluid.medium = {f['medium']!r} is unknown; valid: {', '.join(MEDIA)} "
+                            "(or give density and viscosity)")
+        if "density" in f or "viscosity" in f:
+            raise CaseError("fluid: give medium or density and viscosity, not both")
+    elif not ("density" in f and "viscosity" in f):
+        raise CaseError("fluid: give medium (air, water) or both density and viscosity")
+    flow = f.setdefault("flow", "still")
+    if flow not in FLOWS:
+        raise CaseError(f"fluid.flow = {flow!r} is unknown; valid: {', '.join(FLOWS)}")
+    if grid is None:
+        raise CaseError("fluid needs a [grid] to live on (for the drum: builder = \"drum\")")
+    if flow in ("stokes", "navier-stokes"):
+        f.setdefault("inlet_mean_velocity", None)
+    if flow == "uniform" and "velocity" not in f:
+        raise CaseError("fluid.flow = 'uniform' needs fluid.velocity = [u, v, w]")
+    if flow == "solid-body" and "angular_velocity" not in f:
+        raise CaseError("fluid.flow = 'solid-body' needs fluid.angular_velocity = [wx, wy, wz]")
+    if flow == "file" and "file" not in f:
+        raise CaseError("fluid.flow = 'file' needs fluid.file = \"path.vtu\"")
+    f.setdefault("drag", "schiller-naumann")
+    f.setdefault("lift", "oesterle-bui-dinh")
+    f.setdefault("torque", "dennis-singh-ingham")
+    f.setdefault("buoyancy", True)
+    f.setdefault("method", "mapped")
+    if f["method"] not in ("mapped", "physical"):
+        raise CaseError(f"fluid.method = {f['method']!r} is unknown; valid: mapped, physical")
+    try:
+        law_codes(f["drag"], f["lift"], f["torque"])
+    except ValueError as exc:
+        raise CaseError(f"fluid: {exc}") from None
+    if "interval" in f and f["interval"] < 1:
+        raise CaseError(f"fluid.interval = {f['interval']} is invalid; allowed: an integer >= 1 (steps)")
+    return f
 
 
 def load_case(spec: str) -> Case:

@@ -49,11 +49,8 @@ def launch(argv: list[str], n_ranks: int) -> int:
 
 def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) -> int:
     from particles.dem import SimulationError
-    from particles.timestep import TimeStepError
 
-    from .fill import fill_drum
     from .output import SnapshotWriter, bed_png, new_run_folder
-    from .simulation import Simulation
 
     case = load_case(case_spec)
     size = mpi_world_size()
@@ -64,6 +61,9 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
         install_abort_hook()
         from mpi4py import MPI
         rank = MPI.COMM_WORLD.Get_rank()
+        if case.drum is None:
+            raise CaseError("parallel runs are available for drum cases (axial sub-blocks); "
+                            "this case has no [drum]: run it on one rank")
         try:
             layout = SlabLayout.drum(case.drum, size, case.sub_blocks)
         except ValueError as exc:
@@ -72,26 +72,22 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
             quiet = True
             warnings.simplefilter("ignore")
     total = case.steps if steps is None else steps
-    try:
-        state = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
-                          arrangement=case.fill["arrangement"], seed=case.fill["seed"], gap=case.fill["gap"])
-    except ValueError as exc:
-        raise CaseError(f"fill: {exc}") from None
-    sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin,
-                     layout=layout)
-    sim.add_state(state)
-    try:
-        sim._start()
-    except TimeStepError as exc:
-        raise CaseError(f"time.step: {exc}") from None
+    from .runner import build, trajectories_png
+    run = build(case, layout=layout)
+    sim = run.sim
     folder = new_run_folder(out, case.name) if rank == 0 else None
     names = [s.name for s in case.species]
     writer = SnapshotWriter(folder, names) if rank == 0 else None
+
+    tracks: dict[int, list] = {}
 
     def snapshot(s):
         state = s.state()            # collective in a parallel run
         if writer is not None:
             writer.write(s.time, state)
+            if run.grid is not None:
+                for pid, x in zip(state["ids"], state["position"]):
+                    tracks.setdefault(int(pid), []).append(x.copy())
 
     snapshot(sim)
     sim.every(case.snapshot_every, snapshot)
@@ -130,7 +126,19 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
     if writer.entries[-1][0] != sim.time:
         writer.write(sim.time, final)
     bed_png(folder / "bed.png", final, names, drum=case.drum,
-            title=f"{case.name}: t = {sim.time:.3f} s, {n} particles")
+            title=f"{case.name}: t = {sim.time:.3f} s, {sim.n_particles} particles")
+    if run.grid is not None:
+        from grids import io as grid_io
+        grid_io.write(folder / "grid.vtu", run.grid, run.coupling.fields if run.coupling else None)
+        trajectories_png(folder / "trajectories.png", tracks, run.grid,
+                         title=f"{case.name}: {n} particles, t = 0 to {sim.time:.3f} s")
+    if run.exits is not None:
+        exits = run.exits.exits
+        with open(folder / "exits.csv", "w") as f:
+            f.write("time,id,x,y,z,vx,vy,vz\n")
+            for t_exit, pid, x, v in exits:
+                f.write(f"{t_exit:.9g},{pid}," + ",".join(f"{c:.9g}" for c in (*x, *v)) + "\n")
+        print(f"bfcdem: {len(exits)} of {n} particles left the grid (exits.csv); {sim.n_particles} remain")
     ranks = f" on {size} ranks" if size > 1 else ""
     print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in {elapsed:.1f} s "
           f"({n * total / elapsed:.3g} particle-steps/s)")
@@ -171,6 +179,9 @@ def main(argv=None) -> int:
             try:
                 case = load_case(args.case)
                 from particles.parallel import SlabLayout
+                if case.drum is None:
+                    raise CaseError("parallel runs are available for drum cases (axial sub-blocks); "
+                                    "this case has no [drum]: run it on one rank")
                 SlabLayout.drum(case.drum, args.np, case.sub_blocks)     # a layout that does not fit fails here
             except CaseError as exc:
                 print(f"bfcdem: error: {exc}", file=sys.stderr)

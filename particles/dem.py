@@ -170,6 +170,25 @@ class DEM:
             recs = tuple(np.concatenate([a, b]) for a, b in zip(recs, extra))
         return recs
 
+    def remove_particles(self, ids) -> int:
+        """Take the owned particles with these global ids out of the run (an outlet);
+        returns how many were removed.  Their contact records go with them."""
+        st = self.state
+        n_own = self.n_owned
+        gone = np.isin(st.ids[:n_own], np.asarray(ids, dtype=np.int64))
+        keep = np.concatenate([np.flatnonzero(~gone), np.arange(n_own, st.n)])
+        records = self._records()
+        self.state = st.take(keep)
+        self.force_acc = np.ascontiguousarray(self.force_acc[keep])
+        self.torque_acc = np.ascontiguousarray(self.torque_acc[keep])
+        if self.external_force.shape[0] == st.n:
+            self.external_force = np.ascontiguousarray(self.external_force[keep])
+            self.external_torque = np.ascontiguousarray(self.external_torque[keep])
+        self.n_owned = n_own - int(gone.sum())
+        self._row_start = np.zeros(0, np.int64)      # the old lists no longer match
+        self.rebuild(records=records)
+        return int(gone.sum())
+
     def _apply_order(self, order: np.ndarray):
         """Permute the particles (and their per-particle arrays) by ``order``."""
         st = self.state

@@ -121,12 +121,13 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
     if bar is not None:
         bar.close()
     final = sim.state()
+    remaining = sim.n_particles          # collective: every rank asks
     if rank != 0:
         return 0
     if writer.entries[-1][0] != sim.time:
         writer.write(sim.time, final)
     bed_png(folder / "bed.png", final, names, drum=case.drum,
-            title=f"{case.name}: t = {sim.time:.3f} s, {sim.n_particles} particles")
+            title=f"{case.name}: t = {sim.time:.3f} s, {remaining} particles")
     if run.grid is not None:
         from grids import io as grid_io
         grid_io.write(folder / "grid.vtu", run.grid, run.coupling.fields if run.coupling else None)
@@ -138,7 +139,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
             f.write("time,id,x,y,z,vx,vy,vz\n")
             for t_exit, pid, x, v in exits:
                 f.write(f"{t_exit:.9g},{pid}," + ",".join(f"{c:.9g}" for c in (*x, *v)) + "\n")
-        print(f"bfcdem: {len(exits)} of {n} particles left the grid (exits.csv); {sim.n_particles} remain")
+        print(f"bfcdem: {len(exits)} of {n} particles left the grid (exits.csv); {remaining} remain")
     ranks = f" on {size} ranks" if size > 1 else ""
     print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in {elapsed:.1f} s "
           f"({n * total / elapsed:.3g} particle-steps/s)")

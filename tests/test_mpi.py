@@ -116,7 +116,7 @@ sub_blocks = 4
 
 def cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=600)
+                          text=True, timeout=300)
 
 
 def test_cli_np_matches_the_serial_run(tmp_path):

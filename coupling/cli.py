@@ -54,26 +54,19 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
 
     case = load_case(case_spec)
     size = mpi_world_size()
-    layout, rank = None, 0
+    rank = 0
     if size > 1:
-        from particles.parallel import SlabLayout, install_abort_hook, pin_threads
+        from particles.parallel import install_abort_hook, pin_threads
         pin_threads()
         install_abort_hook()
         from mpi4py import MPI
         rank = MPI.COMM_WORLD.Get_rank()
-        if case.drum is None:
-            raise CaseError("parallel runs are available for drum cases (axial sub-blocks); "
-                            "this case has no [drum]: run it on one rank")
-        try:
-            layout = SlabLayout.drum(case.drum, size, case.sub_blocks)
-        except ValueError as exc:
-            raise CaseError(f"parallel.sub_blocks: {exc}") from None
         if rank != 0:
             quiet = True
             warnings.simplefilter("ignore")
     total = case.steps if steps is None else steps
     from .runner import build, trajectories_png
-    run = build(case, layout=layout)
+    run = build(case, n_ranks=size)
     sim = run.sim
     folder = new_run_folder(out, case.name) if rank == 0 else None
     names = [s.name for s in case.species]
@@ -178,17 +171,10 @@ def main(argv=None) -> int:
             return 2
         if args.np > 1:
             try:
-                case = load_case(args.case)
-                from particles.parallel import SlabLayout
-                if case.drum is None:
-                    raise CaseError("parallel runs are available for drum cases (axial sub-blocks); "
-                                    "this case has no [drum]: run it on one rank")
-                SlabLayout.drum(case.drum, args.np, case.sub_blocks)     # a layout that does not fit fails here
+                from .runner import layout_for
+                layout_for(load_case(args.case), args.np)     # a layout that does not fit fails here
             except CaseError as exc:
                 print(f"bfcdem: error: {exc}", file=sys.stderr)
-                return 2
-            except ValueError as exc:
-                print(f"bfcdem: error: parallel.sub_blocks: {exc}", file=sys.stderr)
                 return 2
             rest = [a for a in (argv if argv is not None else sys.argv[1:])]
             i = rest.index("--np") if "--np" in rest else None

@@ -52,21 +52,46 @@ def flow_of(spec: dict, grid, medium):
     return solve(grid, medium, inlet_profile=inlet)
 
 
-def build(case: Case, layout=None, exit_check_every: int = 100) -> Run:
-    """Walls, particles, fluid and outlets of ``case``, ready to run."""
+def layout_for(case: Case, n_ranks: int, grid=None):
+    """The rank layout of a parallel run: the drum's axial sub-blocks, else the grid's
+    blocks; a layout that does not fit is a CaseError."""
+    from particles.parallel import GridLayout, SlabLayout
+    if case.drum is not None:
+        try:
+            return SlabLayout.drum(case.drum, n_ranks, case.sub_blocks)
+        except ValueError as exc:
+            raise CaseError(f"parallel.sub_blocks: {exc}") from None
+    try:
+        if grid is None and case.grid is not None:
+            grid = make_grid(case)
+        if grid is not None:
+            return GridLayout(grid, n_ranks)
+    except ValueError as exc:
+        raise CaseError(f"parallel: {exc}") from None
+    raise CaseError("parallel runs need a [drum] or a [grid] to split into sub-blocks")
+
+
+def make_grid(case: Case):
+    import grids.builders
+    try:
+        return getattr(grids.builders, case.grid["builder"])(**case.grid.get("options", {}))
+    except (TypeError, ValueError) as exc:
+        raise CaseError(f"grid: {exc}") from None
+
+
+def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100) -> Run:
+    """Walls, particles, fluid and outlets of ``case``, ready to run (on ``n_ranks``
+    MPI ranks when more than one: every rank calls this)."""
     from particles.fluid_forces import FluidForceModel
     from particles.timestep import TimeStepError
 
     walls = list(case.walls)
     grid = None
     if case.grid is not None:
-        import grids.builders
         from .transport import grid_walls
-        try:
-            grid = getattr(grids.builders, case.grid["builder"])(**case.grid.get("options", {}))
-        except (TypeError, ValueError) as exc:
-            raise CaseError(f"grid: {exc}") from None
+        grid = make_grid(case)
         walls.append(grid_walls(grid))
+    layout = layout_for(case, n_ranks, grid) if n_ranks > 1 else None
     try:
         if case.fill is not None:
             from .fill import fill_drum

@@ -59,8 +59,8 @@ class ExitRecorder:
         n = dem.n_owned
         loc = self.sampler.locate(st.position[:n])
         gone = np.flatnonzero(loc.outside)
-        if len(gone) == 0:
-            return
+        if len(gone) == 0 and not hasattr(dem, "comm"):
+            return          # (in a parallel run every rank takes part in the removal)
         v, _ = dem.synchronized_velocities()
         for p in gone:
             self.exits.append((dem.time, int(st.ids[p]), st.position[p].copy(), v[p].copy()))

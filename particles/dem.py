@@ -123,6 +123,7 @@ class DEM:
         self.torque_acc = np.zeros((n, 3), np.int64)
         self.external_force = np.zeros((0, 3))
         self.external_torque = np.zeros((0, 3))
+        self.has_external = False   # external_force/torque allocated (one row per particle)
         self.external_forces = []   # callables f(dem) adding into external_force/torque
         self.external_interval = 1  # steps between evaluations of external_forces (held between)
         self.time = 0.0
@@ -145,6 +146,7 @@ class DEM:
     # -- external (fluid) forces -------------------------------------------------
     def enable_external_forces(self):
         """Allocate the float external force/torque arrays (fluid forces add into them)."""
+        self.has_external = True
         if self.external_force.shape[0] != self.state.n:
             self.external_force = np.zeros((self.state.n, 3))
             self.external_torque = np.zeros((self.state.n, 3))
@@ -181,7 +183,7 @@ class DEM:
         self.state = st.take(keep)
         self.force_acc = np.ascontiguousarray(self.force_acc[keep])
         self.torque_acc = np.ascontiguousarray(self.torque_acc[keep])
-        if self.external_force.shape[0] == st.n:
+        if self.has_external:
             self.external_force = np.ascontiguousarray(self.external_force[keep])
             self.external_torque = np.ascontiguousarray(self.external_torque[keep])
         self.n_owned = n_own - int(gone.sum())
@@ -193,7 +195,7 @@ class DEM:
         """Permute the particles (and their per-particle arrays) by ``order``."""
         st = self.state
         st.reorder(order)
-        if self.external_force.shape[0] == len(order):
+        if self.has_external:
             self.external_force = np.ascontiguousarray(self.external_force[order])
             self.external_torque = np.ascontiguousarray(self.external_torque[order])
         if self.force_acc.shape[0] == len(order):

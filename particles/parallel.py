@@ -119,6 +119,71 @@ class SlabLayout:
         return np.flatnonzero(x < self.cuts[rank - 1] + band)
 
 
+class GridLayout:
+    """Sub-blocks that are blocks of a multi-block grid (a T-junction, a bend, a drum).
+
+    The grid's sub-block groups (``Block.group``) are dealt to the ranks in contiguous
+    runs; with more ranks than groups, single blocks are.  A particle belongs to the
+    rank of the block its centre lies in (found by the grid's point location); the
+    exchange region with a peer is every particle within ``band`` of a face shared with
+    one of the peer's blocks (measured to the face's nodes, widened by the face's
+    largest cell edge so that no particle near the face between nodes is missed)."""
+
+    def __init__(self, grid, n_ranks: int):
+        from scipy.spatial import cKDTree
+
+        import grids
+        if not (isinstance(n_ranks, int) and n_ranks >= 1):
+            raise ValueError(f"number of ranks = {n_ranks!r} is invalid; allowed: an integer >= 1")
+        groups = list(grid.groups.values())
+        units = groups if n_ranks <= len(groups) else [(b.name,) for b in grid.blocks]
+        if n_ranks > len(units):
+            raise ValueError(f"{n_ranks} ranks for a grid of {len(units)} blocks: each rank needs at least "
+                             f"one block; allowed: 1 to {len(units)} ranks")
+        first = [round(r * len(units) / n_ranks) for r in range(n_ranks + 1)]
+        self.rank_of_block = np.empty(len(grid.blocks), np.int64)
+        for r in range(n_ranks):
+            for unit in units[first[r]:first[r + 1]]:
+                for name in unit:
+                    self.rank_of_block[grid.block_index(name)] = r
+        self._n_ranks = n_ranks
+        self.grid = grid
+        self.sampler = grids.ParticleSampler(grid)
+        # shared faces between ranks: (rank, peer) -> (KD-tree of the face nodes, widening)
+        faces: dict[tuple[int, int], list] = {}
+        for (bname, fname), c in grid.connections.items():
+            r = int(self.rank_of_block[grid.block_index(bname)])
+            p = int(self.rank_of_block[grid.block_index(c.neighbour)])
+            if r != p:
+                faces.setdefault((r, p), []).append(grid.block(bname).face_nodes(fname))
+        self._trees = {}
+        for key, nodes in faces.items():
+            pts = np.concatenate([n.reshape(-1, 3) for n in nodes])
+            edge = max(float(np.max(np.linalg.norm(np.diff(n, axis=a), axis=-1)))
+                       for n in nodes for a in (0, 1) if n.shape[a] > 1)
+            self._trees[key] = (cKDTree(pts), edge)
+
+    @property
+    def n_ranks(self) -> int:
+        return self._n_ranks
+
+    def owner(self, position: np.ndarray) -> np.ndarray:
+        """The rank of the block each centre lies in, −1 outside the grid."""
+        loc = self.sampler.locate(position)
+        out = np.where(loc.outside, -1, self.rank_of_block[np.maximum(loc.block, 0)])
+        return out.astype(np.int64)
+
+    def peers(self, rank: int) -> list[int]:
+        return sorted({p for (r, p) in self._trees if r == rank})
+
+    def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
+        tree, edge = self._trees[(rank, peer)]
+        if len(position) == 0:
+            return np.zeros(0, np.int64)
+        d, _ = tree.query(position, distance_upper_bound=band + edge)
+        return np.flatnonzero(np.isfinite(d))
+
+
 def _pack(state: ParticleState, rows: np.ndarray):
     f = np.concatenate([getattr(state, k)[rows].reshape(len(rows), PARTICLE_FIELDS[k][1])
                         for k in FLOAT_FIELDS], axis=1)
@@ -211,7 +276,8 @@ class ParallelDEM(DEM):
         self.peers = layout.peers(self.rank)
         self.exchanger = Exchanger(self.comm, self.peers)
         self.n_global = state.n
-        mine = np.flatnonzero(layout.owner(state.position) == self.rank)
+        owner = layout.owner(state.position)
+        mine = np.flatnonzero(np.where(owner < 0, 0, owner) == self.rank)   # outside: rank 0
         self._ghost_rows: dict[int, np.ndarray] = {}
         self._ghost_slots: dict[int, slice] = {}
         self._max_radius = float(max(s.radius for s in species))
@@ -230,9 +296,14 @@ class ParallelDEM(DEM):
         # the ghosts go; the owned particles stay (their forces are summed: acc is zero here)
         n_own = self.n_owned
         owned = st.take(np.arange(n_own))
+        # the held external (fluid) forces travel with their particles
+        held = np.zeros((n_own, 6))
+        if self.has_external:
+            held = np.concatenate([self.external_force[:n_own], self.external_torque[:n_own]], axis=1)
         # migration: particles that left this sub-block move to the rank they entered,
         # with every contact record that involves them
         dest = self.layout.owner(owned.position)
+        dest = np.where(dest < 0, self.rank, dest)      # outside every block: stays (an outlet takes it)
         leaving = dest != self.rank
         bad = leaving & ~np.isin(dest, self.peers)
         if np.any(bad):
@@ -246,20 +317,24 @@ class ParallelDEM(DEM):
             gone = owned.ids[rows]
             sel = np.isin(recs[0][:, 0], gone) | np.isin(recs[0][:, 1], gone)
             wsel = np.isin(recs[2][:, 0], gone)
-            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel])
-        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64)
+            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel], held[rows])
+        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64, np.float64)
         got = self.exchanger.exchange(blocks, dtypes, tag=100)
         parts = [owned.take(np.flatnonzero(~leaving))]
+        held_parts = [held[~leaving]]
         extra = []
         for peer in self.peers:
-            f, i, h, pr, wh, wk = got[peer]
+            f, i, h, pr, wh, wk, hf = got[peer]
             parts.append(_unpack(f, i))
+            held_parts.append(hf.reshape(-1, 6))
             extra.append((pr, h, wk, wh))
         owned = ParticleState.concatenate(parts)
+        held = np.concatenate(held_parts)
         recs = tuple(np.concatenate([recs[k]] + [e[k] for e in extra]) for k in range(4))
         # owned particles in cell order, for locality
         order = neighbours.CellGrids(owned.position, owned.radius, self.skin).cell_particles
         owned.reorder(order)
+        held = held[order]
         # exchange regions: copies of the particles near each shared boundary
         self._ghost_rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band)
                             for p in self.peers}
@@ -275,9 +350,11 @@ class ParallelDEM(DEM):
         self.n_owned = owned.n
         self.force_acc = np.zeros((self.state.n, 3), np.int64)
         self.torque_acc = np.zeros((self.state.n, 3), np.int64)
-        if self.external_force.shape[0]:
+        if self.has_external:
             self.external_force = np.zeros((self.state.n, 3))
             self.external_torque = np.zeros((self.state.n, 3))
+            self.external_force[: owned.n] = held[:, :3]
+            self.external_torque[: owned.n] = held[:, 3:]
         self._send_buffers = {p: np.empty((len(self._ghost_rows[p]), 9)) for p in self.peers}
         self._recv_buffers = {p: np.empty((self._ghost_slots[p].stop - self._ghost_slots[p].start, 9))
                               for p in self.peers}
@@ -329,9 +406,9 @@ class ParallelDEM(DEM):
                 self.rebuild()
             else:
                 self._refresh_ghosts()
-            # external (fluid) forces: evaluated every external_interval steps and after a
-            # rebuild (which renews the particle set), held in between
-            self.compute_forces(external=rebuilt or self.step_count % self.external_interval == 0)
+            # external (fluid) forces: evaluated every external_interval steps, held in
+            # between (and carried along by migrating particles), as in the serial DEM
+            self.compute_forces(external=self.step_count % self.external_interval == 0)
 
     # -- reading the state across ranks -----------------------------------------
     def gather(self, root: int = 0):

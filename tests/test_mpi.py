@@ -141,3 +141,28 @@ def test_cli_layout_that_does_not_fit_is_a_clear_error(tmp_path):
     assert r.stderr.strip() == ("bfcdem: error: parallel.sub_blocks: 5 ranks for 4 sub-blocks: each rank "
                                 "needs at least one sub-block; allowed: 1 to 4 ranks")
     assert not (tmp_path / "bfcdem-output").exists()
+
+
+def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
+    """The bend example (BFC grid walls, Stokes flow, fluid forces) on 1, 2 and 4 ranks.
+
+    The particle states agree to 1e-12 relative, not bitwise: a particle that changes
+    rank is located in the grid afresh (a cold start instead of its previous cell), and
+    Newton's iteration on the cell's trilinear map then converges to the same mapped
+    position only to round-off, which the interpolated fluid velocity inherits."""
+    from coupling.output import read_snapshot
+    example = HERE.parent / "examples" / "bend_transport.toml"
+    finals = {}
+    for ranks in (1, 2, 4):
+        out = tmp_path / f"r{ranks}"
+        r = cli("run", str(example), "--np", str(ranks), "--steps", "4000", "--out", str(out), "--quiet",
+                cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        finals[ranks] = read_snapshot(sorted(out.glob("particles_*.vtu"))[-1])
+    ref = finals[1]
+    scale = np.abs(ref["position"]).max()
+    for ranks in (2, 4):
+        got = finals[ranks]
+        assert np.array_equal(got["id"], ref["id"])
+        assert np.abs(got["position"] - ref["position"]).max() <= 1e-12 * scale
+        assert np.abs(got["velocity"] - ref["velocity"]).max() <= 1e-12 * np.abs(ref["velocity"]).max()

@@ -47,7 +47,13 @@ def launch(argv: list[str], n_ranks: int) -> int:
     return subprocess.call(cmd, env=env)
 
 
-def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) -> int:
+def writer_step_pending(sim, case) -> bool:
+    """True when the last step was not a snapshot step (the final state still to write)."""
+    return sim.step_count % case.snapshot_every != 0
+
+
+def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
+             output_rank: bool = False) -> int:
     from particles.dem import SimulationError
 
     from .output import SnapshotWriter, bed_png, new_run_folder
@@ -66,15 +72,38 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
             warnings.simplefilter("ignore")
     total = case.steps if steps is None else steps
     from .runner import build, trajectories_png
-    run = build(case, n_ranks=size)
-    sim = run.sim
-    folder = new_run_folder(out, case.name) if rank == 0 else None
     names = [s.name for s in case.species]
-    writer = SnapshotWriter(folder, names) if rank == 0 else None
+    compute, sender = None, None
+    if output_rank:
+        if size < 2:
+            raise CaseError("--output-rank needs at least 2 MPI ranks (compute ranks plus one writer)")
+        from mpi4py import MPI
+        world = MPI.COMM_WORLD
+        folder = new_run_folder(out, case.name) if rank == 0 else None
+        folder = world.bcast(folder, root=0)          # start-up only
+        writer_rank = size - 1
+        compute = world.Split(0 if rank < writer_rank else 1, rank)
+        if rank == writer_rank:
+            from .output_rank import run_writer
+            run_writer(world, list(range(writer_rank)), folder, names, drum=case.drum,
+                       title=f"{case.name}: final snapshot")
+            print(f"bfcdem: output rank wrote {folder}")
+            return 0
+        from .output_rank import SnapshotSender
+        sender = SnapshotSender(world, writer_rank)
+        run = build(case, n_ranks=size - 1, comm=compute, parallel=True)
+    else:
+        run = build(case, n_ranks=size)
+        folder = new_run_folder(out, case.name) if rank == 0 else None
+    sim = run.sim
+    writer = SnapshotWriter(folder, names) if (rank == 0 and sender is None) else None
 
     tracks: dict[int, list] = {}
 
     def snapshot(s):
+        if sender is not None:       # the output rank writes; the compute ranks go on
+            sender.send(s.dem)
+            return
         state = s.state()            # collective in a parallel run
         if writer is not None:
             writer.write(s.time, state)
@@ -113,6 +142,16 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None) ->
     elapsed = time.perf_counter() - t0
     if bar is not None:
         bar.close()
+    if sender is not None:
+        if writer_step_pending(sim, case):
+            sender.send(sim.dem)
+        sender.close()
+        remaining = sim.n_particles
+        if rank == 0:
+            ranks = f" on {size - 1} compute ranks and an output rank"
+            print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in "
+                  f"{elapsed:.1f} s ({n * total / elapsed:.3g} particle-steps/s)")
+        return 0
     final = sim.state()
     remaining = sim.n_particles          # collective: every rank asks
     if rank != 0:
@@ -149,6 +188,8 @@ def main(argv=None) -> int:
     p_run.add_argument("--out", default=None, help="output folder (new or empty); default bfcdem-output/NAME-TIME")
     p_run.add_argument("--steps", type=int, default=None, help="run this many steps instead of the case's")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_run.add_argument("--output-rank", action="store_true",
+                       help="use the last MPI rank to write the output while the others compute")
     p_run.add_argument("--np", type=int, default=None, metavar="N",
                        help="run on N MPI ranks (launches the installed mpiexec); "
                             "or start the whole command under mpiexec -n N")
@@ -172,7 +213,10 @@ def main(argv=None) -> int:
         if args.np > 1:
             try:
                 from .runner import layout_for
-                layout_for(load_case(args.case), args.np)     # a layout that does not fit fails here
+                compute_ranks = args.np - 1 if args.output_rank else args.np
+                if compute_ranks < 1:
+                    raise CaseError("--output-rank needs --np 2 or more (compute ranks plus one writer)")
+                layout_for(load_case(args.case), compute_ranks)     # a layout that does not fit fails here
             except CaseError as exc:
                 print(f"bfcdem: error: {exc}", file=sys.stderr)
                 return 2
@@ -184,7 +228,7 @@ def main(argv=None) -> int:
                 rest = [a for a in rest if not a.startswith("--np=")]
             return launch(rest, args.np)
     try:
-        return run_case(args.case, args.out, args.quiet, args.steps)
+        return run_case(args.case, args.out, args.quiet, args.steps, args.output_rank)
     except (CaseError, FileExistsError) as exc:
         print(f"bfcdem: error: {exc}", file=sys.stderr)
         return 2

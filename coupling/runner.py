@@ -79,7 +79,7 @@ def make_grid(case: Case):
         raise CaseError(f"grid: {exc}") from None
 
 
-def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100) -> Run:
+def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, parallel: bool = False) -> Run:
     """Walls, particles, fluid and outlets of ``case``, ready to run (on ``n_ranks``
     MPI ranks when more than one: every rank calls this)."""
     from particles.fluid_forces import FluidForceModel
@@ -91,7 +91,7 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100) -> Run:
         from .transport import grid_walls
         grid = make_grid(case)
         walls.append(grid_walls(grid))
-    layout = layout_for(case, n_ranks, grid) if n_ranks > 1 else None
+    layout = layout_for(case, n_ranks, grid) if (n_ranks > 1 or parallel) else None
     try:
         if case.fill is not None:
             from .fill import fill_drum
@@ -104,7 +104,8 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100) -> Run:
                                    velocity=r["velocity"])
     except ValueError as exc:
         raise CaseError(f"{'fill' if case.fill is not None else 'release'}: {exc}") from None
-    sim = Simulation(case.species, walls=walls, dt=case.dt, gravity=case.gravity, skin=case.skin, layout=layout)
+    sim = Simulation(case.species, walls=walls, dt=case.dt, gravity=case.gravity, skin=case.skin, layout=layout,
+                     comm=comm)
     sim.add_state(state)
     try:
         sim._start()

@@ -206,16 +206,14 @@ class DEM:
             self.torque_acc = np.zeros((st.n, 3), np.int64)
 
     def rebuild(self, records=None):
-        """Renumber particles in cell order, rebuild the pair and wall lists and put every
+        """Renumber particles in space-filling-curve order, rebuild the pair and wall lists and put every
         contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
         records = self._records(records)
         st = self.state
-        grids = neighbours.CellGrids(st.position, st.radius, self.skin)
-        order = grids.cell_particles.copy()
+        # Morton order of cells about two diameters wide: neighbours close in memory
+        order = neighbours.spatial_order(st.position, 4.0 * float(st.radius.max(initial=0.0)) + self.skin)
         self._apply_order(order)
-        grids.level = np.ascontiguousarray(grids.level[order])
-        grids.cell_particles = np.arange(st.n, dtype=np.int64)
-        self._build_lists(records, grids)
+        self._build_lists(records)
 
     def _build_lists(self, records, grids=None):
         """Pair list over all local particles (no ghost–ghost pairs), wall list over the
@@ -365,6 +363,14 @@ class DEM:
         return synchronized(st.velocity, st.angular_velocity, st.mass, st.inertia, self.force_acc,
                             self.torque_acc, self.force_quantum, self.torque_quantum, self.gravity,
                             self.external_force, self.external_torque, 0.5 * self.dt)
+
+    def owned_snapshot(self) -> ParticleState:
+        """A copy of this rank's own particles with the velocities of the current time."""
+        m = self.n_owned
+        v, w = self.synchronized_velocities()
+        local = self.state.take(np.arange(m))
+        local.velocity, local.angular_velocity = v[:m], w[:m]
+        return local
 
     def set_velocities(self, velocity=None, angular_velocity=None):
         """Overwrite the current (synchronized) velocities, in the state's row order."""

@@ -220,6 +220,41 @@ def max_displacement_squared(position, reference):
     return m
 
 
+@njit(cache=True)
+def _spread_bits(v):
+    """The low 21 bits of v spread to every third bit (for a 3-D Morton key)."""
+    v &= 0x1FFFFF
+    v = (v | (v << 32)) & 0x1F00000000FFFF
+    v = (v | (v << 16)) & 0x1F0000FF0000FF
+    v = (v | (v << 8)) & 0x100F00F00F00F00F
+    v = (v | (v << 4)) & 0x10C30C30C30C30C3
+    v = (v | (v << 2)) & 0x1249249249249249
+    return v
+
+
+@njit(cache=True)
+def morton_order_keys(position, origin, cell_size):
+    """Z-order (Morton) keys of the cells of edge ``cell_size`` holding the particles:
+    sorting by them keeps particles that are near in space near in memory along all
+    three axes (a linear cell order does so along one only)."""
+    n = position.shape[0]
+    keys = np.empty(n, np.int64)
+    for p in range(n):
+        ix = np.int64(max((position[p, 0] - origin[0]) / cell_size, 0.0))
+        iy = np.int64(max((position[p, 1] - origin[1]) / cell_size, 0.0))
+        iz = np.int64(max((position[p, 2] - origin[2]) / cell_size, 0.0))
+        keys[p] = _spread_bits(ix) | (_spread_bits(iy) << 1) | (_spread_bits(iz) << 2)
+    return keys
+
+
+def spatial_order(position: np.ndarray, cell_size: float) -> np.ndarray:
+    """A permutation putting particles in Morton order of cells of ``cell_size``."""
+    if len(position) == 0:
+        return np.zeros(0, np.int64)
+    keys = morton_order_keys(position, position.min(axis=0), cell_size)
+    return np.argsort(keys, kind="stable")
+
+
 class CellGrids:
     """The per-level cell grids of one build (kept for the cell-order renumbering)."""
 

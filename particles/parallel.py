@@ -331,8 +331,8 @@ class ParallelDEM(DEM):
         owned = ParticleState.concatenate(parts)
         held = np.concatenate(held_parts)
         recs = tuple(np.concatenate([recs[k]] + [e[k] for e in extra]) for k in range(4))
-        # owned particles in cell order, for locality
-        order = neighbours.CellGrids(owned.position, owned.radius, self.skin).cell_particles
+        # owned particles in space-filling-curve order, for locality
+        order = neighbours.spatial_order(owned.position, 4.0 * self._max_radius + self.skin)
         owned.reorder(order)
         held = held[order]
         # exchange regions: copies of the particles near each shared boundary
@@ -414,11 +414,8 @@ class ParallelDEM(DEM):
     def gather(self, root: int = 0):
         """The owned particles of every rank on ``root``, sorted by id, with synchronized
         velocities (None elsewhere)."""
-        st = self.state
-        m = self.n_owned
-        v, w = self.synchronized_velocities()
-        local = st.take(np.arange(m))
-        local.velocity, local.angular_velocity = v[:m], w[:m]
+        local = self.owned_snapshot()
+        m = local.n
         f, i = _pack(local, np.arange(m))
         counts = self.comm.gather(m, root=root)
         if self.rank == root:

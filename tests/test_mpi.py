@@ -166,3 +166,23 @@ def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
         assert np.array_equal(got["id"], ref["id"])
         assert np.abs(got["position"] - ref["position"]).max() <= 1e-12 * scale
         assert np.abs(got["velocity"] - ref["velocity"]).max() <= 1e-12 * np.abs(ref["velocity"]).max()
+
+
+def test_output_rank_writes_the_same_snapshots(tmp_path):
+    """--output-rank: the last rank writes while 2 compute ranks go on; the files are
+    bitwise those of a plain 2-rank run."""
+    from coupling.output import read_snapshot
+    (tmp_path / "tiny.toml").write_text(CASE)
+    r1 = cli("run", "tiny.toml", "--np", "3", "--output-rank", "--out", "orank", "--quiet", cwd=tmp_path)
+    assert r1.returncode == 0, r1.stderr
+    assert "2 compute ranks and an output rank" in r1.stdout
+    r2 = cli("run", "tiny.toml", "--np", "2", "--out", "plain", "--quiet", cwd=tmp_path)
+    assert r2.returncode == 0, r2.stderr
+    a = sorted((tmp_path / "orank").glob("particles_*.vtu"))
+    b = sorted((tmp_path / "plain").glob("particles_*.vtu"))
+    assert len(a) == len(b) == 3
+    for x, y in zip(a, b):
+        sa, sb = read_snapshot(x), read_snapshot(y)
+        for key in ("id", "position", "velocity", "angular_velocity"):
+            assert np.array_equal(sa[key], sb[key]), key
+    assert (tmp_path / "orank" / "bed.png").exists()

@@ -1,0 +1,78 @@
+"""An output rank: one extra MPI rank that writes the snapshots (the paper's
+visualisation process, SPEC §1) while the compute ranks go on.
+
+Each compute rank sends its own particles at every snapshot with non-blocking sends
+(numpy buffers, never pickled objects) and waits for them only when it next sends, so
+a snapshot costs the compute ranks the packing of their particles, not the writing of
+files.  The output rank receives, orders the particles by id and writes the VTU series
+and the final PNG views.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from particles.parallel import FLOAT_FIELDS, INT_FIELDS, _pack, _unpack
+from particles.state import PARTICLE_FIELDS, ParticleState
+
+HEADER, FLOATS, INTS = 900, 901, 902
+FLOAT_WIDTH = sum(PARTICLE_FIELDS[k][1] for k in FLOAT_FIELDS)
+
+
+class SnapshotSender:
+    """The compute side: sends this rank's particles to the output rank."""
+
+    def __init__(self, world, writer_rank: int):
+        self.world = world
+        self.writer = writer_rank
+        self._pending = []
+
+    def _wait(self):
+        from mpi4py import MPI
+        if self._pending:
+            MPI.Request.Waitall([r for r, _ in self._pending])
+            self._pending = []
+
+    def send(self, dem):
+        self._wait()
+        local = dem.owned_snapshot()
+        f, i = _pack(local, np.arange(local.n))
+        header = np.array([dem.time, float(local.n), 1.0])
+        for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
+            self._pending.append((self.world.Isend(buf, dest=self.writer, tag=tag), buf))
+
+    def close(self):
+        self._wait()
+        end = np.array([0.0, 0.0, -1.0])
+        self.world.Send(end, dest=self.writer, tag=HEADER)
+
+
+def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None, title="") -> int:
+    """The output rank's loop: receive and write snapshots until the compute ranks end."""
+    from .output import SnapshotWriter, bed_png
+
+    writer = SnapshotWriter(folder, species_names)
+    last = None
+    while True:
+        headers = {}
+        for r in compute_ranks:
+            h = np.empty(3)
+            world.Recv(h, source=r, tag=HEADER)
+            headers[r] = h
+        if any(h[2] < 0 for h in headers.values()):
+            break
+        parts = []
+        for r in compute_ranks:
+            n = int(headers[r][1])
+            f = np.empty((n, FLOAT_WIDTH))
+            i = np.empty((n, len(INT_FIELDS)), np.int64)
+            world.Recv(f, source=r, tag=FLOATS)
+            world.Recv(i, source=r, tag=INTS)
+            parts.append(_unpack(f, i))
+        st = ParticleState.concatenate(parts)
+        st = st.take(np.argsort(st.ids, kind="stable"))
+        last = {"ids": st.ids, "species": st.species, "radius": st.radius, "position": st.position,
+                "velocity": st.velocity, "angular_velocity": st.angular_velocity}
+        writer.write(float(headers[compute_ranks[0]][0]), last)
+    if last is not None:
+        bed_png(folder / "bed.png", last, species_names, drum=drum, title=title)
+    return 0

@@ -6,7 +6,7 @@ the bottom (against the analytic drum), then, on that one state, the time of
 for each wall: the analytic ``Drum`` (3 elements) and the drum grid's wall triangles
 at two resolutions.  Writes bench/results/mesh_wall.csv.
 
-    /work/venv/bin/python bench/mesh_wall.py [--particles 30000] [--settle 3000]
+    python bench/mesh_wall.py [--particles 30000] [--settle 3000]
 """
 import argparse
 import csv

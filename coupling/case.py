@@ -30,6 +30,7 @@ A case file maps one to one onto the script API's constructors::
 
     [output]
     snapshot_interval = 0.05      # seconds of simulated time between snapshots
+    checkpoint_interval = 1.0     # seconds between checkpoints (one is always written at the end)
 
     [parallel]
     sub_blocks = 4                # equal axial sub-blocks of the drum, dealt to the MPI ranks
@@ -135,7 +136,7 @@ DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": 
         "centre": "vec3", "axis": "vec3"}
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
-OUTPUT = {"snapshot_interval": "positive", "snapshots": "int"}
+OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive"}
 NEIGHBOURS = {"skin": "positive"}
 PARALLEL = {"sub_blocks": "int"}
 GRID = {"builder": "str", "options": "dict"}
@@ -162,6 +163,7 @@ class Case:
     planes: list[Plane]
     fill: dict
     snapshot_every: int
+    checkpoint_every: int = 0
     skin: float | None = None
     sub_blocks: int = 1
     grid: dict | None = None
@@ -273,6 +275,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
         every = max(1, steps // o["snapshots"])
     else:
         every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
+    checkpoint_every = max(1, int(round(o["checkpoint_interval"] / dt))) if "checkpoint_interval" in o else 0
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
     par = _table(top.get("parallel", {}), "parallel", PARALLEL)
     sub_blocks = par.get("sub_blocks", 1)
@@ -280,6 +283,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"parallel.sub_blocks = {sub_blocks} is invalid; allowed: an integer >= 1")
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
+                checkpoint_every=checkpoint_every,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, grid=grid, fluid=fluid, release=release,
                 description=_typed("description", top.get("description", ""), "str"),
                 source=data)

@@ -53,13 +53,28 @@ def writer_step_pending(sim, case) -> bool:
 
 
 def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
-             output_rank: bool = False) -> int:
+             output_rank: bool = False, restart: str | None = None) -> int:
     from particles.dem import SimulationError
 
     from .output import SnapshotWriter, bed_png, new_run_folder
+    from .simulation import RunInterrupted
 
-    case = load_case(case_spec)
     size = mpi_world_size()
+    checkpoint = None
+    if restart is not None:
+        from .case import parse_case
+        from .checkpoint import read_checkpoint
+        if size > 1 or output_rank:
+            raise CaseError("--restart runs on one rank for now; start it without mpiexec or --np")
+        try:
+            checkpoint = read_checkpoint(restart)
+        except ValueError as exc:
+            raise CaseError(f"--restart: {exc}") from None
+        if not checkpoint["meta"].get("case"):
+            raise CaseError(f"--restart: {restart} holds no case to continue")
+        case = parse_case(checkpoint["meta"]["case"], where=f"{restart} (its case)")
+    else:
+        case = load_case(case_spec)
     rank = 0
     if size > 1:
         from particles.parallel import install_abort_hook, pin_threads
@@ -70,7 +85,6 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         if rank != 0:
             quiet = True
             warnings.simplefilter("ignore")
-    total = case.steps if steps is None else steps
     from .runner import build, trajectories_png
     names = [s.name for s in case.species]
     compute, sender = None, None
@@ -96,7 +110,33 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         run = build(case, n_ranks=size)
         folder = new_run_folder(out, case.name) if rank == 0 else None
     sim = run.sim
+    if checkpoint is not None:
+        from .checkpoint import restore
+        try:
+            restore(sim.dem, checkpoint)
+        except ValueError as exc:
+            raise CaseError(f"--restart: {exc}") from None
+    total = max(0, case.steps - sim.step_count) if steps is None else steps
     writer = SnapshotWriter(folder, names) if (rank == 0 and sender is None) else None
+    checkpoint_path = folder / "checkpoint.npz" if (folder is not None and size == 1) else None
+
+    def save_checkpoint(s):
+        if checkpoint_path is not None:
+            from .checkpoint import write_checkpoint
+            write_checkpoint(checkpoint_path, s.dem, case_source=case.source)
+
+    if case.checkpoint_every and checkpoint_path is not None:
+        sim.every(case.checkpoint_every, save_checkpoint)
+    stopped_by = []
+    if size == 1:
+        import signal
+
+        def on_signal(signum, frame):
+            stopped_by.append(signum)
+            sim.request_stop()
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
 
     tracks: dict[int, list] = {}
 
@@ -129,6 +169,13 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     t0 = time.perf_counter()
     try:
         sim.run(steps=total, progress=progress)
+    except RunInterrupted as exc:
+        if bar is not None:
+            bar.close()
+        save_checkpoint(sim)
+        print(f"bfcdem: {exc} by signal {stopped_by[0] if stopped_by else '?'}; checkpoint written to "
+              f"{checkpoint_path} (continue with: bfcdem run --restart {checkpoint_path})", file=sys.stderr)
+        return 128 + (stopped_by[0] if stopped_by else 15)
     except SimulationError as exc:
         if bar is not None:
             bar.close()
@@ -154,6 +201,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         return 0
     final = sim.state()
     remaining = sim.n_particles          # collective: every rank asks
+    save_checkpoint(sim)
     if rank != 0:
         return 0
     if writer.entries[-1][0] != sim.time:
@@ -188,6 +236,8 @@ def main(argv=None) -> int:
     p_run.add_argument("--out", default=None, help="output folder (new or empty); default bfcdem-output/NAME-TIME")
     p_run.add_argument("--steps", type=int, default=None, help="run this many steps instead of the case's")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_run.add_argument("--restart", metavar="CHECKPOINT", default=None,
+                       help="continue the run saved in a checkpoint.npz (its case comes with it)")
     p_run.add_argument("--output-rank", action="store_true",
                        help="use the last MPI rank to write the output while the others compute")
     p_run.add_argument("--np", type=int, default=None, metavar="N",
@@ -228,7 +278,7 @@ def main(argv=None) -> int:
                 rest = [a for a in rest if not a.startswith("--np=")]
             return launch(rest, args.np)
     try:
-        return run_case(args.case, args.out, args.quiet, args.steps, args.output_rank)
+        return run_case(args.case, args.out, args.quiet, args.steps, args.output_rank, args.restart)
     except (CaseError, FileExistsError) as exc:
         print(f"bfcdem: error: {exc}", file=sys.stderr)
         return 2

@@ -20,6 +20,11 @@ from particles.species import Species
 from particles.state import ParticleState
 
 
+class RunInterrupted(RuntimeError):
+    """The run stopped between steps because :meth:`Simulation.request_stop` was called
+    (a signal); the state is consistent and can be checkpointed."""
+
+
 class Simulation:
     """A DEM run driven from Python.
 
@@ -49,6 +54,7 @@ class Simulation:
         self.layout = layout
         self.comm = comm
         self._observers: list[tuple[int, Callable]] = []
+        self._stop_requested = False
 
     # -- particles -------------------------------------------------------------
     def species_index(self, name: str | int) -> int:
@@ -115,6 +121,11 @@ class Simulation:
             raise ValueError(f"every: steps = {steps!r} is invalid; allowed: an integer > 0")
         self._observers.append((steps, callback))
 
+    def request_stop(self) -> None:
+        """Ask a running :meth:`run` to stop at the next chunk boundary (safe from a
+        signal handler); it then raises :class:`RunInterrupted`."""
+        self._stop_requested = True
+
     def run(self, steps: int | None = None, duration: float | None = None,
             progress: Callable[[int, int, float], None] | None = None) -> "Simulation":
         """Advance by ``steps`` steps or by ``duration`` seconds of simulated time."""
@@ -135,6 +146,7 @@ class Simulation:
                 chunk = min(chunk, every - self.dem.step_count % every)
             if progress is not None:
                 chunk = min(chunk, max(1, steps // 200))
+            chunk = min(chunk, 1000)        # a stop request is answered within 1,000 steps
             self.dem.step(chunk)
             done += chunk
             for every, callback in self._observers:
@@ -142,6 +154,8 @@ class Simulation:
                     callback(self)
             if progress is not None:
                 progress(done, steps, time.perf_counter() - t0)
+            if self._stop_requested:
+                raise RunInterrupted(f"stopped at step {self.dem.step_count} (t = {self.dem.time:.6g} s)")
         return self
 
     # -- reading back --------------------------------------------------------------

@@ -59,3 +59,83 @@ def test_a_torn_write_leaves_the_last_checkpoint(tmp_path):
     (tmp_path / "broken.npz").write_bytes(good[: len(good) // 2])
     with pytest.raises(ValueError, match="cannot be read"):
         read_checkpoint(tmp_path / "broken.npz")
+
+
+CASE = """
+name = "ck"
+[time]
+step = 1.0e-5
+duration = {duration}
+[[species]]
+name = "N3"
+diameter = 3.3e-3
+density = 1140.0
+restitution = 0.77
+friction = 0.4
+normal_stiffness = 500.0
+[drum]
+diameter = 0.05
+length = 0.03
+revolutions_per_second = 0.93
+[fill]
+counts = {{ N3 = 150 }}
+[output]
+snapshots = 4
+"""
+
+
+def cli(*args, cwd, **kw):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300, **kw)
+
+
+def last_snapshot(folder):
+    from coupling.output import read_snapshot
+    return read_snapshot(sorted(folder.glob("particles_*.vtu"))[-1])
+
+
+def same(a, b):
+    return all(np.array_equal(a[k], b[k]) for k in ("id", "position", "velocity", "angular_velocity"))
+
+
+def test_cli_restart_continues_bitwise(tmp_path):
+    (tmp_path / "ck.toml").write_text(CASE.format(duration=0.05))
+    assert cli("run", "ck.toml", "--out", "A", "--quiet", cwd=tmp_path).returncode == 0
+    assert cli("run", "ck.toml", "--out", "B", "--steps", "2500", "--quiet", cwd=tmp_path).returncode == 0
+    r = cli("run", "--restart", "B/checkpoint.npz", "--out", "C", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "2500 steps" in r.stdout                    # the rest of the case's 5,000
+    assert same(last_snapshot(tmp_path / "A"), last_snapshot(tmp_path / "C"))
+
+
+def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0))
+    p = subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", "ck.toml", "--out", "T", "--quiet"],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (tmp_path / "T" / "particles_000001.vtu").exists():
+        assert time.time() < deadline and p.poll() is None, "the run ended before it could be stopped"
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + signal.SIGTERM, err
+    assert "checkpoint written" in err
+    r = cli("run", "--restart", "T/checkpoint.npz", "--out", "R", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    straight = cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path)
+    assert straight.returncode == 0
+    assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / "R"))
+
+
+def test_restart_from_a_bad_file_is_one_line(tmp_path):
+    (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
+    r = cli("run", "--restart", "junk.npz", "--quiet", cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.startswith("bfcdem: error: --restart: checkpoint 'junk.npz' cannot be read")
+    assert len(r.stderr.strip().splitlines()) == 1

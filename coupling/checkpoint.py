@@ -25,9 +25,7 @@ from particles.state import PARTICLE_FIELDS, ParticleState
 FORMAT = "bfcdem-checkpoint-1"
 
 
-def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path:
-    """Write ``dem``'s state to ``path`` (.npz) atomically; returns the path."""
-    path = Path(path)
+def _local_arrays(dem: DEM) -> dict:
     st = dem.state
     m = dem.n_owned
     pairs, hist, wkeys, whist = dem.contact_records()
@@ -36,6 +34,23 @@ def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path:
                   pair_keys=pairs, pair_history=hist, wall_keys=wkeys, wall_history=whist)
     if dem.has_external:
         arrays.update(external_force=dem.external_force[:m], external_torque=dem.external_torque[:m])
+    return arrays
+
+
+def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path | None:
+    """Write ``dem``'s state to ``path`` (.npz) atomically; returns the path.
+
+    In a parallel run every rank calls it: the ranks' particles and records are
+    gathered to rank 0, which writes one file (restartable on any number of ranks);
+    the other ranks return None."""
+    path = Path(path)
+    arrays = _local_arrays(dem)
+    comm = getattr(dem, "comm", None)
+    if comm is not None and comm.Get_size() > 1:
+        parts = comm.gather(arrays, root=0)          # rare: pickling is fine here
+        if comm.Get_rank() != 0:
+            return None
+        arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     meta = {"format": FORMAT, "time": dem.time, "step": dem.step_count, "dt": dem.dt,
             "synchronized": bool(dem._synchronized), "case": case_source}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
@@ -67,19 +82,26 @@ def read_checkpoint(path) -> dict:
 
 def restore(dem: DEM, checkpoint: dict) -> DEM:
     """Put a checkpoint's particles, sums, springs and clock into ``dem`` (a DEM built
-    with the checkpoint's species, walls and time step)."""
+    with the checkpoint's species, walls and time step).  On MPI ranks every rank calls
+    it and keeps the particles of its own sub-blocks, whatever number of ranks wrote
+    the checkpoint."""
     meta = checkpoint["meta"]
     if meta["dt"] != dem.dt:
         raise ValueError(f"checkpoint time step {meta['dt']!r} s differs from the run's {dem.dt!r} s")
     st = ParticleState(**{k: checkpoint[f"particle_{k}"] for k in PARTICLE_FIELDS})
-    dem.state = st
-    dem.n_owned = st.n
-    dem.force_acc = np.ascontiguousarray(checkpoint["force_acc"])
-    dem.torque_acc = np.ascontiguousarray(checkpoint["torque_acc"])
+    rows = np.arange(st.n)
+    layout = getattr(dem, "layout", None)
+    if layout is not None:
+        owner = layout.owner(st.position)
+        rows = np.flatnonzero(np.where(owner < 0, 0, owner) == dem.rank)
+    dem.state = st.take(rows)
+    dem.n_owned = len(rows)
+    dem.force_acc = np.ascontiguousarray(checkpoint["force_acc"][rows])
+    dem.torque_acc = np.ascontiguousarray(checkpoint["torque_acc"][rows])
     if "external_force" in checkpoint:
         dem.enable_external_forces()
-        dem.external_force = np.ascontiguousarray(checkpoint["external_force"])
-        dem.external_torque = np.ascontiguousarray(checkpoint["external_torque"])
+        dem.external_force = np.ascontiguousarray(checkpoint["external_force"][rows])
+        dem.external_torque = np.ascontiguousarray(checkpoint["external_torque"][rows])
     dem.time = meta["time"]
     dem.step_count = meta["step"]
     dem._synchronized = meta["synchronized"]

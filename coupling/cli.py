@@ -64,8 +64,8 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     if restart is not None:
         from .case import parse_case
         from .checkpoint import read_checkpoint
-        if size > 1 or output_rank:
-            raise CaseError("--restart runs on one rank for now; start it without mpiexec or --np")
+        if output_rank:
+            raise CaseError("--restart with --output-rank is not available yet; restart without it")
         try:
             checkpoint = read_checkpoint(restart)
         except ValueError as exc:
@@ -118,7 +118,13 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
             raise CaseError(f"--restart: {exc}") from None
     total = max(0, case.steps - sim.step_count) if steps is None else steps
     writer = SnapshotWriter(folder, names) if (rank == 0 and sender is None) else None
-    checkpoint_path = folder / "checkpoint.npz" if (folder is not None and size == 1) else None
+    # every compute rank takes part in a checkpoint (gathered to rank 0, which writes)
+    checkpoint_path = None
+    if sender is None and folder is not None:
+        checkpoint_path = folder / "checkpoint.npz"
+    if size > 1 and sender is None:
+        from mpi4py import MPI
+        checkpoint_path = MPI.COMM_WORLD.bcast(checkpoint_path, root=0)   # start-up only
 
     def save_checkpoint(s):
         if checkpoint_path is not None:
@@ -266,7 +272,16 @@ def main(argv=None) -> int:
                 compute_ranks = args.np - 1 if args.output_rank else args.np
                 if compute_ranks < 1:
                     raise CaseError("--output-rank needs --np 2 or more (compute ranks plus one writer)")
-                layout_for(load_case(args.case), compute_ranks)     # a layout that does not fit fails here
+                if args.restart is not None:
+                    from .case import parse_case
+                    from .checkpoint import read_checkpoint
+                    try:
+                        spec = parse_case(read_checkpoint(args.restart)["meta"]["case"])
+                    except ValueError as exc:
+                        raise CaseError(f"--restart: {exc}") from None
+                else:
+                    spec = load_case(args.case)
+                layout_for(spec, compute_ranks)     # a layout that does not fit fails here
             except CaseError as exc:
                 print(f"bfcdem: error: {exc}", file=sys.stderr)
                 return 2

@@ -297,6 +297,8 @@ class ParallelDEM(DEM):
         n_own = self.n_owned
         owned = st.take(np.arange(n_own))
         # the held external (fluid) forces travel with their particles
+        # so do the force sums (zero after a kick; a restored checkpoint's otherwise)
+        sums = np.concatenate([self.force_acc[:n_own], self.torque_acc[:n_own]], axis=1)
         held = np.zeros((n_own, 6))
         if self.has_external:
             held = np.concatenate([self.external_force[:n_own], self.external_torque[:n_own]], axis=1)
@@ -317,24 +319,29 @@ class ParallelDEM(DEM):
             gone = owned.ids[rows]
             sel = np.isin(recs[0][:, 0], gone) | np.isin(recs[0][:, 1], gone)
             wsel = np.isin(recs[2][:, 0], gone)
-            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel], held[rows])
-        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64, np.float64)
+            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel], held[rows],
+                            sums[rows])
+        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64, np.float64, np.int64)
         got = self.exchanger.exchange(blocks, dtypes, tag=100)
         parts = [owned.take(np.flatnonzero(~leaving))]
         held_parts = [held[~leaving]]
+        sum_parts = [sums[~leaving]]
         extra = []
         for peer in self.peers:
-            f, i, h, pr, wh, wk, hf = got[peer]
+            f, i, h, pr, wh, wk, hf, sf = got[peer]
             parts.append(_unpack(f, i))
             held_parts.append(hf.reshape(-1, 6))
+            sum_parts.append(sf.reshape(-1, 6))
             extra.append((pr, h, wk, wh))
         owned = ParticleState.concatenate(parts)
         held = np.concatenate(held_parts)
+        sums = np.concatenate(sum_parts)
         recs = tuple(np.concatenate([recs[k]] + [e[k] for e in extra]) for k in range(4))
         # owned particles in space-filling-curve order, for locality
         order = neighbours.spatial_order(owned.position, 4.0 * self._max_radius + self.skin)
         owned.reorder(order)
         held = held[order]
+        sums = sums[order]
         # exchange regions: copies of the particles near each shared boundary
         self._ghost_rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band)
                             for p in self.peers}
@@ -350,6 +357,8 @@ class ParallelDEM(DEM):
         self.n_owned = owned.n
         self.force_acc = np.zeros((self.state.n, 3), np.int64)
         self.torque_acc = np.zeros((self.state.n, 3), np.int64)
+        self.force_acc[: owned.n] = sums[:, :3]
+        self.torque_acc[: owned.n] = sums[:, 3:]
         if self.has_external:
             self.external_force = np.zeros((self.state.n, 3))
             self.external_torque = np.zeros((self.state.n, 3))

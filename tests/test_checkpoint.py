@@ -139,3 +139,20 @@ def test_restart_from_a_bad_file_is_one_line(tmp_path):
     assert r.returncode == 2
     assert r.stderr.startswith("bfcdem: error: --restart: checkpoint 'junk.npz' cannot be read")
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.mpi
+def test_restart_onto_a_different_number_of_ranks(tmp_path):
+    """A checkpoint written on 2 ranks continues on 1, and one written on 1 continues on
+    2, both to bitwise the straight run's final state."""
+    (tmp_path / "ck.toml").write_text(CASE.format(duration=0.05) + "[parallel]\nsub_blocks = 2\n")
+    assert cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path).returncode == 0
+    for write_np, read_np in ((2, 1), (1, 2)):
+        half = f"half{write_np}"
+        r = cli("run", "ck.toml", "--np", str(write_np), "--out", half, "--steps", "2500", "--quiet", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        rest = f"rest{write_np}{read_np}"
+        r = cli("run", "--restart", f"{half}/checkpoint.npz", "--np", str(read_np), "--out", rest, "--quiet",
+                cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / rest)), (write_np, read_np)

@@ -185,7 +185,15 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     except SimulationError as exc:
         if bar is not None:
             bar.close()
+        failed = None
+        if checkpoint_path is not None and size == 1:
+            # the state at the failure, for a look; checkpoint.npz keeps the last good one
+            from .checkpoint import write_checkpoint
+            failed = write_checkpoint(checkpoint_path.with_name("checkpoint-failed.npz"), sim.dem,
+                                      case_source=case.source)
         where = f"; snapshots up to t = {writer.entries[-1][0]:.4g} s are in {folder}" if writer else ""
+        if failed is not None:
+            where += f"; the failed state is in {failed}"
         print(f"bfcdem: error: {exc}{where}", file=sys.stderr)
         if size > 1:
             sys.stderr.flush()

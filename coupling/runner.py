@@ -104,6 +104,7 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
                                    velocity=r["velocity"])
     except ValueError as exc:
         raise CaseError(f"{'fill' if case.fill is not None else 'release'}: {exc}") from None
+    check_start(state, case.drum, grid)
     sim = Simulation(case.species, walls=walls, dt=case.dt, gravity=case.gravity, skin=case.skin, layout=layout,
                      comm=comm)
     sim.add_state(state)
@@ -112,6 +113,8 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     except TimeStepError as exc:
         raise CaseError(f"time.step: {exc}") from None
     run = Run(case=case, sim=sim, grid=grid)
+    if case.drum is not None:
+        sim.every(exit_check_every, EscapeGuard(case.drum))
     if case.fluid is not None:
         from .fluid_coupling import FluidCoupling
         medium = fluid_of(case.fluid)
@@ -127,6 +130,63 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
         run.exits = ExitRecorder(sampler)
         sim.every(exit_check_every, run.exits)
     return run
+
+
+#: overlap allowed between particles at the start, as a fraction of the smaller diameter
+START_OVERLAP_TOLERANCE = 0.01
+
+
+def check_start(state, drum=None, grid=None):
+    """The initial particles must lie inside the domain and overlap at most by
+    :data:`START_OVERLAP_TOLERANCE`; a CaseError names the first offender."""
+    from scipy.spatial import cKDTree
+    if state.n == 0:
+        return
+    if drum is not None:
+        inside = drum.contains(state.position, state.radius)
+        if not inside.all():
+            p = int(np.flatnonzero(~inside)[0])
+            raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} (radius "
+                            f"{state.radius[p]:.3g} m) is not inside the drum at the start")
+    if grid is not None:
+        import grids
+        loc = grids.ParticleSampler(grid).locate(state.position)
+        if loc.outside.any():
+            p = int(np.flatnonzero(loc.outside)[0])
+            raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} is outside the grid "
+                            f"at the start")
+    tree = cKDTree(state.position)
+    pairs = tree.query_pairs(2.0 * float(state.radius.max()), output_type="ndarray")
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        d = np.linalg.norm(state.position[a] - state.position[b], axis=1)
+        overlap = state.radius[a] + state.radius[b] - d
+        limit = START_OVERLAP_TOLERANCE * 2.0 * np.minimum(state.radius[a], state.radius[b])
+        bad = np.flatnonzero(overlap > limit)
+        if len(bad):
+            k = bad[0]
+            raise CaseError(f"particles {int(state.ids[a[k]])} and {int(state.ids[b[k]])} overlap by "
+                            f"{overlap[k]:.3g} m at the start; allowed: {START_OVERLAP_TOLERANCE:.0%} of the "
+                            f"smaller diameter")
+
+
+class EscapeGuard:
+    """Stops the run when a particle's centre has left the drum (through a wall: a
+    blown-up contact or too large a step), naming the step, the id and the position."""
+
+    def __init__(self, drum):
+        self.drum = drum
+
+    def __call__(self, sim):
+        from particles.dem import SimulationError
+        dem = sim.dem
+        st = dem.state
+        m = dem.n_owned
+        inside = self.drum.contains(st.position[:m], np.zeros(m))
+        if not inside.all():
+            p = int(np.flatnonzero(~inside)[0])
+            raise SimulationError(f"step {dem.step_count}: particle id {int(st.ids[p])} at "
+                                  f"{st.position[p].tolist()} has left the drum through its wall")
 
 
 def trajectories_png(path, tracks: dict, grid=None, title: str = ""):

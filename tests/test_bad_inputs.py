@@ -1,0 +1,176 @@
+"""Bad input: one line naming the key, the value and what is allowed; exit code 2; no
+traceback; no output written.  ``python tests/test_bad_inputs.py`` prints the table of
+docs/bad_inputs.md from these cases."""
+import sys
+
+import pytest
+
+from coupling.cli import main
+
+BASE = """name = "tiny"
+[time]
+step = 1.0e-5
+duration = 0.001
+[[species]]
+name = "N3"
+diameter = 3.3e-3
+density = 1140.0
+restitution = 0.77
+friction = 0.4
+normal_stiffness = 5.0e4
+[drum]
+diameter = 0.05
+length = 0.03
+revolutions_per_second = 0.93
+[fill]
+counts = { N3 = 40 }
+"""
+
+# (what is wrong, (old, new) edit of BASE, the start of the message)
+CASES = [
+    ("unknown top-level table", ("[fill]", "[fil]"), "case.toml: unknown key 'fil' (did you mean 'fill'?)"),
+    ("misspelt key", ("step = 1.0e-5", "stepp = 1.0e-5"), "time: unknown key 'stepp' (did you mean 'step'?)"),
+    ("negative time step", ("step = 1.0e-5", "step = -1e-5"), "time.step = -1e-05 is invalid; allowed: a number > 0"),
+    ("time step as text", ("step = 1.0e-5", 'step = "small"'), "time.step = 'small' is invalid; allowed: a number"),
+    ("time step beyond the stability limit", ("step = 1.0e-5", "step = 1.0e-3"),
+     "time.step: time step 0.001 s is at or beyond the stability limit"),
+    ("both duration and revolutions", ("duration = 0.001", "duration = 0.001\nrevolutions = 2"),
+     "time: give duration or revolutions, not both"),
+    ("no duration", ("duration = 0.001", ""), "time: missing key 'duration' (or 'revolutions')"),
+    ("gravity of two components", ("duration = 0.001", "duration = 0.001\ngravity = [0, -9.81]"),
+     "time.gravity = [0, -9.81] is invalid; allowed: a list of 3 numbers"),
+    ("species without a density", ("density = 1140.0\n", ""), "species[0]: missing key 'density'"),
+    ("zero diameter", ("diameter = 3.3e-3", "diameter = 0.0"),
+     "species 'N3': diameter = 0.0 is invalid; allowed: a finite number > 0 (metres)"),
+    ("negative density", ("density = 1140.0", "density = -1140.0"),
+     "species 'N3': density = -1140.0 is invalid; allowed: a finite number > 0"),
+    ("restitution of zero", ("restitution = 0.77", "restitution = 0.0"),
+     "species 'N3': restitution = 0.0 is invalid; allowed: 0 < e <= 1"),
+    ("restitution above one", ("restitution = 0.77", "restitution = 1.2"),
+     "species 'N3': restitution = 1.2 is invalid; allowed: 0 < e <= 1"),
+    ("negative friction", ("friction = 0.4", "friction = -0.1"),
+     "species 'N3': friction = -0.1 is invalid; allowed: a finite number >= 0"),
+    ("zero stiffness", ("normal_stiffness = 5.0e4", "normal_stiffness = 0.0"),
+     "species 'N3': normal_stiffness = 0.0 is invalid; allowed: a finite number > 0 (N/m)"),
+    ("wall restitution above one", ("friction = 0.4", "friction = 0.4\nwall_restitution = 2.0"),
+     "species 'N3': wall_restitution = 2.0 is invalid; allowed: 0 < e <= 1"),
+    ("unknown species key", ("friction = 0.4", "friction = 0.4\ncolour = 'red'"),
+     "species[0]: unknown key 'colour'"),
+    ("unknown drum key", ("length = 0.03", "length = 0.03\nradius = 0.025"), "drum: unknown key 'radius'"),
+    ("negative drum diameter", ("diameter = 0.05", "diameter = -0.05"),
+     "drum.diameter = -0.05 is invalid; allowed: a number > 0"),
+    ("zero Verlet skin", ("[fill]", "[neighbours]\nskin = 0.0\n[fill]"),
+     "neighbours.skin = 0.0 is invalid; allowed: a number > 0"),
+    ("fill of an unknown species", ("counts = { N3 = 40 }", "counts = { N4 = 40 }"),
+     "fill.counts: unknown key 'N4' (did you mean 'N3'?)"),
+    ("negative count", ("counts = { N3 = 40 }", "counts = { N3 = -4 }"),
+     "fill.counts.N3 = -4 is invalid; allowed: an integer >= 0"),
+    ("unknown fill method", ("[fill]", '[fill]\nmethod = "poured"'),
+     "fill.method = 'poured' is unknown; valid: lattice, random"),
+    ("unknown arrangement", ("[fill]", '[fill]\narrangement = "striped"'),
+     "fill.arrangement = 'striped' is unknown; valid: mixed, axial, layered"),
+    ("more particles than fit", ("counts = { N3 = 40 }", "counts = { N3 = 400000 }"),
+     "fill: the drum holds only"),
+    ("no particles given", ("[fill]\ncounts = { N3 = 40 }\n", ""),
+     "give the particles by a [fill] of the drum or a [release] in a box, one of the two"),
+    ("zero snapshots", ("[fill]", "[output]\nsnapshots = 0\n[fill]"),
+     "output.snapshots = 0 is invalid; allowed: an integer > 0"),
+    ("zero sub-blocks", ("[fill]", "[parallel]\nsub_blocks = 0\n[fill]"),
+     "parallel.sub_blocks = 0 is invalid; allowed: an integer >= 1"),
+    ("unknown grid builder", ("[fill]", '[grid]\nbuilder = "sphere"\n[fill]'),
+     "grid.builder = 'sphere' is unknown; valid: box, drum, pipe, pipe_bend, t_junction"),
+    ("unknown grid option", ("[fill]", '[grid]\nbuilder = "drum"\noptions = { cells = 8 }\n[fill]'),
+     "grid.options (drum): unknown key 'cells'"),
+    ("unknown fluid", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "oil"\n[fill]'),
+     "fluid.medium = 'oil' is unknown; valid: air, water"),
+    ("unknown drag law", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\ndrag = "magic"\n[fill]'),
+     "fluid: unknown drag law 'magic'; valid: 'stokes', 'schiller-naumann'"),
+    ("unknown flow", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\nflow = "vortex"\n[fill]'),
+     "fluid.flow = 'vortex' is unknown; valid: still, uniform, solid-body, stokes, navier-stokes, file"),
+    ("fluid without a grid", ("[fill]", '[fluid]\nmedium = "air"\n[fill]'), "fluid needs a [grid] to live on"),
+    ("not TOML at all", ("name = \"tiny\"", "name = tiny"), "case.toml: not valid TOML:"),
+]
+
+
+@pytest.mark.parametrize("what, edit, message", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_is_one_clear_line(what, edit, message, tmp_path, monkeypatch, capsys):
+    assert edit[0] in BASE, what
+    (tmp_path / "case.toml").write_text(BASE.replace(*edit, 1))
+    monkeypatch.chdir(tmp_path)
+    code = main(["run", "case.toml", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in err if not line.startswith("bfcdem: warning:")]
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("bfcdem: error: " + message), err
+    assert not (tmp_path / "bfcdem-output").exists()       # nothing written
+
+
+def test_there_are_at_least_25_and_the_docs_list_them():
+    from pathlib import Path
+    assert len(CASES) >= 25
+    table = (Path(__file__).resolve().parent.parent / "docs" / "bad_inputs.md").read_text()
+    for what, _, message in CASES:
+        assert f"| {what} |" in table and message.split(";")[0] in table, what
+
+
+def test_overlapping_or_outside_particles_at_the_start():
+    import numpy as np
+    from coupling.case import CaseError
+    from coupling.runner import check_start
+    from particles.species import Species
+    from particles.state import ParticleState
+    from particles.walls import Drum
+    sp = [Species("s", 2e-3, 1000.0, 0.5, 0.3, 1e4)]
+    drum = Drum(0.05, 0.09)
+    st = ParticleState.from_species(sp, 0, [[0, 0, 0], [1.9e-3, 0, 0]])
+    with pytest.raises(CaseError, match=r"particles 0 and 1 overlap by 0.0001 m at the start; allowed: 1% of"):
+        check_start(st, drum)
+    st = ParticleState.from_species(sp, 0, [[0, 0, 0], [0, 0, 0.0245]])
+    with pytest.raises(CaseError, match=r"particle 1 at \[0.0, 0.0, 0.0245\] .* is not inside the drum"):
+        check_start(st, drum)
+    check_start(ParticleState.from_species(sp, 0, [[0, 0, 0], [2.01e-3, 0, 0]]), drum)
+
+
+def test_a_particle_escaping_the_drum_stops_the_run():
+    import numpy as np
+    from coupling import Drum, Simulation, Species
+    from coupling.runner import EscapeGuard
+    from particles.dem import SimulationError
+    drum = Drum(0.05, 0.09)
+    sim = Simulation([Species("s", 2e-3, 1000.0, 0.5, 0.3, 1e4)], walls=[drum], dt=1e-6)
+    sim.add_particles("s", positions=[[0, 0, 0], [0.01, 0, 0]])
+    sim.every(10, EscapeGuard(drum))
+    sim.run(steps=20)
+    # past the rim of an end disk and outside the side wall: no wall holds it any more
+    sim.dem.state.position[1] = [0.06, 0.0, 0.03]
+    with pytest.raises(SimulationError, match=r"step 30: particle id 1 at \[0.06.*\] has left the drum"):
+        sim.run(steps=10)
+
+
+if __name__ == "__main__":
+    import os
+    import tempfile
+    from contextlib import redirect_stderr
+    from io import StringIO
+    print("# Bad inputs and the messages they get\n")
+    print("Each row is a case of `tests/test_bad_inputs.py`: the base case file there with one")
+    print("edit. Every one exits with code 2, prints exactly this one line and writes nothing.")
+    print("Regenerate with `python tests/test_bad_inputs.py > docs/bad_inputs.md`.\n")
+    print("| what is wrong | the edit | the message |")
+    print("|---|---|---|")
+    for what, (old, new), _ in CASES:
+        with tempfile.TemporaryDirectory() as d:
+            with open(os.path.join(d, "case.toml"), "w") as f:
+                f.write(BASE.replace(old, new, 1))
+            cwd = os.getcwd()
+            os.chdir(d)
+            buf = StringIO()
+            try:
+                with redirect_stderr(buf):
+                    main(["run", "case.toml", "--quiet"])
+            finally:
+                os.chdir(cwd)
+        line = [l for l in buf.getvalue().splitlines() if l.startswith("bfcdem: error:")][0]
+        edit = f"`{old.strip()}` → `{new.strip()}`".replace("\n", " ").replace("|", "\\|")
+        print(f"| {what} | {edit} | {line.replace('|', chr(92) + '|')} |")
+    sys.exit(0)

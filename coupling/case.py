@@ -31,6 +31,7 @@ A case file maps one to one onto the script API's constructors::
     [output]
     snapshot_interval = 0.05      # seconds of simulated time between snapshots
     checkpoint_interval = 1.0     # seconds between checkpoints (one is always written at the end)
+    log_interval = 0.1            # seconds between log lines (default: 20 lines a run)
 
     [parallel]
     sub_blocks = 4                # equal axial sub-blocks of the drum, dealt to the MPI ranks
@@ -136,7 +137,8 @@ DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": 
         "centre": "vec3", "axis": "vec3"}
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
-OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive"}
+OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive",
+          "log_interval": "positive"}
 NEIGHBOURS = {"skin": "positive"}
 PARALLEL = {"sub_blocks": "int"}
 GRID = {"builder": "str", "options": "dict"}
@@ -164,6 +166,7 @@ class Case:
     fill: dict
     snapshot_every: int
     checkpoint_every: int = 0
+    log_every: int = 0
     skin: float | None = None
     sub_blocks: int = 1
     grid: dict | None = None
@@ -276,6 +279,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
     else:
         every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
     checkpoint_every = max(1, int(round(o["checkpoint_interval"] / dt))) if "checkpoint_interval" in o else 0
+    log_every = max(1, int(round(o["log_interval"] / dt))) if "log_interval" in o else max(1, steps // 20)
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
     par = _table(top.get("parallel", {}), "parallel", PARALLEL)
     sub_blocks = par.get("sub_blocks", 1)
@@ -283,7 +287,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"parallel.sub_blocks = {sub_blocks} is invalid; allowed: an integer >= 1")
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
-                checkpoint_every=checkpoint_every,
+                checkpoint_every=checkpoint_every, log_every=log_every,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, grid=grid, fluid=fluid, release=release,
                 description=_typed("description", top.get("description", ""), "str"),
                 source=data)

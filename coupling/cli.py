@@ -163,15 +163,33 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     bar = None
     if not quiet:
         from tqdm import tqdm
-        bar = tqdm(total=total, unit="step", desc=case.name, dynamic_ncols=True, file=sys.stderr)
+        bar = tqdm(total=total, unit="step", desc=case.name, file=sys.stderr, mininterval=0.5)
 
     def progress(done, total_steps, elapsed):
         if bar is not None:
             bar.update(done - bar.n)
             rate = n * done / elapsed if elapsed > 0 else 0.0
             bar.set_postfix_str(f"{rate:.3g} particle-steps/s, t={sim.time:.3f} s, "
-                                f"{sim.dem.n_contacts} contacts")
+                                f"{sim.dem.n_contacts} contacts", refresh=False)
 
+    t_start = time.perf_counter()
+    step_start = sim.step_count
+
+    def log_line(s):
+        """time, step, rate, kinetic energy, contacts (collective in a parallel run)"""
+        dem = s.dem
+        ke, nc = dem.kinetic_energy(), dem.n_contacts + dem.n_wall_contacts
+        if size > 1:
+            comm = dem.comm
+            ke, nc = comm.allreduce(ke), comm.allreduce(nc)
+        if rank == 0 and not quiet_log:
+            rate = n * (s.step_count - step_start) / max(time.perf_counter() - t_start, 1e-9)
+            msg = (f"bfcdem: t = {s.time:.5g} s, step {s.step_count}, {rate:.3g} particle-steps/s, "
+                   f"kinetic energy {ke:.4g} J, {nc} contacts")
+            (bar.write(msg, file=sys.stderr) if bar is not None else print(msg, flush=True))
+
+    quiet_log = quiet
+    sim.every(case.log_every, log_line)
     t0 = time.perf_counter()
     try:
         sim.run(steps=total, progress=progress)

@@ -437,10 +437,12 @@ class DEM:
         return float(e)
 
     def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy of this rank's own particles [J]."""
         v, w = self.synchronized_velocities()
         st = self.state
-        return float(0.5 * np.sum(st.mass * np.einsum("ij,ij->i", v, v))
-                     + 0.5 * np.sum(st.inertia * np.einsum("ij,ij->i", w, w)))
+        m = self.n_owned
+        return float(0.5 * np.sum(st.mass[:m] * np.einsum("ij,ij->i", v[:m], v[:m]))
+                     + 0.5 * np.sum(st.inertia[:m] * np.einsum("ij,ij->i", w[:m], w[:m])))
 
     def potential_energy(self) -> float:
         """−Σ m g·x [J]."""

@@ -146,3 +146,14 @@ def test_lattice_fill_packs_mixtures_without_overlap(counts, arrangement):
     assert np.all(np.abs(st.velocity) == 0)
     if arrangement == "axial":
         assert st.position[st.species == 0, 0].mean() < 0 < st.position[st.species == 1, 0].mean()
+
+
+def test_log_lines_unless_quiet(tmp_path):
+    (tmp_path / "tiny.toml").write_text(CASE.replace("snapshots = 4", "snapshots = 4\nlog_interval = 0.001"))
+    loud = run_cli("run", "tiny.toml", "--out", "loud", cwd=tmp_path)
+    assert loud.returncode == 0, loud.stderr
+    lines = [l for l in (loud.stdout + loud.stderr).replace("\r", "\n").splitlines() if "kinetic energy" in l]
+    assert len(lines) == 4                               # 0.004 s of run, one line per 0.001 s
+    assert lines[-1].startswith("bfcdem: t = 0.004 s, step 400, ")
+    quiet = run_cli("run", "tiny.toml", "--out", "quiet", "--quiet", cwd=tmp_path)
+    assert "kinetic energy" not in quiet.stdout + quiet.stderr

@@ -157,3 +157,18 @@ def test_log_lines_unless_quiet(tmp_path):
     assert lines[-1].startswith("bfcdem: t = 0.004 s, step 400, ")
     quiet = run_cli("run", "tiny.toml", "--out", "quiet", "--quiet", cwd=tmp_path)
     assert "kinetic energy" not in quiet.stdout + quiet.stderr
+
+
+def test_default_drum_run_keeps_every_particle_inside(tmp_path):
+    """The built-in case, two revolutions of the drum: every snapshot holds all 1,000
+    particles, inside the drum (the run's escape guard checks every 100 steps too)."""
+    from coupling import Drum
+    r = run_cli("run", "--out", "d", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    drum = Drum(0.05, 0.09)
+    snaps = sorted((tmp_path / "d").glob("particles_*.vtu"))
+    assert len(snaps) >= 40
+    for s in snaps:
+        st = read_snapshot(s)
+        assert sorted(st["id"].tolist()) == list(range(1000))
+        assert drum.contains(st["position"], np.zeros(len(st["id"]))).all()

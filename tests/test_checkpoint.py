@@ -143,11 +143,11 @@ def test_restart_from_a_bad_file_is_one_line(tmp_path):
 
 @pytest.mark.mpi
 def test_restart_onto_a_different_number_of_ranks(tmp_path):
-    """A checkpoint written on 2 ranks continues on 1, and one written on 1 continues on
-    2, both to bitwise the straight run's final state."""
+    """Checkpoints written on 2 ranks continue on 1 and on 2, one written on 1 continues
+    on 2: all end bitwise at the straight run's final state."""
     (tmp_path / "ck.toml").write_text(CASE.format(duration=0.05) + "[parallel]\nsub_blocks = 2\n")
     assert cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path).returncode == 0
-    for write_np, read_np in ((2, 1), (1, 2)):
+    for write_np, read_np in ((2, 1), (1, 2), (2, 2)):
         half = f"half{write_np}"
         r = cli("run", "ck.toml", "--np", str(write_np), "--out", half, "--steps", "2500", "--quiet", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
@@ -156,3 +156,30 @@ def test_restart_onto_a_different_number_of_ranks(tmp_path):
                 cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / rest)), (write_np, read_np)
+
+
+def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path):
+    """Checkpoints every 100 steps; the run is killed outright (no handler can run) at
+    two moments while it writes them: the checkpoint left is whole and restarts."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    text = CASE.format(duration=2.0).replace("snapshots = 4", "snapshots = 4\ncheckpoint_interval = 0.001")
+    (tmp_path / "ck.toml").write_text(text)
+    for k, wait in enumerate((0.3, 0.9)):
+        out = tmp_path / f"K{k}"
+        p = subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", "ck.toml", "--out", out.name, "--quiet"],
+                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 120
+        while not (out / "checkpoint.npz").exists():
+            assert time.time() < deadline and p.poll() is None
+            time.sleep(0.01)
+        time.sleep(wait)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+        data = read_checkpoint(out / "checkpoint.npz")
+        assert data["meta"]["step"] % 100 == 0 and data["meta"]["step"] > 0
+        r = cli("run", "--restart", f"{out.name}/checkpoint.npz", "--out", f"R{k}", "--steps", "200", "--quiet",
+                cwd=tmp_path)
+        assert r.returncode == 0, r.stderr

@@ -87,6 +87,8 @@ CASES = [
      "fluid: unknown drag law 'magic'; valid: 'stokes', 'schiller-naumann'"),
     ("unknown flow", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\nflow = "vortex"\n[fill]'),
      "fluid.flow = 'vortex' is unknown; valid: still, uniform, solid-body, stokes, navier-stokes, file"),
+    ("a grid with folded cells", ("[fill]", '[grid]\nbuilder = "box"\noptions = { lower = [-0.03, -0.03, -0.03], upper = [0.03, 0.03, -0.05] }\n[fill]'),
+     "grid: block 'box': cell (0, 0, 0) is folded or degenerate"),
     ("fluid without a grid", ("[fill]", '[fluid]\nmedium = "air"\n[fill]'), "fluid needs a [grid] to live on"),
     ("not TOML at all", ("name = \"tiny\"", "name = tiny"), "case.toml: not valid TOML:"),
 ]

@@ -149,8 +149,10 @@ def test_restart_onto_a_different_number_of_ranks(tmp_path):
     assert cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path).returncode == 0
     for write_np, read_np in ((2, 1), (1, 2), (2, 2)):
         half = f"half{write_np}"
-        r = cli("run", "ck.toml", "--np", str(write_np), "--out", half, "--steps", "2500", "--quiet", cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
+        if not (tmp_path / half).exists():
+            r = cli("run", "ck.toml", "--np", str(write_np), "--out", half, "--steps", "2500", "--quiet",
+                    cwd=tmp_path)
+            assert r.returncode == 0, r.stderr
         rest = f"rest{write_np}{read_np}"
         r = cli("run", "--restart", f"{half}/checkpoint.npz", "--np", str(read_np), "--out", rest, "--quiet",
                 cwd=tmp_path)

@@ -51,7 +51,7 @@ from pathlib import Path
 from particles.species import Species
 from particles.walls import Drum, Plane
 
-BUILTIN_CASES = ("drum-default",)
+BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2")
 
 
 class CaseError(ValueError):
@@ -141,7 +141,7 @@ OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_inter
           "log_interval": "positive"}
 NEIGHBOURS = {"skin": "positive"}
 PARALLEL = {"sub_blocks": "int"}
-GRID = {"builder": "str", "options": "dict"}
+GRID = {"builder": "str", "options": "dict", "walls": "bool"}
 GRID_BUILDERS = ("box", "drum", "pipe", "pipe_bend", "t_junction")
 FLUID = {"medium": "str", "density": "positive", "viscosity": "positive", "flow": "str",
          "inlet_mean_velocity": "positive", "velocity": "vec3", "angular_velocity": "vec3", "file": "str",

@@ -90,7 +90,8 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     if case.grid is not None:
         from .transport import grid_walls
         grid = make_grid(case)
-        walls.append(grid_walls(grid))
+        if case.grid.get("walls", True):      # false: the grid only carries the fluid
+            walls.append(grid_walls(grid))
     layout = layout_for(case, n_ranks, grid) if (n_ranks > 1 or parallel) else None
     try:
         if case.fill is not None:

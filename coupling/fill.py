@@ -49,10 +49,8 @@ def fill_drum(drum: Drum, species: list[Species], counts: list[int], method: str
         if not (isinstance(c, (int, np.integer)) and c >= 0):
             raise ValueError(f"count of species {s.name!r} = {c!r} is invalid; allowed: an integer >= 0")
     rng = np.random.default_rng(seed)
-    total = int(sum(counts))
     centre, axis, side, up = _drum_frame(drum)
     R, H = 0.5 * drum.diameter, 0.5 * drum.length
-    d_max = max(s.diameter for s, c in zip(species, counts) if c > 0) if total else 1.0
     if method == "lattice":
         local, species_index = _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement)
     else:
@@ -67,7 +65,6 @@ def _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement):
     """Sites of a simple-cubic lattice of *super-cells* of edge (1 + gap)·d_max, lowest
     first; a super-cell holds one particle of the largest size or k³ of a smaller one
     (k = how many fit along an edge), so a mixture packs as densely as its parts."""
-    total = int(sum(counts))
     present = [s for s, c in enumerate(counts) if c > 0]
     d_max = max(species[s].diameter for s in present) if present else 1.0
     a = (1.0 + gap) * d_max

@@ -81,7 +81,6 @@ class FluidCoupling:
         self._cache = None
         self._cache_ids = None
         self._field_step = 0
-        self._dem = None
         self.evaluations = 0
 
     def _fields_at(self, t: float) -> NodeFields:
@@ -110,7 +109,6 @@ class FluidCoupling:
         dem.external_forces.append(self)
         dem.external_interval = self.interval if len(dem.external_forces) == 1 \
             else math.gcd(dem.external_interval, self.interval)
-        self._dem = dem
         self(dem)           # the forces of the current state belong to this step
         return self
 

@@ -444,11 +444,6 @@ class DEM:
         return float(0.5 * np.sum(st.mass[:m] * np.einsum("ij,ij->i", v[:m], v[:m]))
                      + 0.5 * np.sum(st.inertia[:m] * np.einsum("ij,ij->i", w[:m], w[:m])))
 
-    def potential_energy(self) -> float:
-        """−Σ m g·x [J]."""
-        st = self.state
-        return float(-np.sum(st.mass * (st.position @ self.gravity)))
-
     def memory_bytes(self) -> int:
         arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque,
                   self._row_start, self._neighbour, self._history, self._touching, self._wall_row_start,

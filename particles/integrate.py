@@ -99,7 +99,3 @@ def synchronized(velocity, angular_velocity, mass, inertia, force_acc, torque_ac
             v[p, c] = velocity[p, c] + half_dt * (f / mass[p] + gravity[c])
             w[p, c] = angular_velocity[p, c] + half_dt * t / inertia[p]
     return v, w
-
-
-def total_force(force_acc: np.ndarray, force_quantum: float) -> np.ndarray:
-    return force_acc.astype(np.float64) * force_quantum

@@ -208,19 +208,6 @@ def index_of_ids(ids: np.ndarray, size: int | None = None) -> np.ndarray:
 
 
 @njit(cache=True)
-def max_displacement_squared(position, reference):
-    m = 0.0
-    for p in range(position.shape[0]):
-        dx = position[p, 0] - reference[p, 0]
-        dy = position[p, 1] - reference[p, 1]
-        dz = position[p, 2] - reference[p, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 > m:
-            m = d2
-    return m
-
-
-@njit(cache=True)
 def _spread_bits(v):
     """The low 21 bits of v spread to every third bit (for a 3-D Morton key)."""
     v &= 0x1FFFFF

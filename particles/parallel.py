@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import neighbours, walls as walls_mod
+from . import neighbours
 from .dem import DEM
 from .integrate import kick_drift
 from .state import PARTICLE_FIELDS, ParticleState

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,9 @@ def pin_threads():
         os.environ.setdefault(var, "1")
 
 
+ABORT_GRACE_SECONDS = 1.0
+
+
 def install_abort_hook():
     """An uncaught exception on any rank aborts the whole job instead of hanging the others."""
     from mpi4py import MPI
@@ -55,6 +59,9 @@ def install_abort_hook():
     def hook(kind, value, tb):
         previous(kind, value, tb)
         sys.stderr.flush()
+        # MPICH's launcher discards output it has not yet read from a rank's pipe
+        # once an abort reaches it; a short pause lets the traceback through.
+        time.sleep(ABORT_GRACE_SECONDS)
         MPI.COMM_WORLD.Abort(1)
 
     sys.excepthook = hook

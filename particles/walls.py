@@ -677,11 +677,12 @@ def wall_touching_records(row_start, element, history, touching, ids):
 def restore_wall_records(keys, hist, index_of_id, row_start, element, history, touching):
     kept = 0
     n_map = index_of_id.shape[0]
+    n_listed = row_start.shape[0] - 1      # the owned particles; ghosts have no wall rows
     for t in range(keys.shape[0]):
         if keys[t, 0] >= n_map:
             continue
         i = index_of_id[keys[t, 0]]
-        if i < 0:
+        if i < 0 or i >= n_listed:         # gone, or now a ghost here (its record went with it)
             continue
         for k in range(row_start[i], row_start[i + 1]):
             if element[k] == keys[t, 1]:

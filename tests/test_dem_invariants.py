@@ -179,3 +179,24 @@ def test_species_rejects_bad_values(field, value, allowed):
     kw[field] = value
     with pytest.raises(ValueError, match=rf"species 'x': {field} = .* is invalid; allowed: .*{allowed}"):
         Species(**kw)
+
+
+def test_wall_record_of_a_particle_now_a_ghost_is_skipped():
+    """After a migration the sender still holds the wall record of a particle that is now
+    a ghost on it; ghosts have no wall rows, so the record must be left alone (it went
+    with the particle) and nothing outside the owned rows may be touched."""
+    from particles import walls as walls_mod
+
+    ids = np.array([10, 11, 12], np.int64)           # 12 is a ghost: one owned row fewer
+    index = np.full(13, -1, np.int64)
+    index[ids] = np.arange(3)
+    row_start = np.array([0, 1, 2], np.int64)        # wall rows of the 2 owned particles
+    element = np.array([0, 0], np.int64)
+    history = np.zeros((2, 3))
+    touching = np.zeros(2, np.uint8)
+    keys = np.array([[11, 0], [12, 0]], np.int64)
+    hist = np.array([[1.0, 2.0, 3.0], [7.0, 8.0, 9.0]])
+    kept = walls_mod.restore_wall_records(keys, hist, index, row_start, element, history, touching)
+    assert kept == 1
+    assert history[1].tolist() == [1.0, 2.0, 3.0] and history[0].tolist() == [0.0, 0.0, 0.0]
+    assert touching.tolist() == [0, 1]

@@ -24,7 +24,7 @@ A case file maps one to one onto the script API's constructors::
 
     [fill]
     method = "lattice"            # or "random"
-    arrangement = "mixed"         # or "axial", "layered"
+    arrangement = "mixed"         # or "axial", "sided", "layered"
     counts = { N3 = 1000 }
     seed = 0
 
@@ -32,6 +32,12 @@ A case file maps one to one onto the script API's constructors::
     snapshot_interval = 0.05      # seconds of simulated time between snapshots
     checkpoint_interval = 1.0     # seconds between checkpoints (one is always written at the end)
     log_interval = 0.1            # seconds between log lines (default: 20 lines a run)
+    sample_interval = 0.01        # seconds between position samples for the analysis (default: none)
+
+    [analysis]                    # the drum analysis drawn at the end (needs sample_interval)
+    average_from = 20.0           # seconds: start of the time-averaging window
+    map_cell = 2.5e-3             # metres: cells of the top-view maps (the paper's 2.5 mm)
+    lacey_cell = 1.0e-2           # metres: cubic bins of the Lacey index
 
     [parallel]
     sub_blocks = 4                # equal axial sub-blocks of the drum, dealt to the MPI ranks
@@ -51,7 +57,7 @@ from pathlib import Path
 from particles.species import Species
 from particles.walls import Drum, Plane
 
-BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2")
+BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial")
 
 
 class CaseError(ValueError):
@@ -111,6 +117,10 @@ def _typed(where, value, kind):
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CaseError(f"{where}.{k} = {v!r} is invalid; allowed: an integer >= 0")
         return dict(value)
+    if kind == "numbers":
+        if not isinstance(value, list) or not value:
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a non-empty list of numbers")
+        return tuple(_typed(where, v, "number") for v in value)
     if kind == "bool":
         if not isinstance(value, bool):
             raise CaseError(f"{where} = {value!r} is invalid; allowed: true or false")
@@ -128,7 +138,7 @@ def _typed(where, value, kind):
 
 SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list", "drum": "table",
           "walls": "list", "fill": "table", "output": "table", "neighbours": "table", "parallel": "table",
-          "grid": "table", "fluid": "table", "release": "table"}
+          "grid": "table", "fluid": "table", "release": "table", "analysis": "table"}
 TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
@@ -138,7 +148,9 @@ DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": 
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive",
-          "log_interval": "positive"}
+          "log_interval": "positive", "sample_interval": "positive"}
+ANALYSIS = {"average_from": "number", "average_to": "number", "map_cell": "positive", "lacey_cell": "positive",
+            "axial_bin": "positive", "end_slice_diameters": "positive", "snapshot_times": "numbers"}
 NEIGHBOURS = {"skin": "positive"}
 PARALLEL = {"sub_blocks": "int"}
 GRID = {"builder": "str", "options": "dict", "walls": "bool"}
@@ -172,6 +184,8 @@ class Case:
     grid: dict | None = None
     fluid: dict | None = None
     release: dict | None = None
+    sample_every: int = 0
+    analysis: dict = field(default_factory=dict)
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
 
@@ -280,6 +294,15 @@ def parse_case(data: dict, where: str = "case") -> Case:
         every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
     checkpoint_every = max(1, int(round(o["checkpoint_interval"] / dt))) if "checkpoint_interval" in o else 0
     log_every = max(1, int(round(o["log_interval"] / dt))) if "log_interval" in o else max(1, steps // 20)
+    sample_every = max(1, int(round(o["sample_interval"] / dt))) if "sample_interval" in o else 0
+    analysis = _table(top.get("analysis", {}), "analysis", ANALYSIS)
+    if analysis and not sample_every:
+        raise CaseError("analysis needs [output] sample_interval: the analysis works on position samples")
+    if analysis and drum is None:
+        raise CaseError("analysis is the drum analysis: it needs a [drum]")
+    if "average_to" in analysis and analysis["average_to"] <= analysis.get("average_from", 20.0):
+        raise CaseError(f"analysis.average_to = {analysis['average_to']:g} is invalid; allowed: a time after "
+                        f"analysis.average_from = {analysis.get('average_from', 20.0):g} s")
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
     par = _table(top.get("parallel", {}), "parallel", PARALLEL)
     sub_blocks = par.get("sub_blocks", 1)
@@ -289,6 +312,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
                 checkpoint_every=checkpoint_every, log_every=log_every,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, grid=grid, fluid=fluid, release=release,
+                sample_every=sample_every, analysis=analysis,
                 description=_typed("description", top.get("description", ""), "str"),
                 source=data)
 

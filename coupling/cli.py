@@ -4,6 +4,8 @@
     bfcdem run CASE.toml          # a case file
     bfcdem run drum-default --out results/run1 --quiet
     bfcdem cases                  # list the built-in cases
+    bfcdem analyse RUN [RUN ...]  # the drum analysis of a run (and its restarts)
+    bfcdem results --np 2         # the paper's drum studies, written up in docs/results.md
 """
 from __future__ import annotations
 
@@ -99,9 +101,12 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         compute = world.Split(0 if rank < writer_rank else 1, rank)
         if rank == writer_rank:
             from .output_rank import run_writer
+            recorder = _recorder(folder, case)
             run_writer(world, list(range(writer_rank)), folder, names, drum=case.drum,
-                       title=f"{case.name}: final snapshot")
+                       title=f"{case.name}: final snapshot", recorder=recorder)
             print(f"bfcdem: output rank wrote {folder}")
+            if recorder is not None:
+                draw_analysis([folder], case)
             return 0
         from .output_rank import SnapshotSender
         sender = SnapshotSender(world, writer_rank)
@@ -126,7 +131,11 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         from mpi4py import MPI
         checkpoint_path = MPI.COMM_WORLD.bcast(checkpoint_path, root=0)   # start-up only
 
+    recorder = _recorder(folder, case) if (rank == 0 and sender is None) else None
+
     def save_checkpoint(s):
+        if recorder is not None:       # the samples up to the checkpoint are on disk with it
+            recorder.flush()
         if checkpoint_path is not None:
             from .checkpoint import write_checkpoint
             write_checkpoint(checkpoint_path, s.dem, case_source=case.source)
@@ -159,6 +168,20 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
 
     snapshot(sim)
     sim.every(case.snapshot_every, snapshot)
+
+    def sample(s):
+        """positions for the analysis (collective in a parallel run)"""
+        if sender is not None:
+            from .output_rank import SAMPLE
+            sender.send(s.dem, SAMPLE)
+            return
+        state = s.state()
+        if recorder is not None:
+            recorder.add(s.time, state)
+
+    if case.sample_every:
+        sample(sim)
+        sim.every(case.sample_every, sample)
     n = sim.n_particles
     bar = None
     if not quiet:
@@ -230,6 +253,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
             ranks = f" on {size - 1} compute ranks and an output rank"
             print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in "
                   f"{elapsed:.1f} s ({n * total / elapsed:.3g} particle-steps/s)")
+            _write_run_record(folder, case, total, n, size - 1, elapsed)
         return 0
     final = sim.state()
     remaining = sim.n_particles          # collective: every rank asks
@@ -256,6 +280,109 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     print(f"bfcdem: {case.name}: {total} steps of {case.dt:g} s with {n} particles{ranks} in {elapsed:.1f} s "
           f"({n * total / elapsed:.3g} particle-steps/s)")
     print(f"bfcdem: output in {folder} (particles.pvd for ParaView, bed.png)")
+    _write_run_record(folder, case, total, n, size, elapsed)
+    if recorder is not None:
+        recorder.flush()
+        if case.drum is not None:
+            draw_analysis([folder], case)
+    return 0
+
+
+def _recorder(folder, case):
+    """The position-sample recorder of a case that asks for samples, else None."""
+    if not case.sample_every:
+        return None
+    from .samples import SampleRecorder
+    return SampleRecorder(folder, [s.name for s in case.species], case.drum, case.gravity,
+                          case.sample_every * case.dt)
+
+
+def _write_run_record(folder, case, steps, n, ranks, elapsed):
+    """run.json: what ran, on how many ranks, for how long (for the results page)."""
+    import json
+    import platform
+    record = {"case": case.name, "steps": int(steps), "dt": case.dt, "simulated_s": steps * case.dt,
+              "particles": int(n), "ranks": int(ranks), "wall_clock_s": round(elapsed, 3),
+              "particle_steps_per_s": n * steps / elapsed if elapsed > 0 else None,
+              "machine": platform.machine(), "cpus": os.cpu_count(),
+              "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+    path = folder / "run.json"
+    path.with_name("run.json.tmp").write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(path.with_name("run.json.tmp"), path)
+
+
+def report_options(case):
+    """The case's [analysis] table as :class:`ReportOptions` (the defaults without a case)."""
+    from .drum_report import ReportOptions
+    a = dict(case.analysis) if case is not None else {}
+    return ReportOptions(**a)
+
+
+def draw_analysis(folders, case=None, out=None, average_from=None, average_to=None) -> dict:
+    """Read the samples of ``folders`` (a run and its restarts), draw every figure into
+    ``out`` (default: the last folder's ``analysis``) and print the headline numbers."""
+    from pathlib import Path
+
+    from .drum_report import write_report
+    from .samples import read_samples
+    samples = read_samples(*folders)
+    options = report_options(case)
+    if average_from is not None:
+        options.average_from = average_from
+    if average_to is not None:
+        options.average_to = average_to
+    if options.average_to is not None and options.average_to <= options.average_from:
+        raise CaseError(f"--average-to = {options.average_to:g} is invalid; allowed: a time after "
+                        f"--average-from = {options.average_from:g} s")
+    target = Path(out) if out is not None else Path(folders[-1]) / "analysis"
+    name = case.name if case is not None else Path(folders[-1]).name
+    summary = write_report(samples, target, options, title=f"{name}:")
+    for line in summary_lines(summary):
+        print(f"bfcdem: {line}")
+    print(f"bfcdem: analysis in {target} (maps.png, lacey.png, end_slices.png, repose.png, top_views.png, "
+          f"CSV files, summary.json)")
+    return summary
+
+
+def summary_lines(summary: dict) -> list[str]:
+    w = summary["window"]
+    lines = [f"averaged over t = {w['from']:.4g} to {w['to']:.4g} s ({w['frames']} frames)"]
+    lines += [f"note: {n}" for n in summary["notes"]]
+    if "lacey" in summary:
+        la = summary["lacey"]
+        first = la["first_time_at_0.8"]
+        lines.append(f"Lacey index of {la['species']}: {la['first']:.3f} at the start, mean {la['window_mean']:.3f} "
+                     f"over the window, first >= 0.8 at " + (f"t = {first:.3g} s" if first is not None else "no time"))
+    e = summary["end_slices"]
+    ratio = f"{e['ratio']:.2f}x" if e["ratio"] is not None else "n/a"
+    lines.append(f"{e['species']} in the end slices ({e['width'] * 1e3:.3g} mm): {e['fraction_in_end_slices']:.3f} "
+                 f"against {e['overall_fraction']:.3f} overall ({ratio})")
+    a = summary["angle_of_repose"]
+    lines.append(f"dynamic angle of repose: {a['mean_deg']:.1f} +- {a['std_deg']:.1f} deg")
+    return lines
+
+
+def analyse(args) -> int:
+    """``bfcdem analyse``: the case comes from the run folder's checkpoint (its [analysis] table)."""
+    from pathlib import Path
+    case = None
+    for folder in args.runs:
+        if not Path(folder).is_dir():
+            print(f"bfcdem: error: run folder {folder!r} does not exist", file=sys.stderr)
+            return 2
+    ckpt = Path(args.runs[-1]) / "checkpoint.npz"
+    if ckpt.exists():
+        from .case import parse_case
+        from .checkpoint import read_checkpoint
+        try:
+            case = parse_case(read_checkpoint(ckpt)["meta"]["case"], where=str(ckpt))
+        except (ValueError, KeyError):
+            case = None
+    try:
+        draw_analysis(args.runs, case, out=args.out, average_from=args.average_from, average_to=args.average_to)
+    except ValueError as exc:
+        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -276,12 +403,29 @@ def main(argv=None) -> int:
                        help="run on N MPI ranks (launches the installed mpiexec); "
                             "or start the whole command under mpiexec -n N")
     sub.add_parser("cases", help="list the built-in cases")
+    p_an = sub.add_parser("analyse", help="draw the drum analysis of a run (and its restarts) from its samples")
+    p_an.add_argument("runs", nargs="+", metavar="RUN", help="run folders holding samples/ (a run and its restarts)")
+    p_an.add_argument("--out", default=None, help="folder for the figures (default: RUN/analysis of the last RUN)")
+    p_an.add_argument("--average-from", type=float, default=None, metavar="T",
+                      help="start of the time-averaging window [s] (default: the case's, else 20)")
+    p_an.add_argument("--average-to", type=float, default=None, metavar="T",
+                      help="end of the window [s] (default: the last sample)")
+    p_res = sub.add_parser("results", help="rerun the paper's drum studies (what is missing) and write docs/results.md")
+    p_res.add_argument("--np", type=int, default=2, metavar="N", help="MPI ranks per run (default 2)")
+    p_res.add_argument("--runs", default="bfcdem-results", help="folder of the runs (default bfcdem-results)")
+    p_res.add_argument("--docs", default="docs", help="folder of the page and its figures (default docs)")
+    p_res.add_argument("--steps", type=int, default=None, help="shorten every run to this many steps (a trial)")
     args = parser.parse_args(argv)
     warnings.showwarning = _warning_line
+    if args.command == "results":
+        from .results import main as results_main
+        return results_main(args)
     if args.command == "cases":
         for name in BUILTIN_CASES:
             print(f"{name}: {load_case(name).description}")
         return 0
+    if args.command == "analyse":
+        return analyse(args)
     if args.steps is not None and args.steps <= 0:
         print(f"bfcdem: error: --steps = {args.steps} is invalid; allowed: an integer > 0", file=sys.stderr)
         return 2

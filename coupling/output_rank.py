@@ -15,6 +15,7 @@ from particles.parallel import FLOAT_FIELDS, INT_FIELDS, _pack, _unpack
 from particles.state import PARTICLE_FIELDS, ParticleState
 
 HEADER, FLOATS, INTS = 900, 901, 902
+SNAPSHOT, SAMPLE = 1, 2          # what a frame is for (header[2] holds the sum)
 FLOAT_WIDTH = sum(PARTICLE_FIELDS[k][1] for k in FLOAT_FIELDS)
 
 
@@ -32,11 +33,12 @@ class SnapshotSender:
             MPI.Request.Waitall([r for r, _ in self._pending])
             self._pending = []
 
-    def send(self, dem):
+    def send(self, dem, kinds: int = SNAPSHOT):
+        """This rank's particles, for a snapshot (VTU), a sample (analysis) or both."""
         self._wait()
         local = dem.owned_snapshot()
         f, i = _pack(local, np.arange(local.n))
-        header = np.array([dem.time, float(local.n), 1.0])
+        header = np.array([dem.time, float(local.n), float(kinds)])
         for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
             self._pending.append((self.world.Isend(buf, dest=self.writer, tag=tag), buf))
 
@@ -46,8 +48,10 @@ class SnapshotSender:
         self.world.Send(end, dest=self.writer, tag=HEADER)
 
 
-def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None, title="") -> int:
-    """The output rank's loop: receive and write snapshots until the compute ranks end."""
+def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None, title="",
+               recorder=None) -> int:
+    """The output rank's loop: receive and write snapshots (and samples into ``recorder``)
+    until the compute ranks end."""
     from .output import SnapshotWriter, bed_png
 
     writer = SnapshotWriter(folder, species_names)
@@ -70,9 +74,17 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
             parts.append(_unpack(f, i))
         st = ParticleState.concatenate(parts)
         st = st.take(np.argsort(st.ids, kind="stable"))
-        last = {"ids": st.ids, "species": st.species, "radius": st.radius, "position": st.position,
-                "velocity": st.velocity, "angular_velocity": st.angular_velocity}
-        writer.write(float(headers[compute_ranks[0]][0]), last)
+        frame = {"ids": st.ids, "species": st.species, "radius": st.radius, "position": st.position,
+                 "velocity": st.velocity, "angular_velocity": st.angular_velocity}
+        kinds = int(headers[compute_ranks[0]][2])
+        t = float(headers[compute_ranks[0]][0])
+        if kinds & SAMPLE and recorder is not None:
+            recorder.add(t, frame)
+        if kinds & SNAPSHOT:
+            last = frame
+            writer.write(t, last)
+    if recorder is not None:
+        recorder.flush()
     if last is not None:
         bed_png(folder / "bed.png", last, species_names, drum=drum, title=title)
     return 0

@@ -1,0 +1,274 @@
+"""The drum analysis written out: PNG figures, the CSV behind each, and summary.json.
+
+``bfcdem analyse RUN [RUN ...]`` and the end of a run that recorded samples call
+:func:`write_report`.  Into the report folder (``RUN/analysis`` unless told) go:
+
+* ``maps.png``, ``maps_<species>.csv`` — time-averaged top-view maps (cells of
+  ``map_cell``, each species normalised to sum 1);
+* ``axial_profiles.png``, ``axial_profiles.csv`` — share and number fraction per
+  axial slice;
+* ``lacey.png``, ``lacey.csv`` — Lacey's index over time;
+* ``end_slices.png``, ``end_slices.csv`` — the large species' fraction near the end walls;
+* ``repose.png``, ``repose.csv`` — the dynamic angle of repose over time;
+* ``top_view_tNNN.NNs.png`` — top views of the bed at chosen times (the paper's
+  Figs. 6, 7 and 10), ``top_views.png`` — all of them on one page;
+* ``summary.json`` — the numbers (averaging window, indices, fractions, angles).
+
+The folder only ever holds files derived from the samples, so drawing again replaces
+them; the samples themselves are never touched.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis
+from .samples import Samples
+
+
+@dataclass
+class ReportOptions:
+    """What the report averages over and how it bins (the [analysis] table of a case)."""
+
+    average_from: float = 20.0          # s: start of the time-averaging window
+    average_to: float | None = None     # s: its end (default: the last sample)
+    map_cell: float = 2.5e-3            # m: the paper's 2.5 mm cells
+    lacey_cell: float = 1.0e-2          # m: cubic bins of the mixing index
+    axial_bin: float = 2.5e-3           # m: slices of the axial profiles
+    end_slice_diameters: float = 1.5    # end-slice width in diameters of the largest species
+    snapshot_times: tuple = (0.0, 1.0, 5.0, 20.0, 40.0)   # s: top views (the nearest samples)
+    notes: list = field(default_factory=list)
+
+
+def _atomic_text(path: Path, text: str):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _savefig(fig, path: Path):
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=110, format="png")
+    os.replace(tmp, path)
+
+
+def _csv(path: Path, header: list[str], columns: list[np.ndarray]):
+    rows = np.column_stack([np.asarray(c, float) for c in columns]) if columns else np.zeros((0, 0))
+    lines = [",".join(header)]
+    lines += [",".join(f"{v:.9g}" for v in row) for row in rows]
+    _atomic_text(path, "\n".join(lines) + "\n")
+
+
+def averaging_window(samples: Samples, options: ReportOptions) -> tuple[float, float]:
+    """The window [t0, t1] of the time averages; if the run ends before ``average_from``,
+    its second half (with a note saying so)."""
+    t_first, t_last = float(samples.time[0]), float(samples.time[-1])
+    t1 = t_last if options.average_to is None else min(options.average_to, t_last)
+    t0 = options.average_from
+    if t0 > t1 or samples.window(t0, t1).n_frames == 0:
+        t0 = t_first + 0.5 * (t_last - t_first)
+        t1 = t_last
+        options.notes.append(f"the run ends at t = {t_last:.4g} s, before the averaging window "
+                             f"starts ({options.average_from:g} s): its second half, "
+                             f"t = {t0:.4g} to {t1:.4g} s, is averaged instead")
+    return t0, t1
+
+
+def _large_species(samples: Samples) -> int:
+    """The species of the largest diameter (the one that gathers at the end walls)."""
+    sizes = [samples.radius[samples.species == k].max() if np.any(samples.species == k) else 0.0
+             for k in range(len(samples.species_names))]
+    return int(np.argmax(sizes))
+
+
+def summarise(samples: Samples, options: ReportOptions) -> dict:
+    """All the numbers of the report (no files)."""
+    t0, t1 = averaging_window(samples, options)
+    window = samples.window(t0, t1)
+    names = samples.species_names
+    counts = {n: int(np.sum(samples.species == k)) for k, n in enumerate(names)}
+    out = {"samples": {"first": float(samples.time[0]), "last": float(samples.time[-1]),
+                       "frames": samples.n_frames, "interval": samples.interval},
+           "window": {"from": t0, "to": t1, "frames": window.n_frames},
+           "counts": counts, "cells": {"map": options.map_cell, "lacey": options.lacey_cell,
+                                       "axial": options.axial_bin}}
+    present = [n for n in names if counts[n] > 0]
+    # maps: difference between species, and the same species' two half-windows (sampling noise)
+    _, _, maps = analysis.top_view_maps(window, options.map_cell)
+    half = 0.5 * (t0 + t1)
+    _, _, first = analysis.top_view_maps(window.window(None, half), options.map_cell)
+    _, _, second = analysis.top_view_maps(window.window(half, None), options.map_cell)
+    out["maps"] = {"difference_between_species": (analysis.map_difference(maps[present[0]], maps[present[1]])
+                                                  if len(present) >= 2 else None),
+                   "difference_between_half_windows": {n: analysis.map_difference(first[n], second[n])
+                                                       for n in present if n in first and n in second}}
+    _, share, fraction = analysis.axial_profiles(window, options.axial_bin)
+    out["axial"] = {n: {"share_cv": float(np.std(share[n]) / np.mean(share[n])),
+                        "fraction_min": float(np.nanmin(fraction[n])), "fraction_max": float(np.nanmax(fraction[n]))}
+                    for n in share}
+    if len(present) >= 2:
+        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=names.index(present[0]))
+        out["lacey"] = {"species": present[0], "first": float(m[0]), "mean_particles_per_bin": float(np.mean(n_bar)),
+                        "window_mean": float(np.nanmean(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)])),
+                        "window_min": float(np.nanmin(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)]))}
+        reached = np.flatnonzero(m >= 0.8)
+        out["lacey"]["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
+        later = t >= 20.0 - 1e-9
+        out["lacey"]["min_from_20s"] = float(np.nanmin(m[later])) if later.any() else None
+    large = _large_species(samples)
+    width = options.end_slice_diameters * 2.0 * float(samples.radius[samples.species == large].max())
+    ends = analysis.end_slice_fraction(window, width, large)
+    pooled = float(ends["species_in_ends"].sum() / max(ends["in_ends"].sum(), 1))
+    overall = float(np.mean(ends["overall"]))
+    out["end_slices"] = {"species": names[large], "width": width, "fraction_in_end_slices": pooled,
+                         "overall_fraction": overall, "ratio": pooled / overall if overall > 0 else None,
+                         "first_end": float(np.nanmean(ends["first_end"])),
+                         "second_end": float(np.nanmean(ends["second_end"]))}
+    _, angle = analysis.angle_of_repose(window)
+    out["angle_of_repose"] = {"mean_deg": float(np.nanmean(angle)), "std_deg": float(np.nanstd(angle)),
+                              "frames": int(np.isfinite(angle).sum())}
+    out["cross_section"] = {n: {region: {"distance_from_axis": d, "toward_rising_wall": h}
+                                for region, (d, h) in where.items()}
+                            for n, where in analysis.cross_section_position(window, width).items()}
+    out["notes"] = list(options.notes)
+    return out
+
+
+def write_report(samples: Samples, folder, options: ReportOptions | None = None, title: str = "") -> dict:
+    """Every figure, its CSV and summary.json into ``folder``; returns the summary."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    options = options or ReportOptions()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    summary = summarise(samples, options)
+    t0, t1 = summary["window"]["from"], summary["window"]["to"]
+    window = samples.window(t0, t1)
+    names = samples.species_names
+    present = [n for n in names if summary["counts"][n] > 0]
+    frame = analysis.DrumFrame.of(samples)
+    span = f"t = {t0:.3g} to {t1:.3g} s, {window.n_frames} frames"
+
+    # maps (Figs. 8, 9, 11, 12)
+    s_edges, h_edges, maps = analysis.top_view_maps(window, options.map_cell)
+    top = max(m.max() for m in maps.values())
+    fig, axes = plt.subplots(len(present), 1, figsize=(7.5, 2.6 * len(present) + 0.6), squeeze=False)
+    for ax, name in zip(axes[:, 0], present):
+        mesh = ax.pcolormesh(s_edges / frame.length, h_edges * 1e3, maps[name].T, cmap="viridis", vmin=0.0, vmax=top)
+        ax.set_title(f"{name}: share of its positions per {options.map_cell * 1e3:g} mm cell")
+        ax.set_xlabel("x / L"); ax.set_ylabel("y [mm]")
+        fig.colorbar(mesh, ax=ax, label="share")
+        ss = 0.5 * (s_edges[1:] + s_edges[:-1])
+        hh = 0.5 * (h_edges[1:] + h_edges[:-1])
+        S, H = np.meshgrid(ss, hh, indexing="ij")
+        _csv(folder / f"maps_{name}.csv", ["x_over_L", "y_m", "share"],
+             [S.ravel() / frame.length, H.ravel(), maps[name].ravel()])
+    fig.suptitle(f"{title} time-averaged top view ({span})".strip())
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(present) + 0.6)))
+    _savefig(fig, folder / "maps.png"); plt.close(fig)
+
+    # axial profiles
+    edges, share, fraction = analysis.axial_profiles(window, options.axial_bin)
+    centres = 0.5 * (edges[1:] + edges[:-1]) / frame.length
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for name in present:
+        a1.plot(centres, share[name] / (edges[1] - edges[0]) * frame.length, label=name)
+        a2.plot(centres, fraction[name], label=name)
+    a1.axhline(1.0, color="k", lw=0.6, ls=":")
+    a1.set_ylabel("share per slice / uniform"); a1.legend()
+    a2.set_ylabel("number fraction in slice"); a2.set_xlabel("x / L"); a2.set_ylim(0, 1)
+    fig.suptitle(f"{title} axial profiles ({span}; slices {options.axial_bin * 1e3:g} mm)".strip())
+    fig.tight_layout()
+    _savefig(fig, folder / "axial_profiles.png"); plt.close(fig)
+    header, cols = ["x_over_L"], [centres]
+    for name in present:
+        header += [f"share_{name}", f"fraction_{name}"]
+        cols += [share[name], fraction[name]]
+    _csv(folder / "axial_profiles.csv", header, cols)
+
+    # Lacey index over the whole run
+    if len(present) >= 2:
+        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=names.index(present[0]))
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        ax.plot(t, m, lw=0.8)
+        ax.axhline(0.8, color="r", lw=0.6, ls="--", label="0.8")
+        ax.set_xlabel("t [s]"); ax.set_ylabel("Lacey index M"); ax.set_ylim(-0.1, 1.3); ax.legend()
+        ax.set_title(f"{title} mixing of {present[0]} ({options.lacey_cell * 1e3:g} mm cubic bins)".strip())
+        fig.tight_layout()
+        _savefig(fig, folder / "lacey.png"); plt.close(fig)
+        _csv(folder / "lacey.csv", ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar])
+
+    # end slices over the whole run
+    large = names.index(summary["end_slices"]["species"])
+    width = summary["end_slices"]["width"]
+    ends = analysis.end_slice_fraction(samples, width, large)
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(ends["time"], ends["both_ends"], lw=0.8, label="both end slices")
+    ax.plot(ends["time"], ends["overall"], "k--", lw=0.8, label="whole drum")
+    ax.axvspan(t0, t1, color="0.9", zorder=0, label="averaging window")
+    ax.set_xlabel("t [s]"); ax.set_ylabel(f"{names[large]} number fraction"); ax.set_ylim(0, 1); ax.legend()
+    ax.set_title(f"{title} {names[large]} within {width * 1e3:.3g} mm of the end walls".strip())
+    fig.tight_layout()
+    _savefig(fig, folder / "end_slices.png"); plt.close(fig)
+    _csv(folder / "end_slices.csv", ["time_s", "first_end", "second_end", "both_ends", "overall"],
+         [ends["time"], ends["first_end"], ends["second_end"], ends["both_ends"], ends["overall"]])
+
+    # angle of repose over the whole run
+    t, angle = analysis.angle_of_repose(samples)
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(t, angle, lw=0.8)
+    ax.axvspan(t0, t1, color="0.9", zorder=0)
+    ax.set_xlabel("t [s]"); ax.set_ylabel("dynamic angle of repose [deg]")
+    ax.set_title(f"{title} bed surface slope (mean {summary['angle_of_repose']['mean_deg']:.1f} deg "
+                 f"over the window)".strip())
+    fig.tight_layout()
+    _savefig(fig, folder / "repose.png"); plt.close(fig)
+    _csv(folder / "repose.csv", ["time_s", "angle_deg"], [t, angle])
+
+    # top views (Figs. 6, 7, 10)
+    picked = sorted({int(np.argmin(np.abs(samples.time - ts))) for ts in options.snapshot_times
+                     if ts <= samples.time[-1] + 0.5 * max(samples.interval, 1e-12)})
+    picked = picked or [samples.n_frames - 1]
+    for k in picked:
+        fig, ax = plt.subplots(figsize=(7.5, 4.4))
+        _top_view(ax, samples, k, frame)
+        fig.tight_layout()
+        _savefig(fig, folder / f"top_view_t{samples.time[k]:07.2f}s.png"); plt.close(fig)
+    fig, axes = plt.subplots(len(picked), 1, figsize=(7.5, 3.4 * len(picked)), squeeze=False)
+    for ax, k in zip(axes[:, 0], picked):
+        _top_view(ax, samples, k, frame)
+    fig.suptitle(f"{title} seen from above".strip())
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (3.4 * len(picked))))
+    _savefig(fig, folder / "top_views.png"); plt.close(fig)
+
+    _atomic_text(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _top_view(ax, samples: Samples, k: int, frame):
+    """The bed at frame k seen from above; the highest particles drawn last, as a camera sees them."""
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import EllipseCollection
+
+    s, h, v = frame.coordinates(samples.position[k])
+    ok = np.isfinite(s)
+    order = np.flatnonzero(ok)[np.argsort(v[ok])]
+    colours = plt.get_cmap("tab10")(samples.species % 10)
+    d = 2e3 * samples.radius[order]
+    ax.add_collection(EllipseCollection(d, d, 0, units="xy", offsets=np.column_stack([1e3 * s[order], 1e3 * h[order]]),
+                                        offset_transform=ax.transData, facecolors=colours[order],
+                                        edgecolors="k", linewidths=0.3))
+    L, R = 1e3 * frame.length, 500 * frame.diameter
+    ax.plot([0, L, L, 0, 0], [-R, -R, R, R, -R], "k-", lw=1)
+    ax.set_xlim(-0.02 * L, 1.02 * L); ax.set_ylim(-1.05 * R, 1.05 * R); ax.set_aspect("equal")
+    ax.set_xlabel("x from the end wall [mm]"); ax.set_ylabel("y [mm]")
+    ax.set_title(f"t = {samples.time[k]:.2f} s")
+    handles = [plt.Line2D([], [], marker="o", ls="", color=plt.get_cmap("tab10")(j % 10), label=nm)
+               for j, nm in enumerate(samples.species_names) if np.any(samples.species == j)]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)

@@ -7,8 +7,9 @@
   particles first), each new sphere tried at random until it overlaps nothing.
 
 Arrangements of the species: ``mixed`` (random order), ``axial`` (species in turn
-along the drum axis: the first species in x < 0, the second in x > 0 for two) and
-``layered`` (the first species at the bottom).
+along the drum axis: the first species in x < 0, the second in x > 0 for two),
+``sided`` (species in turn across the drum, horizontally: for the paper's drum the first
+in y < 0, the second in y > 0) and ``layered`` (the first species at the bottom).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from particles.species import Species
 from particles.state import ParticleState
 from particles.walls import Drum
 
-ARRANGEMENTS = ("mixed", "axial", "layered")
+ARRANGEMENTS = ("mixed", "axial", "sided", "layered")
 METHODS = ("lattice", "random")
 
 
@@ -112,7 +113,7 @@ def _arrange(counts, local, arrangement, rng):
     labels = np.repeat(np.arange(len(counts)), counts)
     if arrangement == "mixed":
         return rng.permutation(labels)
-    key = local[:, 0] if arrangement == "axial" else local[:, 2]
+    key = local[:, {"axial": 0, "sided": 1, "layered": 2}[arrangement]]
     out = np.empty(n, np.int64)
     out[np.argsort(key, kind="stable")] = labels
     return out

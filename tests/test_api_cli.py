@@ -176,14 +176,15 @@ def test_default_drum_run_keeps_every_particle_inside(tmp_path):
 
 @pytest.mark.parametrize("name, counts", [("drum-default", {"N3": 1000}), ("drum-uniform", {"nylon-1mm": 10000}),
                                           ("drum-case1", {"N3": 150, "A3": 150}),
-                                          ("drum-case2", {"N6": 50, "A3": 250})])
+                                          ("drum-case2", {"N6": 50, "A3": 250}),
+                                          ("drum-case1-axial", {"N3": 150, "A3": 150})])
 def test_built_in_cases(name, counts):
     from coupling import fill_drum, load_case
     case = load_case(name)
     names = [s.name for s in case.species]
     assert dict(zip(names, case.fill["counts"])) == counts
     assert case.sub_blocks == 4
-    if name in ("drum-case1", "drum-case2"):
+    if name != "drum-default" and name != "drum-uniform":
         # Table 1 of the paper
         table = {"N3": (3.3e-3, 1140.0, 0.77), "N6": (6.4e-3, 1140.0, 0.78), "A3": (3.3e-3, 3600.0, 0.82)}
         for s in case.species:
@@ -191,12 +192,13 @@ def test_built_in_cases(name, counts):
             assert (s.normal_stiffness, s.friction) == (5.0e4, 0.4)
         assert case.dt == 1e-5 and case.steps == 4_000_000
         assert case.fluid["medium"] == "air" and case.grid["walls"] is False
-    if name == "drum-case1":
+    if name in ("drum-case1", "drum-case1-axial"):
         st = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
                        arrangement=case.fill["arrangement"], seed=case.fill["seed"])
-        # separated along the axis: N3 at x < 0, A3 at x > 0, sharing at most the one
-        # lattice layer where the count runs out
-        layer = np.round(st.position[:, 0] / (1.05 * 3.3e-3)).astype(int)
+        # separated across the drum (y) or along it (x): N3 on the minus side, A3 on the
+        # plus side, sharing at most the one lattice layer where the count runs out
+        axis = 1 if name == "drum-case1" else 0
+        layer = np.round(st.position[:, axis] / (1.05 * 3.3e-3)).astype(int)
         shared = set(layer[st.species == 0]) & set(layer[st.species == 1])
         assert len(shared) <= 1
-        assert st.position[st.species == 0, 0].mean() < -0.015 < 0.015 < st.position[st.species == 1, 0].mean()
+        assert st.position[st.species == 1, axis].mean() - st.position[st.species == 0, axis].mean() > 0.01

@@ -1,0 +1,277 @@
+"""``bfcdem results``: the paper's drum studies rerun, analysed and written up.
+
+    bfcdem results --np 2                 # run what is missing, then write docs/results.md
+
+Runs (each into its own folder under ``--runs``, default ``bfcdem-results``):
+
+* ``case1`` — drum-case1, 40 s: do N3 and A3 (same size) mix?
+* ``case1-axial`` — drum-case1-axial, 40 s: the same mixture started separated along the axis;
+* ``case2`` — drum-case2, 40 s: do N6 segregate to the end walls?
+* ``uniform`` — drum-uniform, 0.5 s: the dynamic angle of repose of the benchmark bed.
+
+A folder that holds a finished run (``run.json``) is used again, so the page can be
+redrawn from existing runs in seconds; a folder with an unfinished run is an error
+(remove it, or continue it with ``bfcdem run --restart``).  The page goes to
+``DOCS/results.md``, its figures to ``DOCS/img/results/``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+STUDIES = (("case1", "drum-case1"), ("case1-axial", "drum-case1-axial"), ("case2", "drum-case2"),
+           ("uniform", "drum-uniform"))
+FIGURES = {"case1": ("lacey.png", "maps.png", "axial_profiles.png", "top_views.png"),
+           "case1-axial": ("lacey.png", "top_views.png"),
+           "case2": ("top_views.png", "maps.png", "end_slices.png", "axial_profiles.png"),
+           "uniform": ("repose.png", "top_views.png")}
+
+
+def run_studies(runs: Path, n_ranks: int, steps: int | None, log=print) -> dict:
+    """Run every study that has no finished run in ``runs``; returns {study: folder}."""
+    runs.mkdir(parents=True, exist_ok=True)
+    folders = {}
+    for study, case in STUDIES:
+        folder = runs / study
+        if (folder / "run.json").exists():
+            log(f"bfcdem: results: {study}: using the finished run in {folder}")
+        elif folder.exists() and any(folder.iterdir()):
+            raise ValueError(f"{folder} holds an unfinished run (no run.json); remove it, or finish it with "
+                             f"bfcdem run --restart {folder}/checkpoint.npz --out NEW and point --runs elsewhere")
+        else:
+            cmd = [sys.executable, "-m", "coupling.cli", "run", case, "--out", str(folder), "--quiet"]
+            if n_ranks > 1:
+                cmd += ["--np", str(n_ranks)]
+            if steps is not None:
+                cmd += ["--steps", str(steps)]
+            log(f"bfcdem: results: {study}: running {case} on {n_ranks} rank(s) into {folder}")
+            t0 = time.perf_counter()
+            with open(runs / f"{study}.log", "w") as out:
+                code = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT)
+            if code != 0:
+                raise RuntimeError(f"{case} failed (exit code {code}); its output is in {runs / f'{study}.log'}")
+            log(f"bfcdem: results: {study}: done in {time.perf_counter() - t0:.0f} s")
+        folders[study] = folder
+    return folders
+
+
+def _load(folder: Path) -> tuple[dict, dict]:
+    summary = json.loads((folder / "analysis" / "summary.json").read_text())
+    record = json.loads((folder / "run.json").read_text())
+    return summary, record
+
+
+def _verdict(ok) -> str:
+    return "met" if ok else "**not met**"
+
+
+def write_page(folders: dict, docs: Path) -> Path:
+    """docs/results.md and its figures, from the analysed runs."""
+    img = docs / "img" / "results"
+    img.mkdir(parents=True, exist_ok=True)
+    data = {study: _load(folder) for study, folder in folders.items()}
+    for study, names in FIGURES.items():
+        for name in names:
+            src = folders[study] / "analysis" / name
+            if src.exists():
+                shutil.copyfile(src, img / f"{study}_{name}")
+
+    def fig(study, name, alt):
+        return f"![{alt}](img/results/{study}_{name})"
+
+    c1, r1 = data["case1"]
+    ca, ra = data["case1-axial"]
+    c2, r2 = data["case2"]
+    cu, ru = data["uniform"]
+    la = c1["lacey"]
+    reached = la["first_time_at_0.8"]
+    stays = la["min_from_20s"]
+    c1_ok = reached is not None and reached <= 20.0 and stays is not None and stays >= 0.8
+    e2 = c2["end_slices"]
+    c2_ok = e2["ratio"] is not None and e2["ratio"] >= 1.5
+    a3 = c2["cross_section"]["A3"]["middle"]
+    n6 = c2["cross_section"]["N6"]["middle"]
+    n6_end = c2["cross_section"]["N6"].get("ends")
+    full = all(abs(r["simulated_s"] - s) < 1e-6 for r, s in ((r1, 40.0), (ra, 40.0), (r2, 40.0), (ru, 0.5)))
+    lines = [
+        "# Results: the paper's drum studies",
+        "",
+        "Regenerate this page (runs what is missing, then redraws; about 20 minutes on a 2-core machine):",
+        "",
+        "    bfcdem results --np 2",
+        "",
+        "It runs the built-in cases `drum-case1`, `drum-case1-axial`, `drum-case2` and `drum-uniform`",
+        "into `bfcdem-results/`, analyses each from its position samples (`bfcdem analyse RUN` draws",
+        "one run's figures again) and writes this page and `docs/img/results/`.  Every number below",
+        "comes from those runs' `analysis/summary.json`; the CSV behind each figure is in the same",
+        "folder.  Coordinates are the paper's: x along the axis (x/L from one end wall), y across,",
+        "z up; the drum turns +0.93 rev/s about +x, so its wall rises on the +y side.",
+        "",
+    ]
+    if not full:
+        lines += ["**These runs are shortened** (`--steps`): the numbers below are not the study's.", ""]
+    lines += [
+        "## Run times",
+        "",
+        "| run | particles | simulated | ranks | wall clock | particle-steps/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for study, (_, rec) in data.items():
+        lines.append(f"| {study} | {rec['particles']} | {rec['simulated_s']:g} s ({rec['steps']} steps of "
+                     f"{rec['dt']:g} s) | {rec['ranks']} | {rec['wall_clock_s'] / 60:.1f} min | "
+                     f"{rec['particle_steps_per_s']:.3g} |")
+    lines += [
+        "",
+        f"Target: under 10 minutes for each 40 s case on 2 ranks of a 2-core machine — "
+        f"{_verdict(max(r1['wall_clock_s'], r2['wall_clock_s']) < 600 and r1['ranks'] == 2 and r2['ranks'] == 2)} "
+        f"(case-1 {r1['wall_clock_s'] / 60:.1f} min, case-2 {r2['wall_clock_s'] / 60:.1f} min; wall clock of the time "
+        "loop, with the sampling and the VTU output; start-up and the analysis add about 20 s).",
+        "",
+        "## What is measured, and how",
+        "",
+        f"- **Maps** (the paper's Figs. 8, 9, 11, 12): every sample (each {c1['samples']['interval'] * 1e3:g} ms, "
+        "the paper's 1,000 steps) in the averaging window, projected on the x–y plane, counted in "
+        f"{c1['cells']['map'] * 1e3:g} mm × {c1['cells']['map'] * 1e3:g} mm cells and normalised per species "
+        "(each map sums to 1).  Two maps are compared by their total-variation distance ½Σ|a − b| (0 alike, "
+        "1 disjoint); the same species' maps of the two halves of the window give the sampling noise.",
+        f"- **Lacey index** M = (σ₀² − σ²)/(σ₀² − σᵣ²) of the number fraction of the first species over cubic bins "
+        f"of {c1['cells']['lacey'] * 1e3:g} mm (about three small diameters; σ² weighted by the bins' counts, "
+        "σᵣ² = σ₀²/n̄ with n̄ the mean count of the occupied bins): 0 separated, about 1 random.",
+        "- **End slices**: the number fraction of the large species among the particles whose centres are "
+        "within 1.5 of its diameters of an end wall, pooled over the window, against its fraction in the drum.",
+        "- **Dynamic angle of repose**: away from the end walls (three diameters), the cross-section is cut into "
+        "columns two diameters wide; a column's surface is the top of its highest particle; a straight line is "
+        "fitted to the middle 60 % of the surface; its slope against the horizontal, averaged over the window.",
+        "",
+        "## case-1: same size, different density (150 N3 + 150 A3)",
+        "",
+        "Paper: started from a fully separated state, the two kinds mix gradually and are nearly uniform "
+        "after about 20 s; the averaged maps of N3 and A3 show no marked difference and are nearly uniform "
+        "along the axis.",
+        "",
+        f"Start: separated across the drum (N3 at −y, A3 at +y, along the whole length: why, in "
+        f"`coupling/cases/drum-case1.toml`).  Averaged over t = {c1['window']['from']:.3g}–{c1['window']['to']:.3g} s.",
+        "",
+        "| | measured | target | |",
+        "|---|---|---|---|",
+        f"| Lacey index at the start | {la['first']:.2f} | near 0 | |",
+        f"| first time M ≥ 0.8 | " + (f"{reached:.2f} s" if reached is not None else "never") + " | ≤ 20 s | "
+        + _verdict(reached is not None and reached <= 20.0) + " |",
+        f"| lowest M from t = 20 s on | " + (f"{stays:.2f}" if stays is not None else "—") + " | ≥ 0.8 | "
+        + _verdict(stays is not None and stays >= 0.8) + " |",
+        f"| mean M over the window | {la['window_mean']:.2f} | | |",
+        f"| N3–A3 map distance | {c1['maps']['difference_between_species']:.3f} | (noise: N3 "
+        f"{c1['maps']['difference_between_half_windows'].get('N3', float('nan')):.3f}, A3 "
+        f"{c1['maps']['difference_between_half_windows'].get('A3', float('nan')):.3f}) | |",
+        f"| N3 number fraction over the axial slices | {c1['axial']['N3']['fraction_min']:.2f}–"
+        f"{c1['axial']['N3']['fraction_max']:.2f} | 0.5 everywhere if uniform | |",
+        f"| mean distance from the axis, middle third: N3 / A3 | "
+        f"{c1['cross_section']['N3']['middle']['distance_from_axis'] * 1e3:.1f} / "
+        f"{c1['cross_section']['A3']['middle']['distance_from_axis'] * 1e3:.1f} mm | | |",
+        f"| mean y toward the rising wall, middle third: N3 / A3 | "
+        f"{c1['cross_section']['N3']['middle']['toward_rising_wall'] * 1e3:.1f} / "
+        f"{c1['cross_section']['A3']['middle']['toward_rising_wall'] * 1e3:.1f} mm | | |",
+        "",
+        f"case-1 as the issue states it (M ≥ 0.8 by 20 s and staying there): {_verdict(c1_ok)}.",
+        "",
+        fig("case1", "lacey.png", "Lacey index of case-1 over time"),
+        "",
+        fig("case1", "maps.png", "time-averaged top-view maps of N3 and A3, case-1"),
+        "",
+        fig("case1", "axial_profiles.png", "axial profiles, case-1"),
+        "",
+        fig("case1", "top_views.png", "top views of case-1"),
+        "",
+        "### The same mixture started separated along the axis",
+        "",
+        f"`drum-case1-axial` (N3 in x < 0, A3 in x > 0): M = {ca['lacey']['first']:.2f} at the start and "
+        f"{ca['lacey']['window_mean']:.2f} on average over t = {ca['window']['from']:.3g}–{ca['window']['to']:.3g} s; "
+        "first M ≥ 0.8: " + (f"{ca['lacey']['first_time_at_0.8']:.2f} s" if ca['lacey']['first_time_at_0.8'] is not None
+                            else "never") + ".  The bed is one to two particles deep and hardly disperses along "
+        "the axis, so a separation along the axis outlives the run.",
+        "",
+        fig("case1-axial", "lacey.png", "Lacey index, case-1 from an axial separation"),
+        "",
+        "## case-2: different size and density (50 N6 + 250 A3)",
+        "",
+        "Paper: segregation starts right after the rotation begins and persists; A3 gathers in about one "
+        "layer rising along the wall, N6 behind it and near both end walls; toward the axial middle the N6 "
+        "distribution shifts to −y.",
+        "",
+        f"Start: random, at rest.  Averaged over t = {c2['window']['from']:.3g}–{c2['window']['to']:.3g} s.",
+        "",
+        "| | measured | target | |",
+        "|---|---|---|---|",
+        f"| N6 fraction in the end slices ({e2['width'] * 1e3:.3g} mm) | {e2['fraction_in_end_slices']:.3f} "
+        f"(first end {e2['first_end']:.3f}, second {e2['second_end']:.3f}) | | |",
+        f"| N6 fraction in the drum | {e2['overall_fraction']:.3f} | | |",
+        f"| ratio | {e2['ratio']:.2f} | ≥ 1.5 | {_verdict(c2_ok)} |",
+        f"| mean distance from the axis, middle third: A3 / N6 | {a3['distance_from_axis'] * 1e3:.1f} / "
+        f"{n6['distance_from_axis'] * 1e3:.1f} mm | A3 nearer the wall | "
+        f"{_verdict(a3['distance_from_axis'] > n6['distance_from_axis'])} |",
+        f"| mean y toward the rising wall, middle third: A3 / N6 | {a3['toward_rising_wall'] * 1e3:.1f} / "
+        f"{n6['toward_rising_wall'] * 1e3:.1f} mm | A3 up the rising wall | "
+        f"{_verdict(a3['toward_rising_wall'] > n6['toward_rising_wall'])} |",
+    ]
+    if n6_end is not None:
+        lines.append(f"| mean y of N6: end slices / middle third | {n6_end['toward_rising_wall'] * 1e3:.1f} / "
+                     f"{n6['toward_rising_wall'] * 1e3:.1f} mm | shifts to −y toward the middle | "
+                     f"{_verdict(n6['toward_rising_wall'] < n6_end['toward_rising_wall'])} |")
+    lines += [
+        f"| Lacey index of N6 at the start / over the window | {c2['lacey']['first']:.2f} / "
+        f"{c2['lacey']['window_mean']:.2f} | | |",
+        "",
+        fig("case2", "top_views.png", "top views of case-2 (the paper's Fig. 10)"),
+        "",
+        fig("case2", "maps.png", "time-averaged top-view maps of N6 and A3, case-2 (the paper's Figs. 11, 12)"),
+        "",
+        fig("case2", "end_slices.png", "N6 fraction near the end walls over time"),
+        "",
+        fig("case2", "axial_profiles.png", "axial profiles, case-2"),
+        "",
+        "## The dynamic angle of repose of the uniform bed",
+        "",
+        f"`drum-uniform` (10,000 nylon spheres of 1 mm, k_n = 5e4 N/m, Δt = 5e-7 s, 0.93 rev/s), averaged over "
+        f"t = {cu['window']['from']:.3g}–{cu['window']['to']:.3g} s ({cu['window']['frames']} samples): "
+        f"**{cu['angle_of_repose']['mean_deg']:.1f}° ± {cu['angle_of_repose']['std_deg']:.1f}°** "
+        "(mean ± standard deviation of the samples).  For comparison, the mixtures' thin beds: case-1 "
+        f"{c1['angle_of_repose']['mean_deg']:.1f}°, case-2 {c2['angle_of_repose']['mean_deg']:.1f}° (their beds are "
+        "one or two particles deep, so this is more the slope of the wall they ride on than a bed surface).",
+        "",
+        fig("uniform", "repose.png", "angle of repose of the uniform bed over time"),
+        "",
+        fig("uniform", "top_views.png", "top views of the uniform bed"),
+        "",
+        "## Machine",
+        "",
+        f"{r1['cpus']} CPUs ({r1['machine']}); runs finished {r1['finished']} (case-1) to {ru['finished']} (uniform).",
+        "",
+    ]
+    page = docs / "results.md"
+    tmp = page.with_name("results.md.tmp")
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, page)
+    return page
+
+
+def main(args) -> int:
+    runs, docs = Path(args.runs), Path(args.docs)
+    if args.np < 1:
+        print(f"bfcdem: error: --np = {args.np} is invalid; allowed: an integer >= 1", file=sys.stderr)
+        return 2
+    if args.steps is not None and args.steps <= 0:
+        print(f"bfcdem: error: --steps = {args.steps} is invalid; allowed: an integer > 0", file=sys.stderr)
+        return 2
+    try:
+        folders = run_studies(runs, args.np, args.steps)
+        page = write_page(folders, docs)
+    except (ValueError, RuntimeError, FileNotFoundError) as exc:
+        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"bfcdem: results: wrote {page} and {docs / 'img' / 'results'}")
+    return 0

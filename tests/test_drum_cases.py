@@ -1,0 +1,117 @@
+"""The paper's case-2 shortened, end to end: run, samples, analysis, figures — on one
+rank, on two, and with an output rank — and the results page drawn from such runs."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupling.cli import main
+from coupling.samples import read_samples
+
+HERE = Path(__file__).resolve().parent
+STEPS = 3000            # 0.03 s: four samples 0.01 s apart
+
+FIGURES = ("maps.png", "axial_profiles.png", "lacey.png", "end_slices.png", "repose.png", "top_views.png")
+TABLES = ("maps_N6.csv", "maps_A3.csv", "axial_profiles.csv", "lacey.csv", "end_slices.csv", "repose.csv")
+
+
+def mpi_run(args, n, tmp_path):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "coupling.cli", *args, "--np", str(n)], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("case2") / "run"
+    assert main(["run", "drum-case2", "--steps", str(STEPS), "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_shortened_case2_gives_its_maps_and_indices(serial_run, capsys):
+    out = serial_run
+    report = out / "analysis"
+    for name in FIGURES + TABLES + ("summary.json",):
+        assert (report / name).stat().st_size > 0, name
+    summary = json.loads((report / "summary.json").read_text())
+    # the run ends long before t = 20 s: its second half is averaged, and the page says so
+    assert summary["window"]["from"] == pytest.approx(0.015) and summary["window"]["to"] == pytest.approx(0.03)
+    assert summary["notes"] and "before the averaging window" in summary["notes"][0]
+    assert summary["counts"] == {"N6": 50, "A3": 250}
+    assert summary["end_slices"]["species"] == "N6"
+    assert summary["end_slices"]["overall_fraction"] == pytest.approx(50 / 300)
+    assert summary["end_slices"]["width"] == pytest.approx(1.5 * 6.4e-3)
+    # at rest after a random fill: well mixed, no segregation yet
+    assert summary["lacey"]["first"] > 0.7
+    assert 0.5 < summary["end_slices"]["ratio"] < 1.5
+    # the maps hold every sampled position of each species once
+    for name, count in (("N6", 50), ("A3", 250)):
+        table = np.loadtxt(report / f"maps_{name}.csv", delimiter=",", skiprows=1)
+        assert table.shape == (36 * 20, 3)
+        assert table[:, 2].sum() == pytest.approx(1.0)
+        assert np.all(np.isclose(table[:, 2] * count * 2, np.round(table[:, 2] * count * 2)))
+    lacey = np.loadtxt(report / "lacey.csv", delimiter=",", skiprows=1)
+    assert lacey.shape == (4, 3) and np.allclose(lacey[:, 0], [0.0, 0.01, 0.02, 0.03])
+    samples = read_samples(out)
+    assert samples.position.shape == (4, 300, 3) and np.isfinite(samples.position).all()
+    record = json.loads((out / "run.json").read_text())
+    assert record["steps"] == STEPS and record["ranks"] == 1 and record["particles"] == 300
+    # drawn again, over a window given on the command line, into another folder
+    capsys.readouterr()
+    assert main(["analyse", str(out), "--average-from", "0.0", "--out", str(out / "again")]) == 0
+    again = json.loads((out / "again" / "summary.json").read_text())
+    assert again["window"]["frames"] == 4 and not again["notes"]
+    assert "N6 in the end slices" in capsys.readouterr().out
+
+
+def test_analyse_bad_input(serial_run, tmp_path, capsys):
+    assert main(["analyse", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["analyse", str(tmp_path)]) == 2
+    assert "has no position samples" in capsys.readouterr().err
+    assert main(["analyse", str(serial_run), "--average-from", "0.02", "--average-to", "0.01",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "--average-to = 0.01 is invalid" in capsys.readouterr().err
+
+
+def test_samples_are_the_same_on_two_ranks_and_with_an_output_rank(serial_run, tmp_path):
+    """Decomposition changes nothing: the 2-rank run's samples equal the serial run's bit
+    for bit; so do those written by an output rank."""
+    serial = read_samples(serial_run)
+    mpi_run(["run", "drum-case2", "--steps", str(STEPS), "--out", "two", "--quiet"], 2, tmp_path)
+    two = read_samples(tmp_path / "two")
+    assert np.array_equal(two.time, serial.time)
+    assert np.array_equal(two.position, serial.position)
+    assert np.array_equal(two.velocity, serial.velocity)
+    assert (tmp_path / "two" / "analysis" / "summary.json").exists()
+    mpi_run(["run", "drum-case2", "--steps", str(STEPS), "--out", "writer", "--quiet", "--output-rank"], 3,
+            tmp_path)
+    writer = read_samples(tmp_path / "writer")
+    assert np.array_equal(writer.position, serial.position)
+    assert (tmp_path / "writer" / "analysis" / "maps.png").exists()
+    assert json.loads((tmp_path / "writer" / "run.json").read_text())["ranks"] == 2
+
+
+def test_results_page_from_shortened_runs(tmp_path):
+    """``bfcdem results`` runs the four studies (shortened here), then writes the page
+    with its figures; a second call reuses the finished runs."""
+    runs, docs = tmp_path / "runs", tmp_path / "docs"
+    assert main(["results", "--np", "1", "--steps", "1000", "--runs", str(runs), "--docs", str(docs)]) == 0
+    page = (docs / "results.md").read_text()
+    assert "**These runs are shortened**" in page
+    for study in ("case1", "case1-axial", "case2", "uniform"):
+        assert json.loads((runs / study / "run.json").read_text())["steps"] == 1000
+    for link in [line.split("](")[1].rstrip(")") for line in page.splitlines() if line.startswith("![")]:
+        assert (docs / link).stat().st_size > 0, link
+    stamp = (runs / "case2" / "run.json").stat().st_mtime
+    assert main(["results", "--np", "1", "--runs", str(runs), "--docs", str(docs)]) == 0
+    assert (runs / "case2" / "run.json").stat().st_mtime == stamp
+    # an unfinished run is not silently used or overwritten
+    (runs / "case1" / "run.json").unlink()
+    assert main(["results", "--np", "1", "--runs", str(runs), "--docs", str(docs)]) == 2

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 import time
 import warnings
 
@@ -44,9 +45,37 @@ def launch(argv: list[str], n_ranks: int) -> int:
     if mpiexec is None:
         print("bfcdem: error: --np needs mpiexec (the mpich package installs it beside Python)", file=sys.stderr)
         return 2
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    import signal
+    import tempfile
+
+    # A signal to this command stops the run cleanly on every rank, with a checkpoint:
+    # the ranks watch a stop file (mpiexec's own signal handling kills the ranks within
+    # moments, too soon for a checkpoint), and the job runs in its own session so that a
+    # Ctrl-C at the terminal reaches only this process.
+    stop_file = Path(tempfile.gettempdir()) / f"bfcdem-stop-{os.getpid()}"
+    stop_file.unlink(missing_ok=True)
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               BFCDEM_STOP_FILE=str(stop_file))
     cmd = [mpiexec, "-n", str(n_ranks), sys.executable, "-m", "mpi4py", "-m", "coupling.cli", *argv]
-    return subprocess.call(cmd, env=env)
+    job = subprocess.Popen(cmd, env=env, start_new_session=True)
+
+    def forward(signum, frame):
+        stop_file.write_text(str(signum))
+
+    previous = {sig: signal.signal(sig, forward) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        while True:
+            try:
+                return job.wait()
+            except KeyboardInterrupt:
+                forward(signal.SIGINT, None)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        stop_file.unlink(missing_ok=True)
+
+
+STOP_FILE_CHECK_STEPS = 1000       # how often the ranks of a launched job look for a stop request
 
 
 def writer_step_pending(sim, case) -> bool:
@@ -143,7 +172,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     if case.checkpoint_every and checkpoint_path is not None:
         sim.every(case.checkpoint_every, save_checkpoint)
     stopped_by = []
-    if size == 1:
+    if sender is None:              # (with an output rank a signal ends the job as MPI does)
         import signal
 
         def on_signal(signum, frame):
@@ -152,6 +181,18 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
 
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
+        stop_file = os.environ.get("BFCDEM_STOP_FILE")
+        if size > 1 and stop_file:
+            def watch_stop_file(s):
+                """``bfcdem run --np N`` was signalled: stop here, on every rank"""
+                if os.path.exists(stop_file):
+                    try:
+                        stopped_by.append(int(Path(stop_file).read_text() or 15))
+                    except (OSError, ValueError):
+                        stopped_by.append(15)
+                    s.request_stop()
+
+            sim.every(STOP_FILE_CHECK_STEPS, watch_stop_file)
 
     tracks: dict[int, list] = {}
 
@@ -219,9 +260,10 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     except RunInterrupted as exc:
         if bar is not None:
             bar.close()
-        save_checkpoint(sim)
-        print(f"bfcdem: {exc} by signal {stopped_by[0] if stopped_by else '?'}; checkpoint written to "
-              f"{checkpoint_path} (continue with: bfcdem run --restart {checkpoint_path})", file=sys.stderr)
+        save_checkpoint(sim)        # collective: every rank stopped at the same step
+        if rank == 0:
+            print(f"bfcdem: {exc} by signal {stopped_by[0] if stopped_by else '?'}; checkpoint written to "
+                  f"{checkpoint_path} (continue with: bfcdem run --restart {checkpoint_path})", file=sys.stderr)
         return 128 + (stopped_by[0] if stopped_by else 15)
     except SimulationError as exc:
         if bar is not None:
@@ -321,8 +363,6 @@ def report_options(case):
 def draw_analysis(folders, case=None, out=None, average_from=None, average_to=None) -> dict:
     """Read the samples of ``folders`` (a run and its restarts), draw every figure into
     ``out`` (default: the last folder's ``analysis``) and print the headline numbers."""
-    from pathlib import Path
-
     from .drum_report import write_report
     from .samples import read_samples
     samples = read_samples(*folders)
@@ -358,13 +398,14 @@ def summary_lines(summary: dict) -> list[str]:
     lines.append(f"{e['species']} in the end slices ({e['width'] * 1e3:.3g} mm): {e['fraction_in_end_slices']:.3f} "
                  f"against {e['overall_fraction']:.3f} overall ({ratio})")
     a = summary["angle_of_repose"]
-    lines.append(f"dynamic angle of repose: {a['mean_deg']:.1f} +- {a['std_deg']:.1f} deg")
+    if a["frames"]:
+        lines.append(f"dynamic angle of repose: {a['mean_deg']:.1f} +- {a['std_deg']:.1f} deg "
+                     f"(10-90 %: {a['p10_deg']:.1f}-{a['p90_deg']:.1f} deg)")
     return lines
 
 
 def analyse(args) -> int:
     """``bfcdem analyse``: the case comes from the run folder's checkpoint (its [analysis] table)."""
-    from pathlib import Path
     case = None
     for folder in args.runs:
         if not Path(folder).is_dir():

@@ -123,8 +123,20 @@ class Simulation:
 
     def request_stop(self) -> None:
         """Ask a running :meth:`run` to stop at the next chunk boundary (safe from a
-        signal handler); it then raises :class:`RunInterrupted`."""
+        signal handler); it then raises :class:`RunInterrupted` — on every rank of a
+        parallel run, at the same step, when any rank asked."""
         self._stop_requested = True
+
+    def _stop_agreed(self) -> bool:
+        """A stop asked for on any rank stops every rank at the same step (a signal may
+        reach only some of them): one tiny reduction per chunk in a parallel run."""
+        if self.layout is None:
+            return self._stop_requested
+        from mpi4py import MPI
+        flag = np.array([1.0 if self._stop_requested else 0.0])
+        agreed = np.zeros(1)
+        self.dem.comm.Allreduce(flag, agreed, op=MPI.MAX)
+        return bool(agreed[0] > 0)
 
     def run(self, steps: int | None = None, duration: float | None = None,
             progress: Callable[[int, int, float], None] | None = None) -> "Simulation":
@@ -154,7 +166,7 @@ class Simulation:
                     callback(self)
             if progress is not None:
                 progress(done, steps, time.perf_counter() - t0)
-            if self._stop_requested:
+            if self._stop_agreed():
                 raise RunInterrupted(f"stopped at step {self.dem.step_count} (t = {self.dem.time:.6g} s)")
         return self
 

@@ -110,22 +110,28 @@ def test_cli_restart_continues_bitwise(tmp_path):
     assert same(last_snapshot(tmp_path / "A"), last_snapshot(tmp_path / "C"))
 
 
-def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
+def stop_with_sigterm(tmp_path, extra):
+    """Start ck.toml into T, send SIGTERM once its second snapshot is there; check it
+    stopped with a checkpoint."""
     import signal
     import subprocess
     import sys
     import time
-    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0))
-    p = subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", "ck.toml", "--out", "T", "--quiet"],
+    p = subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", "ck.toml", *extra, "--out", "T", "--quiet"],
                          cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
+    deadline = time.time() + 180
     while not (tmp_path / "T" / "particles_000001.vtu").exists():
         assert time.time() < deadline and p.poll() is None, "the run ended before it could be stopped"
         time.sleep(0.05)
     p.send_signal(signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
+    out, err = p.communicate(timeout=180)
     assert p.returncode == 128 + signal.SIGTERM, err
     assert "checkpoint written" in err
+
+
+def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
+    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0))
+    stop_with_sigterm(tmp_path, [])
     r = cli("run", "--restart", "T/checkpoint.npz", "--out", "R", "--quiet", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     straight = cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path)
@@ -185,3 +191,18 @@ def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path):
         r = cli("run", "--restart", f"{out.name}/checkpoint.npz", "--out", f"R{k}", "--steps", "200", "--quiet",
                 cwd=tmp_path)
         assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.mpi
+def test_sigterm_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
+    """``bfcdem run --np 2`` stopped by SIGTERM: every rank stops at the same step, the
+    checkpoint is written, and the restart on 2 ranks ends where the straight run ends."""
+    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0) + "[parallel]\nsub_blocks = 2\n")
+    stop_with_sigterm(tmp_path, ["--np", "2"])
+    stopped_at = read_checkpoint(tmp_path / "T" / "checkpoint.npz")["meta"]["step"]
+    assert 0 < stopped_at < 200000
+    r = cli("run", "--restart", "T/checkpoint.npz", "--np", "2", "--out", "R", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    straight = cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path)
+    assert straight.returncode == 0
+    assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / "R"))

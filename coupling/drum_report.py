@@ -7,7 +7,8 @@
   ``map_cell``, each species normalised to sum 1);
 * ``axial_profiles.png``, ``axial_profiles.csv`` — share and number fraction per
   axial slice;
-* ``lacey.png``, ``lacey.csv`` — Lacey's index over time;
+* ``lacey.png``, ``lacey.csv`` — Lacey's index over time (bins of ``lacey_cell``, and of
+  half and 1.5 times that for the sensitivity to the bin size);
 * ``end_slices.png``, ``end_slices.csv`` — the large species' fraction near the end walls;
 * ``repose.png``, ``repose.csv`` — the dynamic angle of repose over time;
 * ``top_view_tNNN.NNs.png`` — top views of the bed at chosen times (the paper's
@@ -115,6 +116,13 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
         out["lacey"] = {"species": present[0], "first": float(m[0]), "mean_particles_per_bin": float(np.mean(n_bar)),
                         "window_mean": float(np.nanmean(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)])),
                         "window_min": float(np.nanmin(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)]))}
+        in_window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+        out["lacey"]["window_mean_by_bin"] = {
+            f"{factor * options.lacey_cell * 1e3:g} mm": float(np.nanmean(
+                analysis.lacey_index(samples, factor * options.lacey_cell, species=names.index(present[0]))[1][in_window]))
+            for factor in (0.5, 1.0, 1.5)}
+        out["lacey"]["max"] = float(np.nanmax(m))
+        out["lacey"]["time_of_max"] = float(t[int(np.nanargmax(m))])
         reached = np.flatnonzero(m >= 0.8)
         out["lacey"]["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
         later = t >= 20.0 - 1e-9
@@ -129,8 +137,14 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
                          "first_end": float(np.nanmean(ends["first_end"])),
                          "second_end": float(np.nanmean(ends["second_end"]))}
     _, angle = analysis.angle_of_repose(window)
-    out["angle_of_repose"] = {"mean_deg": float(np.nanmean(angle)), "std_deg": float(np.nanstd(angle)),
-                              "frames": int(np.isfinite(angle).sum())}
+    finite = angle[np.isfinite(angle)]
+    # a slumping bed swings between the angle an avalanche leaves and the one that starts
+    # the next: the 10th and 90th percentiles bound that swing
+    out["angle_of_repose"] = {"mean_deg": float(np.mean(finite)) if len(finite) else None,
+                              "std_deg": float(np.std(finite)) if len(finite) else None,
+                              "p10_deg": float(np.percentile(finite, 10)) if len(finite) else None,
+                              "p90_deg": float(np.percentile(finite, 90)) if len(finite) else None,
+                              "frames": int(len(finite))}
     out["cross_section"] = {n: {region: {"distance_from_axis": d, "toward_rising_wall": h}
                                 for region, (d, h) in where.items()}
                             for n, where in analysis.cross_section_position(window, width).items()}
@@ -192,17 +206,26 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
         cols += [share[name], fraction[name]]
     _csv(folder / "axial_profiles.csv", header, cols)
 
-    # Lacey index over the whole run
+    # Lacey index over the whole run, with half and 1.5 times the bin size for the sensitivity
     if len(present) >= 2:
-        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=names.index(present[0]))
+        which = names.index(present[0])
+        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=which)
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        ax.plot(t, m, lw=0.8)
-        ax.axhline(0.8, color="r", lw=0.6, ls="--", label="0.8")
-        ax.set_xlabel("t [s]"); ax.set_ylabel("Lacey index M"); ax.set_ylim(-0.1, 1.3); ax.legend()
-        ax.set_title(f"{title} mixing of {present[0]} ({options.lacey_cell * 1e3:g} mm cubic bins)".strip())
+        header, cols = ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar]
+        for factor, style in ((0.5, ":"), (1.5, "--")):
+            cell = factor * options.lacey_cell
+            _, other, _ = analysis.lacey_index(samples, cell, species=which)
+            ax.plot(t, other, lw=0.6, ls=style, color="0.45", label=f"{cell * 1e3:g} mm bins")
+            header.append(f"lacey_index_{cell * 1e3:g}mm")
+            cols.append(other)
+        ax.plot(t, m, lw=0.9, color="C0", label=f"{options.lacey_cell * 1e3:g} mm bins")
+        ax.axhline(0.8, color="r", lw=0.6, ls="--")
+        ax.set_xlabel("t [s]"); ax.set_ylabel("Lacey index M"); ax.set_ylim(-0.1, 1.3)
+        ax.legend(fontsize=8, loc="lower right")
+        ax.set_title(f"{title} mixing of {present[0]} (cubic bins)".strip())
         fig.tight_layout()
         _savefig(fig, folder / "lacey.png"); plt.close(fig)
-        _csv(folder / "lacey.csv", ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar])
+        _csv(folder / "lacey.csv", header, cols)
 
     # end slices over the whole run
     large = names.index(summary["end_slices"]["species"])
@@ -225,8 +248,12 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     ax.plot(t, angle, lw=0.8)
     ax.axvspan(t0, t1, color="0.9", zorder=0)
     ax.set_xlabel("t [s]"); ax.set_ylabel("dynamic angle of repose [deg]")
-    ax.set_title(f"{title} bed surface slope (mean {summary['angle_of_repose']['mean_deg']:.1f} deg "
-                 f"over the window)".strip())
+    a = summary["angle_of_repose"]
+    if a["frames"]:
+        for key, style in (("p10_deg", ":"), ("p90_deg", ":")):
+            ax.axhline(a[key], color="0.4", lw=0.6, ls=style)
+        ax.set_title(f"{title} bed surface slope: mean {a['mean_deg']:.1f} deg over the window, "
+                     f"10-90 % {a['p10_deg']:.1f}-{a['p90_deg']:.1f} deg".strip(), fontsize=10)
     fig.tight_layout()
     _savefig(fig, folder / "repose.png"); plt.close(fig)
     _csv(folder / "repose.csv", ["time_s", "angle_deg"], [t, angle])

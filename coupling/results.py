@@ -7,7 +7,7 @@ Runs (each into its own folder under ``--runs``, default ``bfcdem-results``):
 * ``case1`` — drum-case1, 40 s: do N3 and A3 (same size) mix?
 * ``case1-axial`` — drum-case1-axial, 40 s: the same mixture started separated along the axis;
 * ``case2`` — drum-case2, 40 s: do N6 segregate to the end walls?
-* ``uniform`` — drum-uniform, 0.5 s: the dynamic angle of repose of the benchmark bed.
+* ``uniform`` — drum-uniform, 1 s: the dynamic angle of repose of the benchmark bed.
 
 A folder that holds a finished run (``run.json``) is used again, so the page can be
 redrawn from existing runs in seconds; a folder with an unfinished run is an error
@@ -60,6 +60,17 @@ def run_studies(runs: Path, n_ranks: int, steps: int | None, log=print) -> dict:
     return folders
 
 
+def analyse_studies(folders: dict, log=print):
+    """Draw every run's analysis anew from its samples (so the page never shows figures of
+    an older analysis)."""
+    from .case import load_case
+    from .cli import draw_analysis
+    cases = dict(STUDIES)
+    for study, folder in folders.items():
+        log(f"bfcdem: results: {study}: analysing {folder}")
+        draw_analysis([folder], load_case(cases[study]))
+
+
 def _load(folder: Path) -> tuple[dict, dict]:
     summary = json.loads((folder / "analysis" / "summary.json").read_text())
     record = json.loads((folder / "run.json").read_text())
@@ -89,6 +100,7 @@ def write_page(folders: dict, docs: Path) -> Path:
     c2, r2 = data["case2"]
     cu, ru = data["uniform"]
     la = c1["lacey"]
+    noise = max(c1["maps"]["difference_between_half_windows"].values(), default=0.0)
     reached = la["first_time_at_0.8"]
     stays = la["min_from_20s"]
     c1_ok = reached is not None and reached <= 20.0 and stays is not None and stays >= 0.8
@@ -97,11 +109,11 @@ def write_page(folders: dict, docs: Path) -> Path:
     a3 = c2["cross_section"]["A3"]["middle"]
     n6 = c2["cross_section"]["N6"]["middle"]
     n6_end = c2["cross_section"]["N6"].get("ends")
-    full = all(abs(r["simulated_s"] - s) < 1e-6 for r, s in ((r1, 40.0), (ra, 40.0), (r2, 40.0), (ru, 0.5)))
+    full = all(abs(r["simulated_s"] - s) < 1e-6 for r, s in ((r1, 40.0), (ra, 40.0), (r2, 40.0), (ru, 1.0)))
     lines = [
         "# Results: the paper's drum studies",
         "",
-        "Regenerate this page (runs what is missing, then redraws; about 20 minutes on a 2-core machine):",
+        "Regenerate this page (runs what is missing, then redraws; about 30 minutes on a 2-core machine):",
         "",
         "    bfcdem results --np 2",
         "",
@@ -179,6 +191,25 @@ def write_page(folders: dict, docs: Path) -> Path:
         "",
         f"case-1 as the issue states it (M ≥ 0.8 by 20 s and staying there): {_verdict(c1_ok)}.",
         "",
+        "What the run shows instead: the circulation mixes the two halves quickly (M "
+        + (f"passes 0.8 at {reached:.2f} s" if reached is not None else "never reaches 0.8")
+        + f" and peaks at {la['max']:.2f} at {la['time_of_max']:.1f} s), and then the mixture slowly separates "
+        "by density: the heavy A3 drifts up the rising wall "
+        f"(mean y {c1['cross_section']['A3']['middle']['toward_rising_wall'] * 1e3:.1f} mm against "
+        f"{c1['cross_section']['N3']['middle']['toward_rising_wall'] * 1e3:.1f} mm for N3), as A3 does in case-2, "
+        f"and M settles near {la['window_mean']:.2f}.  The bin size does not change this (window means "
+        + ", ".join(f"{v:.2f} for {k}" for k, v in la["window_mean_by_bin"].items()) + ").  "
+        "The bed is one to two particles deep (the centres sit "
+        f"{c1['cross_section']['N3']['middle']['distance_from_axis'] * 1e3:.1f}–"
+        f"{c1['cross_section']['A3']['middle']['distance_from_axis'] * 1e3:.1f} mm from the axis; a particle on the "
+        "wall is at 23.35 mm): a thin layer that rides a little way up the rising wall, with no resistance to "
+        "rolling in the contact model (the paper states none), not the lifted bed falling back at its angle of "
+        "repose that the paper's experiment describes — the likeliest reason for the difference.  "
+        "The paper's \"no marked difference\" is a visual judgement of its Figs. 8 and 9; here the N3 and A3 "
+        f"maps differ by {c1['maps']['difference_between_species']:.2f}, " + (
+            f"{c1['maps']['difference_between_species'] / noise:.1f}× the larger of the two species' half-window "
+            "differences." if noise else "(too few samples for a half-window comparison)."),
+        "",
         fig("case1", "lacey.png", "Lacey index of case-1 over time"),
         "",
         fig("case1", "maps.png", "time-averaged top-view maps of N3 and A3, case-1"),
@@ -236,10 +267,14 @@ def write_page(folders: dict, docs: Path) -> Path:
         "",
         "## The dynamic angle of repose of the uniform bed",
         "",
-        f"`drum-uniform` (10,000 nylon spheres of 1 mm, k_n = 5e4 N/m, Δt = 5e-7 s, 0.93 rev/s), averaged over "
+        f"`drum-uniform` (10,000 nylon spheres of 1 mm, k_n = 5e4 N/m, Δt = 5e-7 s, 0.93 rev/s), over "
         f"t = {cu['window']['from']:.3g}–{cu['window']['to']:.3g} s ({cu['window']['frames']} samples): "
         f"**{cu['angle_of_repose']['mean_deg']:.1f}° ± {cu['angle_of_repose']['std_deg']:.1f}°** "
-        "(mean ± standard deviation of the samples).  For comparison, the mixtures' thin beds: case-1 "
+        "(mean ± standard deviation of the samples), the window starting after the start-up, in which the "
+        "resting bed tilts with the wall past its angle of repose and one large avalanche flattens it.  In the "
+        f"window the angle moves between {cu['angle_of_repose']['p10_deg']:.1f}° and "
+        f"{cu['angle_of_repose']['p90_deg']:.1f}° (10th and 90th percentiles) as avalanches run down the surface.  "
+        "For comparison, the mixtures' thin beds: case-1 "
         f"{c1['angle_of_repose']['mean_deg']:.1f}°, case-2 {c2['angle_of_repose']['mean_deg']:.1f}° (their beds are "
         "one or two particles deep, so this is more the slope of the wall they ride on than a bed surface).",
         "",
@@ -269,6 +304,7 @@ def main(args) -> int:
         return 2
     try:
         folders = run_studies(runs, args.np, args.steps)
+        analyse_studies(folders)
         page = write_page(folders, docs)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
         print(f"bfcdem: error: {exc}", file=sys.stderr)

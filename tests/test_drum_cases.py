@@ -57,7 +57,7 @@ def test_shortened_case2_gives_its_maps_and_indices(serial_run, capsys):
         assert table[:, 2].sum() == pytest.approx(1.0)
         assert np.all(np.isclose(table[:, 2] * count * 2, np.round(table[:, 2] * count * 2)))
     lacey = np.loadtxt(report / "lacey.csv", delimiter=",", skiprows=1)
-    assert lacey.shape == (4, 3) and np.allclose(lacey[:, 0], [0.0, 0.01, 0.02, 0.03])
+    assert lacey.shape == (4, 5) and np.allclose(lacey[:, 0], [0.0, 0.01, 0.02, 0.03])
     samples = read_samples(out)
     assert samples.position.shape == (4, 300, 3) and np.isfinite(samples.position).all()
     record = json.loads((out / "run.json").read_text())

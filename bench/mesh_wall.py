@@ -71,9 +71,9 @@ def main():
         fa = np.zeros((st.n, 3), np.int64)
         ta = np.zeros((st.n, 3), np.int64)
         call = lambda: W.wall_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.species, rs, el, hist, touch,
+            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, rs, el, hist, touch,
             ws.element_type, ws.element_params, tab.wall_kn, tab.wall_kt, tab.wall_cn, tab.wall_ct,
-            tab.wall_mu, dem.dt, fa, ta, 1.0 / dem.force_quantum, 1.0 / dem.torque_quantum,
+            tab.wall_mu, tab.wall_mu_roll, dem.dt, fa, ta, 1.0 / dem.force_quantum, 1.0 / dem.torque_quantum,
             dem.force_limit, False, np.zeros((0, 3)), np.zeros(0))
         call()
         t_forces, (n_contacts, _) = best_of(call, 20)

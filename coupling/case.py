@@ -142,7 +142,8 @@ SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list
 TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
-           "wall_restitution": "number", "wall_friction": "number"}
+           "wall_restitution": "number", "wall_friction": "number", "rolling_friction": "number",
+           "wall_rolling_friction": "number"}
 DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": "number",
         "centre": "vec3", "axis": "vec3"}
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}

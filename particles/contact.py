@@ -107,13 +107,38 @@ def linear_contact(nx, ny, nz, overlap, vx, vy, vz, hist, h, kn, kt, cn, ct, mu,
 
 
 @njit(cache=True)
+def rolling_torque(nx, ny, nz, wx, wy, wz, fn, mu_roll, r_eff, i_eff, dt):
+    """Rolling resistance on A: the torque (mx, my, mz) of the constant directional
+    torque model (type A of Ai et al., Powder Technol. 206, 2011), −μ_r R* F_n ω_r/|ω_r|.
+
+    ω_r is the relative rolling velocity, ω_A − ω_B without its component along the
+    normal n (twisting is left free); R* = r_A r_B/(r_A + r_B) (r_A for a wall).  The
+    torque is limited to I* |ω_r|/Δt (I* the effective moment of inertia) so that in one
+    step it can at most stop the relative rolling, never reverse it: without the limit
+    the constant torque rocks a resting contact to and fro.
+    """
+    wn = wx * nx + wy * ny + wz * nz
+    wx -= wn * nx
+    wy -= wn * ny
+    wz -= wn * nz
+    w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if w == 0.0:
+        return 0.0, 0.0, 0.0
+    m = mu_roll * r_eff * fn
+    cap = i_eff * w / dt
+    if m > cap:
+        m = cap
+    return -m * wx / w, -m * wy / w, -m * wz / w
+
+
+@njit(cache=True)
 def _to_fixed(x, inv_quantum):
     return np.int64(math.floor(x * inv_quantum + 0.5))
 
 
 @njit(cache=True)
-def pair_forces(position, velocity, angular_velocity, radius, species, ids,
-                row_start, neighbour, history, touching, kn, kt, cn, ct, mu, dt,
+def pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
+                row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                 force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
     """Add every particle–particle contact of the half neighbour list to the sums.
@@ -213,4 +238,19 @@ def pair_forces(position, velocity, angular_velocity, radius, species, ids,
             torque_acc[b, 0] += _to_fixed(lb * tx, inv_torque_quantum)
             torque_acc[b, 1] += _to_fixed(lb * ty, inv_torque_quantum)
             torque_acc[b, 2] += _to_fixed(lb * tz, inv_torque_quantum)
+            roll = mu_roll[sa, sb]
+            if roll > 0.0 and fn > 0.0:
+                mx, my, mz = rolling_torque(
+                    nx, ny, nz, angular_velocity[a, 0] - angular_velocity[b, 0],
+                    angular_velocity[a, 1] - angular_velocity[b, 1], angular_velocity[a, 2] - angular_velocity[b, 2],
+                    fn, roll, ra * rb / (ra + rb), inertia[a] * inertia[b] / (inertia[a] + inertia[b]), dt)
+                qx = _to_fixed(mx, inv_torque_quantum)
+                qy = _to_fixed(my, inv_torque_quantum)
+                qz = _to_fixed(mz, inv_torque_quantum)
+                torque_acc[a, 0] += qx
+                torque_acc[a, 1] += qy
+                torque_acc[a, 2] += qz
+                torque_acc[b, 0] -= qx
+                torque_acc[b, 1] -= qy
+                torque_acc[b, 2] -= qz
     return n_contacts, n_bad

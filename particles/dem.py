@@ -25,9 +25,9 @@ DEFAULT_SKIN_FRACTION = 0.3
 def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, mass, inertia,
              species, ids, force_acc, torque_acc, force_quantum, torque_quantum, force_limit, gravity,
              external_force, external_torque, first_kick, dt, reference,
-             row_start, neighbour, history, touching, kn, kt, cn, ct, mu,
+             row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll,
              wall_row_start, wall_element, wall_history, wall_touching, element_type, element_params,
-             wkn, wkt, wcn, wct, wmu):
+             wkn, wkt, wcn, wct, wmu, wmu_roll):
     """Up to ``n_steps`` whole steps without leaving compiled code.
 
     Stops early, before computing forces, when a particle has moved more than half the
@@ -46,14 +46,14 @@ def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, 
         kick = dt
         if not worst < half_skin2:
             return step + 1, False, nc, nw, 0
-        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, species, ids,
-                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, dt,
+        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
+                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                                       force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
                                       force_limit, False, empty_f, empty_o)
-        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, species,
+        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
                                           wall_row_start, wall_element, wall_history, wall_touching,
                                           element_type,
-                                          element_params, wkn, wkt, wcn, wct, wmu, dt, force_acc,
+                                          element_params, wkn, wkt, wcn, wct, wmu, wmu_roll, dt, force_acc,
                                           torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
                                           force_limit, False, empty_f, empty_o)
         if bad + bad_w:
@@ -259,15 +259,15 @@ class DEM:
             self.torque_acc[self.n_owned:] = 0
         empty = np.zeros((0, 3))
         nc, bad = contact.pair_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
+            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, st.ids,
             self._row_start, self._neighbour, self._history, self._touching,
-            t.kn, t.kt, t.cn, t.ct, t.mu, self.dt, self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
+            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
             self.force_limit, False, empty, np.zeros(0))
         nw, bad_w = walls_mod.wall_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.species,
+            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             self.walls.element_type, self.walls.element_params,
-            t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
+            t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, t.wall_mu_roll, self.dt,
             self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
             self.force_limit, False, empty, np.zeros(0))
         if external and self.external_forces:
@@ -326,9 +326,10 @@ class DEM:
             self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
             self.external_force, self.external_torque, kick, self.dt, self._reference,
             self._row_start, self._neighbour, self._history, self._touching,
-            t.kn, t.kt, t.cn, t.ct, t.mu,
+            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
-            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu)
+            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
+            t.wall_mu_roll)
         if taken:
             self.n_contacts, self.n_wall_contacts = nc, nw
         self._synchronized = False
@@ -398,16 +399,16 @@ class DEM:
         st, t = self.state, self.tables
         K = len(self._neighbour)
         pf = np.zeros((K, 3)); po = np.zeros(K)
-        contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species, st.ids,
-                            self._row_start, self._neighbour, self._history, self._touching,
-                            t.kn, t.kt, t.cn, t.ct, t.mu, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
+        contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
+                            st.ids, self._row_start, self._neighbour, self._history, self._touching,
+                            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
                             True, pf, po)
         W = len(self._wall_element)
         wf = np.zeros((W, 3)); wo = np.zeros(W)
-        walls_mod.wall_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.species,
+        walls_mod.wall_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
                               self._wall_row_start, self._wall_element, self._wall_history,
                               self._wall_touching, self.walls.element_type, self.walls.element_params,
-                              t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, self.dt,
+                              t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, t.wall_mu_roll, self.dt,
                               self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit, True, wf, wo)
         rows = np.repeat(np.arange(st.n), np.diff(self._row_start))
         pairs_local = np.stack([rows, self._neighbour.astype(np.int64)], axis=1)

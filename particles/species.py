@@ -16,7 +16,10 @@ Choices where the paper is silent (SPEC §7):
   set by the normal contact also resolves the tangential one.
 * Tangential damping c_t = c_n (as LIGGGHTS's ``hooke/stiffness``).
 * Mixed pairs: k_n and k_t by the harmonic mean (equal species give their own value),
-  ln e by the arithmetic mean (so e by the geometric mean), μ by the arithmetic mean.
+  ln e by the arithmetic mean (so e by the geometric mean), μ and μ_r by the arithmetic
+  mean.
+* Rolling resistance μ_r (not in the paper, off by default): a constant torque
+  μ_r R* F_n against the relative rolling (see :func:`particles.contact.rolling_torque`).
 """
 from __future__ import annotations
 
@@ -45,7 +48,9 @@ class Species:
     diameter d [m], density ρ_p [kg/m³], restitution e (0, 1], friction μ ≥ 0,
     normal stiffness k_n [N/m], tangential stiffness k_t [N/m] (default 2/7 k_n).
     ``wall_restitution`` and ``wall_friction`` apply to particle–wall contacts and
-    default to the particle–particle values.
+    default to the particle–particle values.  ``rolling_friction`` μ_r ≥ 0 (default 0,
+    as the paper's model) is the coefficient of rolling resistance, a torque
+    μ_r R* F_n; ``wall_rolling_friction`` its particle–wall value (default μ_r).
     """
 
     name: str
@@ -57,6 +62,8 @@ class Species:
     tangential_stiffness: float | None = None
     wall_restitution: float | None = None
     wall_friction: float | None = None
+    rolling_friction: float = 0.0
+    wall_rolling_friction: float | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -69,9 +76,9 @@ class Species:
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 < v <= 1.0
             _check(n, key, v, ok, "0 < e <= 1")
-        for key in ("friction", "wall_friction"):
+        for key in ("friction", "wall_friction", "rolling_friction", "wall_rolling_friction"):
             v = getattr(self, key)
-            if v is None and key != "friction":
+            if v is None and key not in ("friction", "rolling_friction"):
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0.0
             _check(n, key, v, ok, "a finite number >= 0")
@@ -106,6 +113,10 @@ class Species:
     @property
     def mu_wall(self) -> float:
         return self.wall_friction if self.wall_friction is not None else self.friction
+
+    @property
+    def mu_roll_wall(self) -> float:
+        return self.wall_rolling_friction if self.wall_rolling_friction is not None else self.rolling_friction
 
 
 def clipped_collision(damping: float) -> tuple[float, float]:
@@ -174,11 +185,13 @@ class ContactTables:
     cn: np.ndarray
     ct: np.ndarray
     mu: np.ndarray
+    mu_roll: np.ndarray
     wall_kn: np.ndarray
     wall_kt: np.ndarray
     wall_cn: np.ndarray
     wall_ct: np.ndarray
     wall_mu: np.ndarray
+    wall_mu_roll: np.ndarray
     restitution: np.ndarray
     wall_restitution: np.ndarray
     effective_mass: np.ndarray
@@ -194,13 +207,14 @@ def contact_tables(species: list[Species]) -> ContactTables:
         raise ValueError(f"species names must be unique; got {names}")
     S = len(species)
     kn = np.empty((S, S)); kt = np.empty((S, S)); cn = np.empty((S, S))
-    mu = np.empty((S, S)); e = np.empty((S, S)); meff = np.empty((S, S))
+    mu = np.empty((S, S)); e = np.empty((S, S)); meff = np.empty((S, S)); mur = np.empty((S, S))
     for a, sa in enumerate(species):
         for b, sb in enumerate(species):
             kn[a, b] = _harmonic(sa.normal_stiffness, sb.normal_stiffness)
             kt[a, b] = _harmonic(sa.kt, sb.kt)
             e[a, b] = math.exp(0.5 * (math.log(sa.restitution) + math.log(sb.restitution)))
             mu[a, b] = 0.5 * (sa.friction + sb.friction)
+            mur[a, b] = 0.5 * (sa.rolling_friction + sb.rolling_friction)
             meff[a, b] = sa.mass * sb.mass / (sa.mass + sb.mass)
             cn[a, b] = 2.0 * damping_ratio(e[a, b]) * math.sqrt(meff[a, b] * kn[a, b])
     wkn = np.array([s.normal_stiffness for s in species])
@@ -210,7 +224,8 @@ def contact_tables(species: list[Species]) -> ContactTables:
     wmeff = np.array([s.mass for s in species])
     wcn = np.array([2.0 * damping_ratio(we[a]) * math.sqrt(wmeff[a] * wkn[a]) for a in range(S)])
     c = np.ascontiguousarray
-    return ContactTables(kn=c(kn), kt=c(kt), cn=c(cn), ct=c(cn.copy()), mu=c(mu),
+    wmur = np.array([s.mu_roll_wall for s in species])
+    return ContactTables(kn=c(kn), kt=c(kt), cn=c(cn), ct=c(cn.copy()), mu=c(mu), mu_roll=c(mur),
                          wall_kn=c(wkn), wall_kt=c(wkt), wall_cn=c(wcn), wall_ct=c(wcn.copy()),
-                         wall_mu=c(wmu), restitution=c(e), wall_restitution=c(we),
+                         wall_mu=c(wmu), wall_mu_roll=c(wmur), restitution=c(e), wall_restitution=c(we),
                          effective_mass=c(meff), wall_effective_mass=c(wmeff))

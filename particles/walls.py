@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .contact import _to_fixed, linear_contact
+from .contact import _to_fixed, linear_contact, rolling_torque
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -544,9 +544,9 @@ def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry
 
 
 @njit(cache=True)
-def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_start,
+def wall_forces(position, velocity, angular_velocity, radius, inertia, species, wall_row_start,
                 wall_element, wall_history, wall_touching, element_type, element_params,
-                kn, kt, cn, ct, mu, dt, force_acc, torque_acc,
+                kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
                 inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
     """Add every particle–wall contact to the fixed-point sums.
@@ -647,6 +647,14 @@ def wall_forces(position, velocity, angular_velocity, radius, species, wall_row_
             torque_acc[i, 0] += _to_fixed(lever * (ny * ftz - nz * fty), inv_torque_quantum)
             torque_acc[i, 1] += _to_fixed(lever * (nz * ftx - nx * ftz), inv_torque_quantum)
             torque_acc[i, 2] += _to_fixed(lever * (nx * fty - ny * ftx), inv_torque_quantum)
+            if mu_roll[s] > 0.0 and fn > 0.0:
+                # relative to the wall's own rotation Ω
+                mx, my, mz = rolling_torque(nx, ny, nz, angular_velocity[i, 0] - P[e, 3],
+                                            angular_velocity[i, 1] - P[e, 4], angular_velocity[i, 2] - P[e, 5],
+                                            fn, mu_roll[s], r, inertia[i], dt)
+                torque_acc[i, 0] += _to_fixed(mx, inv_torque_quantum)
+                torque_acc[i, 1] += _to_fixed(my, inv_torque_quantum)
+                torque_acc[i, 2] += _to_fixed(mz, inv_torque_quantum)
     return n_contacts, n_bad
 
 

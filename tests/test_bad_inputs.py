@@ -54,6 +54,8 @@ CASES = [
      "species 'N3': normal_stiffness = 0.0 is invalid; allowed: a finite number > 0 (N/m)"),
     ("wall restitution above one", ("friction = 0.4", "friction = 0.4\nwall_restitution = 2.0"),
      "species 'N3': wall_restitution = 2.0 is invalid; allowed: 0 < e <= 1"),
+    ("negative rolling friction", ("friction = 0.4", "friction = 0.4\nrolling_friction = -0.01"),
+     "species 'N3': rolling_friction = -0.01 is invalid; allowed: a finite number >= 0"),
     ("unknown species key", ("friction = 0.4", "friction = 0.4\ncolour = 'red'"),
      "species[0]: unknown key 'colour'"),
     ("unknown drum key", ("length = 0.03", "length = 0.03\nradius = 0.025"), "drum: unknown key 'radius'"),

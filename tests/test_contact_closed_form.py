@@ -103,3 +103,46 @@ def test_fully_sliding_oblique_wall_impact(e):
     assert np.linalg.norm(w[0]) == pytest.approx(2.5 * mu * (1 + e) * vn / R, rel=5e-3)
     # friction −x at the contact point −R z: torque (−R z) × (−F x) = +R F y
     assert w[0, 1] > 0
+
+
+@pytest.mark.parametrize("mu_roll", [0.02, 0.1])
+def test_rolling_resistance_stops_a_rolling_sphere_where_the_closed_form_says(mu_roll):
+    """A sphere rolling without slip on a plane under a constant resisting torque
+    μ_r r F_n decelerates at a = (5/7) μ_r g (the friction that keeps it rolling takes
+    2/7 of the torque's effect): it stops after v₀²/(2a) and then stays still."""
+    kn = 5e5          # the lever r - δ is r within 1e-6
+    sp = [Species("s", 2 * R, RHO, 0.5, 0.5, kn, rolling_friction=mu_roll)]
+    g, v0 = 9.81, 0.1
+    m = sp[0].mass
+    rest = m * g / kn
+    st = ParticleState.from_species(sp, [0], [[0, 0, R - rest]], velocity=[[v0, 0, 0]],
+                                    angular_velocity=[[0, v0 / (R - rest), 0]])
+    dem = DEM(sp, st, walls=[Plane((0, 0, 0), (0, 0, 1))], dt=1e-6)
+    a = 5.0 / 7.0 * mu_roll * g
+    stop_time = v0 / a
+    dem.step(int(0.5 * stop_time / dem.dt))
+    v, _ = dem.synchronized_velocities()
+    assert v[0, 0] == pytest.approx(0.5 * v0, rel=0.01)        # half the speed at half the time
+    dem.step(int(0.6 * stop_time / dem.dt))
+    v, w = dem.synchronized_velocities()
+    assert dem.state.position[0, 0] == pytest.approx(v0 ** 2 / (2 * a), rel=0.01)
+    assert abs(v[0, 0]) < 1e-4 * v0 and abs(w[0, 1]) * R < 1e-4 * v0
+    x = dem.state.position[0, 0]
+    dem.step(20000)                                             # at rest it stays at rest
+    assert dem.state.position[0, 0] == pytest.approx(x, abs=1e-9)
+
+
+def test_rolling_resistance_between_particles_is_equal_and_opposite():
+    """Two touching spheres spinning against each other: the rolling torques cancel, so
+    the pair's total angular momentum is kept (no gravity, no walls)."""
+    sp = [Species("a", 2 * R, RHO, 0.9, 0.0, 5e4, rolling_friction=0.1),
+          Species("b", 4 * R, 3 * RHO, 0.9, 0.0, 5e4, rolling_friction=0.3)]
+    st = ParticleState.from_species(sp, [0, 1], [[0, 0, 0], [3 * R - 1e-5, 0, 0]],
+                                    angular_velocity=[[0, 50.0, 0], [0, -20.0, 0]])
+    dem = DEM(sp, st, dt=1e-6, gravity=(0, 0, 0))
+    before = (dem.state.inertia[:, None] * dem.state.angular_velocity).sum(axis=0)
+    dem.step(20)
+    _, w = dem.synchronized_velocities()
+    after = (dem.state.inertia[:, None] * w).sum(axis=0)
+    assert np.abs(w[:, 1] - [50.0, -20.0]).max() > 1e-3            # the torque acted
+    assert after == pytest.approx(before, abs=1e-6 * np.abs(before).max())

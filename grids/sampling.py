@@ -35,6 +35,7 @@ from .multiblock import MultiBlockGrid
 INSIDE, OUTSIDE, FAILED = 0, 1, 2
 #: a point is inside a cell if its local coordinates are within [−EPS, 1 + EPS]
 EPS_INSIDE = 1e-10
+FACE_BAND = 1e-9          # points this close to a face between two cells take the upper cell
 _NEWTON_TOL = 1e-12
 _MAX_NEWTON = 25
 _MAX_WALK = 200
@@ -336,7 +337,15 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
     −1 locate only. Updates blk, cell, local in place.
 
     Fast path: Newton in the cached cell; only when the point has left it does the
-    walk (:func:`_walk`) run."""
+    walk (:func:`_walk`) run.
+
+    The answer depends on the point only, never on the cached guess: Newton starts from
+    the cell centre, a point within FACE_BAND of a face between two cells of a block
+    takes the upper one, and a point the walk has placed is solved again from its cell's
+    centre.  (A point within 1e-10 of a face between two *blocks* may still take either
+    block.)  The last bits of the mapped coordinates would otherwise depend
+    on each particle's history, which differs between runs on different numbers of MPI
+    ranks, and the runs would part (chaotically) after a few seconds."""
     coef = np.empty((8, 3))
     move = np.empty(3, dtype=np.int64)
     c = np.empty(3, dtype=np.int64)
@@ -349,7 +358,7 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
             continue
         for d in range(3):
             c[d] = cell[p, d]
-            s[d] = local[p, d]
+            s[d] = 0.5
         x0 = pos[p, 0]
         x1 = pos[p, 1]
         x2 = pos[p, 2]
@@ -358,13 +367,39 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
         base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
         _trilinear_coefficients(rec, base, nj * nk, nk, coef)
         st = FAILED
+        resolve = False
         if _newton(coef, x0, x1, x2, s):
             lo = min(s[0], s[1], s[2])
             hi = max(s[0], s[1], s[2])
             if lo >= -EPS_INSIDE and hi <= 1.0 + EPS_INSIDE:
                 st = INSIDE
         if st != INSIDE:
+            for d in range(3):
+                s[d] = local[p, d]
             st, b = _walk(x0, x1, x2, b, c, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move)
+            resolve = True
+        if st == INSIDE:
+            for settle in range(3):
+                # a point within FACE_BAND of a face between two cells takes the upper
+                # cell, whichever cell its Newton iteration ran in (a band far wider than
+                # round-off, so the choice is the same from either side)
+                for d in range(3):
+                    if s[d] > 1.0 - FACE_BAND and c[d] < dims[b, d] - 2:
+                        c[d] += 1
+                        resolve = True
+                    elif s[d] < -FACE_BAND and c[d] > 0:
+                        c[d] -= 1
+                        resolve = True
+                if not resolve:
+                    break
+                resolve = False
+                nj = dims[b, 1]
+                nk = dims[b, 2]
+                base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+                _trilinear_coefficients(rec, base, nj * nk, nk, coef)
+                for d in range(3):
+                    s[d] = 0.5
+                _newton(coef, x0, x1, x2, s)
         status[p] = st
         blk[p] = b
         for d in range(3):

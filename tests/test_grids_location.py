@@ -158,3 +158,37 @@ def test_cache_take_reorders_with_the_particles():
     assert inside.all() and np.abs(u - 2 * pts[order]).max() < 1e-14
     with pytest.raises(ValueError, match="cache holds"):
         s.sample(pts[:10], cache)
+
+
+def test_the_answer_does_not_depend_on_the_cached_guess(grid):
+    """The same points located from a cold start, and from caches left by two different
+    earlier positions, give bitwise the same cells, mapped coordinates and fluid: the
+    histories of particles differ between runs on different numbers of MPI ranks, and
+    their answers must not."""
+    rng = np.random.default_rng(11)
+    pts, _ = points_in_cells(grid, 400, rng)
+    # and points exactly on faces between two cells of a block (a point within 1e-10 of a
+    # face between two blocks may still take either block, as its history has it)
+    on_faces = []
+    for _ in range(200):
+        block = grid.blocks[rng.integers(len(grid.blocks))]
+        d = rng.integers(3)
+        if block.cell_shape[d] < 2:
+            continue
+        cell = [rng.integers(m) for m in block.cell_shape]
+        cell[d] = rng.integers(1, block.cell_shape[d])
+        local = rng.random(3)
+        local[d] = 0.0
+        on_faces.append(trilinear(block, cell, local))
+    pts = np.concatenate([pts, np.array(on_faces)])
+    sampler = ParticleSampler(grid, NodeFields.from_function(grid, lambda p: np.cross([1.0, 0.5, 0], p) + p ** 2))
+    answers = []
+    for shift in (None, 1e-4, -3e-4):
+        cache = LocationCache.cold(len(pts))
+        if shift is not None:             # a history: located first somewhere near
+            sampler.sample(pts + shift * rng.standard_normal(pts.shape), cache)
+        u, w, inside = sampler.sample(pts, cache)
+        answers.append((cache.block.copy(), cache.cell.copy(), cache.local.copy(), u, w, inside))
+    for other in answers[1:]:
+        for a, b in zip(answers[0], other):
+            assert np.array_equal(a, b, equal_nan=True)

@@ -57,7 +57,8 @@ from pathlib import Path
 from particles.species import Species
 from particles.walls import Drum, Plane
 
-BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial")
+BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial",
+                 "drum-case1-rolling-0.02", "drum-case1-rolling-0.1")
 
 
 class CaseError(ValueError):

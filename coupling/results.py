@@ -6,6 +6,7 @@ Runs (each into its own folder under ``--runs``, default ``bfcdem-results``):
 
 * ``case1`` — drum-case1, 40 s: do N3 and A3 (same size) mix?
 * ``case1-axial`` — drum-case1-axial, 40 s: the same mixture started separated along the axis;
+* ``case1-rolling-0.02``, ``case1-rolling-0.1`` — case-1 with rolling resistance (not in the paper);
 * ``case2`` — drum-case2, 40 s: do N6 segregate to the end walls?
 * ``uniform`` — drum-uniform, 1 s: the dynamic angle of repose of the benchmark bed.
 
@@ -24,10 +25,14 @@ import sys
 import time
 from pathlib import Path
 
-STUDIES = (("case1", "drum-case1"), ("case1-axial", "drum-case1-axial"), ("case2", "drum-case2"),
-           ("uniform", "drum-uniform"))
+STUDIES = (("case1", "drum-case1"), ("case1-axial", "drum-case1-axial"),
+           ("case1-rolling-0.02", "drum-case1-rolling-0.02"), ("case1-rolling-0.1", "drum-case1-rolling-0.1"),
+           ("case2", "drum-case2"), ("uniform", "drum-uniform"))
+ROLLING = (("case1", 0.0), ("case1-rolling-0.02", 0.02), ("case1-rolling-0.1", 0.1))
 FIGURES = {"case1": ("lacey.png", "maps.png", "axial_profiles.png", "top_views.png"),
            "case1-axial": ("lacey.png", "top_views.png"),
+           "case1-rolling-0.02": ("lacey.png",),
+           "case1-rolling-0.1": ("lacey.png", "top_views.png"),
            "case2": ("top_views.png", "maps.png", "end_slices.png", "axial_profiles.png"),
            "uniform": ("repose.png", "top_views.png")}
 
@@ -77,6 +82,11 @@ def _load(folder: Path) -> tuple[dict, dict]:
     return summary, record
 
 
+def _f(x, spec: str = ".2f") -> str:
+    """A number for the page, or a dash where a shortened run has none."""
+    return "—" if x is None else format(x, spec)
+
+
 def _verdict(ok) -> str:
     return "met" if ok else "**not met**"
 
@@ -109,7 +119,8 @@ def write_page(folders: dict, docs: Path) -> Path:
     a3 = c2["cross_section"]["A3"]["middle"]
     n6 = c2["cross_section"]["N6"]["middle"]
     n6_end = c2["cross_section"]["N6"].get("ends")
-    full = all(abs(r["simulated_s"] - s) < 1e-6 for r, s in ((r1, 40.0), (ra, 40.0), (r2, 40.0), (ru, 1.0)))
+    full = all(abs(rec["simulated_s"] - (1.0 if study == "uniform" else 40.0)) < 1e-6
+               for study, (_, rec) in data.items())
     lines = [
         "# Results: the paper's drum studies",
         "",
@@ -204,7 +215,7 @@ def write_page(folders: dict, docs: Path) -> Path:
         f"{c1['cross_section']['A3']['middle']['distance_from_axis'] * 1e3:.1f} mm from the axis; a particle on the "
         "wall is at 23.35 mm): a thin layer that rides a little way up the rising wall, with no resistance to "
         "rolling in the contact model (the paper states none), not the lifted bed falling back at its angle of "
-        "repose that the paper's experiment describes — the likeliest reason for the difference.  "
+        "repose that the paper's experiment describes; rolling resistance changes that (below).  "
         "The paper's \"no marked difference\" is a visual judgement of its Figs. 8 and 9; here the N3 and A3 "
         f"maps differ by {c1['maps']['difference_between_species']:.2f}, " + (
             f"{c1['maps']['difference_between_species'] / noise:.1f}× the larger of the two species' half-window "
@@ -217,6 +228,33 @@ def write_page(folders: dict, docs: Path) -> Path:
         fig("case1", "axial_profiles.png", "axial profiles, case-1"),
         "",
         fig("case1", "top_views.png", "top views of case-1"),
+        "",
+        "### The same mixture with rolling resistance",
+        "",
+        "The paper's contact model has no resistance to rolling, nor has bfcdem's by default.  Real nylon and "
+        "alumina beads on acrylic do resist rolling; `drum-case1-rolling-0.02` and `-0.1` add a constant "
+        "rolling torque μ_r R* F_n (README, *The physics*) and are otherwise case-1:",
+        "",
+        "| μ_r | mean M, 20–40 s | lowest M from 20 s | first M ≥ 0.8 | M ≥ 0.8 from 20 s on | mean y toward the rising wall, A3 / N3 | angle of repose, 10–90 % |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for study, mu_r in ROLLING:
+        c, _ = data[study]
+        lr = c["lacey"]
+        first_08 = lr["first_time_at_0.8"]
+        cs = c["cross_section"]
+        ang = c["angle_of_repose"]
+        lines.append(
+            f"| {mu_r:g} | {_f(lr['window_mean'])} | {_f(lr['min_from_20s'])} | "
+            + (f"{first_08:.2f} s" if first_08 is not None else "never") + " | "
+            + _verdict(lr["min_from_20s"] is not None and lr["min_from_20s"] >= 0.8) + " | "
+            f"{cs['A3']['middle']['toward_rising_wall'] * 1e3:.1f} / {cs['N3']['middle']['toward_rising_wall'] * 1e3:.1f} mm | "
+            f"{_f(ang['p10_deg'], '.1f')}–{_f(ang['p90_deg'], '.1f')}° |")
+    lines += [
+        "",
+        fig("case1-rolling-0.1", "lacey.png", "Lacey index of case-1 with rolling resistance 0.1"),
+        "",
+        fig("case1-rolling-0.1", "top_views.png", "top views of case-1 with rolling resistance 0.1"),
         "",
         "### The same mixture started separated along the axis",
         "",

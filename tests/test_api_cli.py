@@ -177,7 +177,9 @@ def test_default_drum_run_keeps_every_particle_inside(tmp_path):
 @pytest.mark.parametrize("name, counts", [("drum-default", {"N3": 1000}), ("drum-uniform", {"nylon-1mm": 10000}),
                                           ("drum-case1", {"N3": 150, "A3": 150}),
                                           ("drum-case2", {"N6": 50, "A3": 250}),
-                                          ("drum-case1-axial", {"N3": 150, "A3": 150})])
+                                          ("drum-case1-axial", {"N3": 150, "A3": 150}),
+                                          ("drum-case1-rolling-0.02", {"N3": 150, "A3": 150}),
+                                          ("drum-case1-rolling-0.1", {"N3": 150, "A3": 150})])
 def test_built_in_cases(name, counts):
     from coupling import fill_drum, load_case
     case = load_case(name)
@@ -192,6 +194,8 @@ def test_built_in_cases(name, counts):
             assert (s.normal_stiffness, s.friction) == (5.0e4, 0.4)
         assert case.dt == 1e-5 and case.steps == 4_000_000
         assert case.fluid["medium"] == "air" and case.grid["walls"] is False
+        rolling = float(name.rsplit("-", 1)[1]) if "rolling" in name else 0.0
+        assert all(s.rolling_friction == rolling and s.mu_roll_wall == rolling for s in case.species)
     if name in ("drum-case1", "drum-case1-axial"):
         st = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
                        arrangement=case.fill["arrangement"], seed=case.fill["seed"])

@@ -105,7 +105,7 @@ def test_results_page_from_shortened_runs(tmp_path):
     assert main(["results", "--np", "1", "--steps", "1000", "--runs", str(runs), "--docs", str(docs)]) == 0
     page = (docs / "results.md").read_text()
     assert "**These runs are shortened**" in page
-    for study in ("case1", "case1-axial", "case2", "uniform"):
+    for study in ("case1", "case1-axial", "case1-rolling-0.02", "case1-rolling-0.1", "case2", "uniform"):
         assert json.loads((runs / study / "run.json").read_text())["steps"] == 1000
     for link in [line.split("](")[1].rstrip(")") for line in page.splitlines() if line.startswith("![")]:
         assert (docs / link).stat().st_size > 0, link

@@ -215,7 +215,7 @@ def write_page(folders: dict, docs: Path) -> Path:
         f"{c1['cross_section']['A3']['middle']['distance_from_axis'] * 1e3:.1f} mm from the axis; a particle on the "
         "wall is at 23.35 mm): a thin layer that rides a little way up the rising wall, with no resistance to "
         "rolling in the contact model (the paper states none), not the lifted bed falling back at its angle of "
-        "repose that the paper's experiment describes; rolling resistance changes that (below).  "
+        "repose that the paper's experiment describes (whether rolling resistance changes that: below).  "
         "The paper's \"no marked difference\" is a visual judgement of its Figs. 8 and 9; here the N3 and A3 "
         f"maps differ by {c1['maps']['difference_between_species']:.2f}, " + (
             f"{c1['maps']['difference_between_species'] / noise:.1f}× the larger of the two species' half-window "
@@ -251,6 +251,12 @@ def write_page(folders: dict, docs: Path) -> Path:
             f"{cs['A3']['middle']['toward_rising_wall'] * 1e3:.1f} / {cs['N3']['middle']['toward_rising_wall'] * 1e3:.1f} mm | "
             f"{_f(ang['p10_deg'], '.1f')}–{_f(ang['p90_deg'], '.1f')}° |")
     lines += [
+        "",
+        "Rolling resistance does not make the mixture stay mixed in these runs.  Note also how much one run "
+        "tells: two runs that differ only by round-off part after a few seconds (the flow is chaotic), and the "
+        "20–40 s means of the index of two such case-1 runs differed by about 0.1; differences between the rows "
+        "of this table of that size are chance.  A firmer answer needs several runs per row (different fill "
+        "seeds) and a longer averaging window.",
         "",
         fig("case1-rolling-0.1", "lacey.png", "Lacey index of case-1 with rolling resistance 0.1"),
         "",

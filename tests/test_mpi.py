@@ -144,12 +144,9 @@ def test_cli_layout_that_does_not_fit_is_a_clear_error(tmp_path):
 
 
 def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
-    """The bend example (BFC grid walls, Stokes flow, fluid forces) on 1, 2 and 4 ranks.
-
-    The particle states agree to 1e-12 relative, not bitwise: a particle that changes
-    rank is located in the grid afresh (a cold start instead of its previous cell), and
-    Newton's iteration on the cell's trilinear map then converges to the same mapped
-    position only to round-off, which the interpolated fluid velocity inherits."""
+    """The bend example (BFC grid walls, Stokes flow, fluid forces) on 1, 2 and 4 ranks
+    gives bitwise the same particles: a particle that changes rank is located in the grid
+    afresh, and location answers independently of where its search started."""
     from coupling.output import read_snapshot
     example = HERE.parent / "examples" / "bend_transport.toml"
     finals = {}
@@ -164,8 +161,8 @@ def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
     for ranks in (2, 4):
         got = finals[ranks]
         assert np.array_equal(got["id"], ref["id"])
-        assert np.abs(got["position"] - ref["position"]).max() <= 1e-12 * scale
-        assert np.abs(got["velocity"] - ref["velocity"]).max() <= 1e-12 * np.abs(ref["velocity"]).max()
+        assert np.array_equal(got["position"], ref["position"]), np.abs(got["position"] - ref["position"]).max() / scale
+        assert np.array_equal(got["velocity"], ref["velocity"])
 
 
 def test_output_rank_writes_the_same_snapshots(tmp_path):

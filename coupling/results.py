@@ -124,7 +124,7 @@ def write_page(folders: dict, docs: Path) -> Path:
     lines = [
         "# Results: the paper's drum studies",
         "",
-        "Regenerate this page (runs what is missing, then redraws; about 30 minutes on a 2-core machine):",
+        "Regenerate this page (runs what is missing, then redraws; about 35 minutes on a 2-core machine):",
         "",
         "    bfcdem results --np 2",
         "",

@@ -348,9 +348,8 @@ def _write_run_record(folder, case, steps, n, ranks, elapsed):
               "particle_steps_per_s": n * steps / elapsed if elapsed > 0 else None,
               "machine": platform.machine(), "cpus": os.cpu_count(),
               "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
-    path = folder / "run.json"
-    path.with_name("run.json.tmp").write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(path.with_name("run.json.tmp"), path)
+    from .output import _atomic
+    _atomic(folder / "run.json", lambda p: p.write_text(json.dumps(record, indent=2) + "\n"))
 
 
 def report_options(case):

@@ -21,13 +21,13 @@ them; the samples themselves are never touched.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import analysis
+from .output import _atomic
 from .samples import Samples
 
 
@@ -46,15 +46,11 @@ class ReportOptions:
 
 
 def _atomic_text(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    _atomic(path, lambda p: p.write_text(text))
 
 
 def _savefig(fig, path: Path):
-    tmp = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp, dpi=110, format="png")
-    os.replace(tmp, path)
+    _atomic(path, lambda p: fig.savefig(p, dpi=110, format="png"))
 
 
 def _csv(path: Path, header: list[str], columns: list[np.ndarray]):
@@ -86,12 +82,21 @@ def _large_species(samples: Samples) -> int:
     return int(np.argmax(sizes))
 
 
-def summarise(samples: Samples, options: ReportOptions) -> dict:
-    """All the numbers of the report (no files)."""
+LACEY_BIN_FACTORS = (0.5, 1.0, 1.5)     # the bin sizes shown, in units of lacey_cell
+
+
+def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
+    """Every series of the report, computed once, and the numbers drawn from them.
+
+    Returns (summary, series): ``series`` holds the window's maps and axial profiles and
+    the whole run's Lacey index (per bin size), end-slice fractions and angles; the
+    summary's window figures are taken from those frame by frame."""
     t0, t1 = averaging_window(samples, options)
     window = samples.window(t0, t1)
+    in_window = (samples.time >= t0 - 1e-9) & (samples.time <= t1 + 1e-9)
     names = samples.species_names
     counts = {n: int(np.sum(samples.species == k)) for k, n in enumerate(names)}
+    series = {}
     out = {"samples": {"first": float(samples.time[0]), "last": float(samples.time[-1]),
                        "frames": samples.n_frames, "interval": samples.interval},
            "window": {"from": t0, "to": t1, "frames": window.n_frames},
@@ -99,7 +104,8 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
                                        "axial": options.axial_bin}}
     present = [n for n in names if counts[n] > 0]
     # maps: difference between species, and the same species' two half-windows (sampling noise)
-    _, _, maps = analysis.top_view_maps(window, options.map_cell)
+    series["maps"] = analysis.top_view_maps(window, options.map_cell)
+    maps = series["maps"][2]
     half = 0.5 * (t0 + t1)
     _, _, first = analysis.top_view_maps(window.window(None, half), options.map_cell)
     _, _, second = analysis.top_view_maps(window.window(half, None), options.map_cell)
@@ -107,20 +113,22 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
                                                   if len(present) >= 2 else None),
                    "difference_between_half_windows": {n: analysis.map_difference(first[n], second[n])
                                                        for n in present if n in first and n in second}}
-    _, share, fraction = analysis.axial_profiles(window, options.axial_bin)
+    series["axial"] = analysis.axial_profiles(window, options.axial_bin)
+    _, share, fraction = series["axial"]
     out["axial"] = {n: {"share_cv": float(np.std(share[n]) / np.mean(share[n])),
                         "fraction_min": float(np.nanmin(fraction[n])), "fraction_max": float(np.nanmax(fraction[n]))}
                     for n in share}
     if len(present) >= 2:
-        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=names.index(present[0]))
+        which = names.index(present[0])
+        series["lacey"] = {factor: analysis.lacey_index(samples, factor * options.lacey_cell, species=which)
+                           for factor in LACEY_BIN_FACTORS}
+        t, m, n_bar = series["lacey"][1.0]
         out["lacey"] = {"species": present[0], "first": float(m[0]), "mean_particles_per_bin": float(np.mean(n_bar)),
-                        "window_mean": float(np.nanmean(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)])),
-                        "window_min": float(np.nanmin(m[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)]))}
-        in_window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+                        "window_mean": float(np.nanmean(m[in_window])),
+                        "window_min": float(np.nanmin(m[in_window]))}
         out["lacey"]["window_mean_by_bin"] = {
-            f"{factor * options.lacey_cell * 1e3:g} mm": float(np.nanmean(
-                analysis.lacey_index(samples, factor * options.lacey_cell, species=names.index(present[0]))[1][in_window]))
-            for factor in (0.5, 1.0, 1.5)}
+            f"{factor * options.lacey_cell * 1e3:g} mm": float(np.nanmean(series["lacey"][factor][1][in_window]))
+            for factor in LACEY_BIN_FACTORS}
         out["lacey"]["max"] = float(np.nanmax(m))
         out["lacey"]["time_of_max"] = float(t[int(np.nanargmax(m))])
         reached = np.flatnonzero(m >= 0.8)
@@ -129,14 +137,16 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
         out["lacey"]["min_from_20s"] = float(np.nanmin(m[later])) if later.any() else None
     large = _large_species(samples)
     width = options.end_slice_diameters * 2.0 * float(samples.radius[samples.species == large].max())
-    ends = analysis.end_slice_fraction(window, width, large)
+    series["ends"] = analysis.end_slice_fraction(samples, width, large)
+    ends = {k: v[in_window] for k, v in series["ends"].items()}
     pooled = float(ends["species_in_ends"].sum() / max(ends["in_ends"].sum(), 1))
     overall = float(np.mean(ends["overall"]))
     out["end_slices"] = {"species": names[large], "width": width, "fraction_in_end_slices": pooled,
                          "overall_fraction": overall, "ratio": pooled / overall if overall > 0 else None,
                          "first_end": float(np.nanmean(ends["first_end"])),
                          "second_end": float(np.nanmean(ends["second_end"]))}
-    _, angle = analysis.angle_of_repose(window)
+    series["angle"] = analysis.angle_of_repose(samples)
+    angle = series["angle"][1][in_window]
     finite = angle[np.isfinite(angle)]
     # a slumping bed swings between the angle an avalanche leaves and the one that starts
     # the next: the 10th and 90th percentiles bound that swing
@@ -149,7 +159,7 @@ def summarise(samples: Samples, options: ReportOptions) -> dict:
                                 for region, (d, h) in where.items()}
                             for n, where in analysis.cross_section_position(window, width).items()}
     out["notes"] = list(options.notes)
-    return out
+    return out, series
 
 
 def write_report(samples: Samples, folder, options: ReportOptions | None = None, title: str = "") -> dict:
@@ -161,7 +171,7 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     options = options or ReportOptions()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    summary = summarise(samples, options)
+    summary, series = analyse(samples, options)
     t0, t1 = summary["window"]["from"], summary["window"]["to"]
     window = samples.window(t0, t1)
     names = samples.species_names
@@ -170,7 +180,7 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     span = f"t = {t0:.3g} to {t1:.3g} s, {window.n_frames} frames"
 
     # maps (Figs. 8, 9, 11, 12)
-    s_edges, h_edges, maps = analysis.top_view_maps(window, options.map_cell)
+    s_edges, h_edges, maps = series["maps"]
     top = max(m.max() for m in maps.values())
     fig, axes = plt.subplots(len(present), 1, figsize=(7.5, 2.6 * len(present) + 0.6), squeeze=False)
     for ax, name in zip(axes[:, 0], present):
@@ -188,7 +198,7 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     _savefig(fig, folder / "maps.png"); plt.close(fig)
 
     # axial profiles
-    edges, share, fraction = analysis.axial_profiles(window, options.axial_bin)
+    edges, share, fraction = series["axial"]
     centres = 0.5 * (edges[1:] + edges[:-1]) / frame.length
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for name in present:
@@ -207,14 +217,13 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     _csv(folder / "axial_profiles.csv", header, cols)
 
     # Lacey index over the whole run, with half and 1.5 times the bin size for the sensitivity
-    if len(present) >= 2:
-        which = names.index(present[0])
-        t, m, n_bar = analysis.lacey_index(samples, options.lacey_cell, species=which)
+    if "lacey" in series:
+        t, m, n_bar = series["lacey"][1.0]
         fig, ax = plt.subplots(figsize=(7, 3.6))
         header, cols = ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar]
         for factor, style in ((0.5, ":"), (1.5, "--")):
             cell = factor * options.lacey_cell
-            _, other, _ = analysis.lacey_index(samples, cell, species=which)
+            other = series["lacey"][factor][1]
             ax.plot(t, other, lw=0.6, ls=style, color="0.45", label=f"{cell * 1e3:g} mm bins")
             header.append(f"lacey_index_{cell * 1e3:g}mm")
             cols.append(other)
@@ -230,7 +239,7 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     # end slices over the whole run
     large = names.index(summary["end_slices"]["species"])
     width = summary["end_slices"]["width"]
-    ends = analysis.end_slice_fraction(samples, width, large)
+    ends = series["ends"]
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(ends["time"], ends["both_ends"], lw=0.8, label="both end slices")
     ax.plot(ends["time"], ends["overall"], "k--", lw=0.8, label="whole drum")
@@ -243,7 +252,7 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
          [ends["time"], ends["first_end"], ends["second_end"], ends["both_ends"], ends["overall"]])
 
     # angle of repose over the whole run
-    t, angle = analysis.angle_of_repose(samples)
+    t, angle = series["angle"]
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(t, angle, lw=0.8)
     ax.axvspan(t0, t1, color="0.9", zorder=0)

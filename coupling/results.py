@@ -18,23 +18,34 @@ redrawn from existing runs in seconds; a folder with an unfinished run is an err
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from .output import _atomic
+
 STUDIES = (("case1", "drum-case1"), ("case1-axial", "drum-case1-axial"),
            ("case1-rolling-0.02", "drum-case1-rolling-0.02"), ("case1-rolling-0.1", "drum-case1-rolling-0.1"),
            ("case2", "drum-case2"), ("uniform", "drum-uniform"))
 ROLLING = (("case1", 0.0), ("case1-rolling-0.02", 0.02), ("case1-rolling-0.1", 0.1))
-FIGURES = {"case1": ("lacey.png", "maps.png", "axial_profiles.png", "top_views.png"),
-           "case1-axial": ("lacey.png", "top_views.png"),
-           "case1-rolling-0.02": ("lacey.png",),
-           "case1-rolling-0.1": ("lacey.png", "top_views.png"),
-           "case2": ("top_views.png", "maps.png", "end_slices.png", "axial_profiles.png"),
-           "uniform": ("repose.png", "top_views.png")}
+# the figures each study puts on the page, in order, with their alt texts
+FIGURES = {
+    "case1": (("lacey.png", "Lacey index of case-1 over time"),
+              ("maps.png", "time-averaged top-view maps of N3 and A3, case-1"),
+              ("axial_profiles.png", "axial profiles, case-1"),
+              ("top_views.png", "top views of case-1")),
+    "case1-rolling-0.1": (("lacey.png", "Lacey index of case-1 with rolling resistance 0.1"),
+                          ("top_views.png", "top views of case-1 with rolling resistance 0.1")),
+    "case1-axial": (("lacey.png", "Lacey index, case-1 from an axial separation"),),
+    "case2": (("top_views.png", "top views of case-2 (the paper's Fig. 10)"),
+              ("maps.png", "time-averaged top-view maps of N6 and A3, case-2 (the paper's Figs. 11, 12)"),
+              ("end_slices.png", "N6 fraction near the end walls over time"),
+              ("axial_profiles.png", "axial profiles, case-2")),
+    "uniform": (("repose.png", "angle of repose of the uniform bed over time"),
+                ("top_views.png", "top views of the uniform bed")),
+}
 
 
 def run_studies(runs: Path, n_ranks: int, steps: int | None, log=print) -> dict:
@@ -96,14 +107,15 @@ def write_page(folders: dict, docs: Path) -> Path:
     img = docs / "img" / "results"
     img.mkdir(parents=True, exist_ok=True)
     data = {study: _load(folder) for study, folder in folders.items()}
-    for study, names in FIGURES.items():
-        for name in names:
+    for study, shown in FIGURES.items():
+        for name, _ in shown:
             src = folders[study] / "analysis" / name
             if src.exists():
                 shutil.copyfile(src, img / f"{study}_{name}")
 
-    def fig(study, name, alt):
-        return f"![{alt}](img/results/{study}_{name})"
+    def figures(study) -> list[str]:
+        """The study's figures on the page, each followed by a blank line."""
+        return [line for name, alt in FIGURES[study] for line in (f"![{alt}](img/results/{study}_{name})", "")]
 
     c1, r1 = data["case1"]
     ca, ra = data["case1-axial"]
@@ -221,14 +233,7 @@ def write_page(folders: dict, docs: Path) -> Path:
             f"{c1['maps']['difference_between_species'] / noise:.1f}× the larger of the two species' half-window "
             "differences." if noise else "(too few samples for a half-window comparison)."),
         "",
-        fig("case1", "lacey.png", "Lacey index of case-1 over time"),
-        "",
-        fig("case1", "maps.png", "time-averaged top-view maps of N3 and A3, case-1"),
-        "",
-        fig("case1", "axial_profiles.png", "axial profiles, case-1"),
-        "",
-        fig("case1", "top_views.png", "top views of case-1"),
-        "",
+        *figures("case1"),
         "### The same mixture with rolling resistance",
         "",
         "The paper's contact model has no resistance to rolling, nor has bfcdem's by default.  Real nylon and "
@@ -258,10 +263,7 @@ def write_page(folders: dict, docs: Path) -> Path:
         "of this table of that size are chance.  A firmer answer needs several runs per row (different fill "
         "seeds) and a longer averaging window.",
         "",
-        fig("case1-rolling-0.1", "lacey.png", "Lacey index of case-1 with rolling resistance 0.1"),
-        "",
-        fig("case1-rolling-0.1", "top_views.png", "top views of case-1 with rolling resistance 0.1"),
-        "",
+        *figures("case1-rolling-0.1"),
         "### The same mixture started separated along the axis",
         "",
         f"`drum-case1-axial` (N3 in x < 0, A3 in x > 0): M = {ca['lacey']['first']:.2f} at the start and "
@@ -270,8 +272,7 @@ def write_page(folders: dict, docs: Path) -> Path:
                             else "never") + ".  The bed is one to two particles deep and hardly disperses along "
         "the axis, so a separation along the axis outlives the run.",
         "",
-        fig("case1-axial", "lacey.png", "Lacey index, case-1 from an axial separation"),
-        "",
+        *figures("case1-axial"),
         "## case-2: different size and density (50 N6 + 250 A3)",
         "",
         "Paper: segregation starts right after the rotation begins and persists; A3 gathers in about one "
@@ -301,14 +302,7 @@ def write_page(folders: dict, docs: Path) -> Path:
         f"| Lacey index of N6 at the start / over the window | {c2['lacey']['first']:.2f} / "
         f"{c2['lacey']['window_mean']:.2f} | | |",
         "",
-        fig("case2", "top_views.png", "top views of case-2 (the paper's Fig. 10)"),
-        "",
-        fig("case2", "maps.png", "time-averaged top-view maps of N6 and A3, case-2 (the paper's Figs. 11, 12)"),
-        "",
-        fig("case2", "end_slices.png", "N6 fraction near the end walls over time"),
-        "",
-        fig("case2", "axial_profiles.png", "axial profiles, case-2"),
-        "",
+        *figures("case2"),
         "## The dynamic angle of repose of the uniform bed",
         "",
         f"`drum-uniform` (10,000 nylon spheres of 1 mm, k_n = 5e4 N/m, Δt = 5e-7 s, 0.93 rev/s), over "
@@ -322,19 +316,14 @@ def write_page(folders: dict, docs: Path) -> Path:
         f"{c1['angle_of_repose']['mean_deg']:.1f}°, case-2 {c2['angle_of_repose']['mean_deg']:.1f}° (their beds are "
         "one or two particles deep, so this is more the slope of the wall they ride on than a bed surface).",
         "",
-        fig("uniform", "repose.png", "angle of repose of the uniform bed over time"),
-        "",
-        fig("uniform", "top_views.png", "top views of the uniform bed"),
-        "",
+        *figures("uniform"),
         "## Machine",
         "",
         f"{r1['cpus']} CPUs ({r1['machine']}); runs finished {r1['finished']} (case-1) to {ru['finished']} (uniform).",
         "",
     ]
     page = docs / "results.md"
-    tmp = page.with_name("results.md.tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, page)
+    _atomic(page, lambda p: p.write_text("\n".join(lines)))
     return page
 
 

@@ -16,19 +16,22 @@ last checkpoint would replay on a restart.  A restart writes into its own folder
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .output import _atomic
+
 FOLDER = "samples"
 
 
 def _atomic_npz(path: Path, **arrays):
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    # through a file handle: np.savez would append ".npz" to the temporary name
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    _atomic(path, write)
 
 
 def drum_geometry(drum) -> dict | None:
@@ -60,9 +63,7 @@ class SampleRecorder:
         meta = {"ids": self.ids.tolist(), "species": np.asarray(state["species"]).astype(int).tolist(),
                 "radius": np.asarray(state["radius"], float).tolist(), "species_names": self.species_names,
                 "drum": self.drum, "gravity": self.gravity, "interval": self.interval}
-        tmp = self.folder / "meta.json.tmp"
-        tmp.write_text(json.dumps(meta))
-        os.replace(tmp, self.folder / "meta.json")
+        _atomic(self.folder / "meta.json", lambda p: p.write_text(json.dumps(meta)))
 
     def add(self, time_s: float, state: dict):
         """One frame: ``state`` as :meth:`Simulation.state` gives it (sorted by id)."""

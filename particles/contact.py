@@ -137,6 +137,20 @@ def _to_fixed(x, inv_quantum):
 
 
 @njit(cache=True)
+def _add_opposite(acc, a, b, x, y, z, inv_quantum):
+    """+(x, y, z) on a and −(x, y, z) on b, quantised once, so the pair's sum is exactly zero."""
+    qx = _to_fixed(x, inv_quantum)
+    qy = _to_fixed(y, inv_quantum)
+    qz = _to_fixed(z, inv_quantum)
+    acc[a, 0] += qx
+    acc[a, 1] += qy
+    acc[a, 2] += qz
+    acc[b, 0] -= qx
+    acc[b, 1] -= qy
+    acc[b, 2] -= qz
+
+
+@njit(cache=True)
 def pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
                 row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                 force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
@@ -223,15 +237,7 @@ def pair_forces(position, velocity, angular_velocity, radius, inertia, species, 
             tx = ny * ftz - nz * fty
             ty = nz * ftx - nx * ftz
             tz = nx * fty - ny * ftx
-            qx = _to_fixed(fx, inv_force_quantum)
-            qy = _to_fixed(fy, inv_force_quantum)
-            qz = _to_fixed(fz, inv_force_quantum)
-            force_acc[a, 0] += qx
-            force_acc[a, 1] += qy
-            force_acc[a, 2] += qz
-            force_acc[b, 0] -= qx
-            force_acc[b, 1] -= qy
-            force_acc[b, 2] -= qz
+            _add_opposite(force_acc, a, b, fx, fy, fz, inv_force_quantum)
             torque_acc[a, 0] += _to_fixed(la * tx, inv_torque_quantum)
             torque_acc[a, 1] += _to_fixed(la * ty, inv_torque_quantum)
             torque_acc[a, 2] += _to_fixed(la * tz, inv_torque_quantum)
@@ -244,13 +250,5 @@ def pair_forces(position, velocity, angular_velocity, radius, inertia, species, 
                     nx, ny, nz, angular_velocity[a, 0] - angular_velocity[b, 0],
                     angular_velocity[a, 1] - angular_velocity[b, 1], angular_velocity[a, 2] - angular_velocity[b, 2],
                     fn, roll, ra * rb / (ra + rb), inertia[a] * inertia[b] / (inertia[a] + inertia[b]), dt)
-                qx = _to_fixed(mx, inv_torque_quantum)
-                qy = _to_fixed(my, inv_torque_quantum)
-                qz = _to_fixed(mz, inv_torque_quantum)
-                torque_acc[a, 0] += qx
-                torque_acc[a, 1] += qy
-                torque_acc[a, 2] += qz
-                torque_acc[b, 0] -= qx
-                torque_acc[b, 1] -= qy
-                torque_acc[b, 2] -= qz
+                _add_opposite(torque_acc, a, b, mx, my, mz, inv_torque_quantum)
     return n_contacts, n_bad

@@ -9,6 +9,13 @@ drum split into equal axial sub-blocks.  Speed-up = 1-rank time / P-rank time.
 Writes bench/results/drum_parallel.csv (n,ranks,steps,seconds,particle_steps_per_s,speedup)
 and drum_parallel.png (time against N, speed-up against N).  Each multi-rank run is a
 separate ``mpiexec -n P python -m mpi4py`` job; a run's time is the slowest rank's.
+
+``--ceiling`` also measures what the machine itself allows: P copies of the serial
+benchmark run at once, as independent processes that share nothing but the machine;
+P × (time alone) / (slowest time together) is the speed-up no P-rank code can beat on
+it (2.0 on two truly independent cores; less where the cores share a physical core,
+caches or memory bandwidth).  Written to drum_parallel_ceiling.csv
+(n,copies,steps,alone_s,together_s,ceiling_speedup) and drawn into the speed-up plot.
 """
 from __future__ import annotations
 
@@ -65,17 +72,46 @@ def serial_time(n, steps, repeats, soft_steps):
     return seconds
 
 
+def serial_worker(n, steps, repeats, soft_steps):
+    import drum_uniform as du
+    state = du.settled_bed(n, False, soft_steps, lambda *a, **k: None)
+    seconds, _ = du.time_bed(state, False, steps, repeats)
+    print(f"RESULT {seconds!r}", flush=True)
+
+
+def together_time(n, steps, repeats, soft, copies):
+    """The slowest of ``copies`` serial benchmarks started at once."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--serial-worker", str(n), str(steps), str(soft),
+           "--repeats", str(repeats)]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(copies)]
+    seconds = []
+    for p in procs:
+        out, err = p.communicate(timeout=3600)
+        line = [l for l in out.splitlines() if l.startswith("RESULT")]
+        if p.returncode or not line:
+            raise SystemExit(f"{' '.join(cmd)} failed:\n{out}\n{err}")
+        seconds.append(float(line[0].split()[1]))
+    return max(seconds)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", default="500,1000,3000,10000,30000,100000")
     ap.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1 = the serial DEM)")
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ceiling", action="store_true",
+                    help="also time P independent serial runs at once (the machine's own ceiling)")
     ap.add_argument("--worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
+    ap.add_argument("--serial-worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         n, steps, soft = args.worker
         return worker(n, steps, args.repeats, soft)
+    if args.serial_worker:
+        n, steps, soft = args.serial_worker
+        return serial_worker(n, steps, args.repeats, soft)
     try:
         ns = [int(x) for x in args.n.split(",")]
         ranks = [int(x) for x in args.ranks.split(",")]
@@ -84,7 +120,7 @@ def main(argv=None):
     if min(ns) <= 0 or min(ranks) <= 0:
         ap.error("--n and --ranks must be positive")
     mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
-    rows = []
+    rows, ceiling = [], []
     for n in ns:
         soft = 20000 if n >= 100000 else 30000
         base = serial_time(n, args.steps, args.repeats, soft)
@@ -104,17 +140,30 @@ def main(argv=None):
             rows.append(row)
             print(f"N={n:>7} ranks={p} {seconds:8.3f} s  {n * args.steps / seconds:.3g} particle-steps/s  "
                   f"speed-up {base / seconds:.2f}", flush=True)
+            if args.ceiling and p > 1:
+                together = together_time(n, args.steps, args.repeats, soft, p)
+                ceiling.append(dict(n=n, copies=p, steps=args.steps, alone_s=round(base, 4),
+                                    together_s=round(together, 4),
+                                    ceiling_speedup=round(p * base / together, 3)))
+                print(f"N={n:>7} {p} independent serial runs at once: {together:8.3f} s each, "
+                      f"ceiling speed-up {p * base / together:.2f}", flush=True)
     out = RESULTS / "drum_parallel.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, out.with_suffix(".png"))
+    if ceiling:
+        with open(RESULTS / "drum_parallel_ceiling.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(ceiling[0]))
+            w.writeheader()
+            w.writerows(ceiling)
+        print(f"wrote {RESULTS / 'drum_parallel_ceiling.csv'}")
+    plot(rows, out.with_suffix(".png"), ceiling)
     print(f"wrote {out} and {out.with_suffix('.png')}")
 
 
-def plot(rows, path):
+def plot(rows, path, ceiling=()):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -126,6 +175,10 @@ def plot(rows, path):
         if p > 1:
             b.semilogx(n, [r["speedup"] for r in sel], "o-", label=f"{p} ranks")
             b.axhline(p, color="k", lw=0.5, ls=":")
+            mine = [c for c in ceiling if c["copies"] == p]
+            if mine:
+                b.semilogx([c["n"] for c in mine], [c["ceiling_speedup"] for c in mine], "s--", color="gray",
+                           label=f"{p} independent serial runs (machine ceiling)")
     a.set_xlabel("particles N"); a.set_ylabel(f"seconds per {rows[0]['steps']} steps"); a.legend()
     a.grid(True, which="both", alpha=0.3); a.set_title("time against N (Fig. 4)")
     b.set_xlabel("particles N"); b.set_ylabel("speed-up (1-rank time / P-rank time)"); b.legend()

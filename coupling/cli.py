@@ -95,8 +95,6 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     if restart is not None:
         from .case import parse_case
         from .checkpoint import read_checkpoint
-        if output_rank:
-            raise CaseError("--restart with --output-rank is not available yet; restart without it")
         try:
             checkpoint = read_checkpoint(restart)
         except ValueError as exc:
@@ -130,6 +128,11 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         compute = world.Split(0 if rank < writer_rank else 1, rank)
         if rank == writer_rank:
             from .output_rank import run_writer
+
+            import signal
+            # a signal stops the compute ranks, which checkpoint and then end this loop
+            signal.signal(signal.SIGTERM, lambda signum, frame: None)
+            signal.signal(signal.SIGINT, lambda signum, frame: None)
             recorder = _recorder(folder, case)
             run_writer(world, list(range(writer_rank)), folder, names, drum=case.drum,
                        title=f"{case.name}: final snapshot", recorder=recorder)
@@ -154,7 +157,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     writer = SnapshotWriter(folder, names) if (rank == 0 and sender is None) else None
     # every compute rank takes part in a checkpoint (gathered to rank 0, which writes)
     checkpoint_path = None
-    if sender is None and folder is not None:
+    if folder is not None:          # (with an output rank every rank knows the folder)
         checkpoint_path = folder / "checkpoint.npz"
     if size > 1 and sender is None:
         from mpi4py import MPI
@@ -163,8 +166,11 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     recorder = _recorder(folder, case) if (rank == 0 and sender is None) else None
 
     def save_checkpoint(s):
-        if recorder is not None:       # the samples up to the checkpoint are on disk with it
+        # the samples up to the checkpoint are on disk with it
+        if recorder is not None:
             recorder.flush()
+        if sender is not None and checkpoint_path is not None:
+            sender.flush(s.dem, first_compute_rank=compute.Get_rank() == 0)
         if checkpoint_path is not None:
             from .checkpoint import write_checkpoint
             write_checkpoint(checkpoint_path, s.dem, case_source=case.source)
@@ -172,27 +178,26 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     if case.checkpoint_every and checkpoint_path is not None:
         sim.every(case.checkpoint_every, save_checkpoint)
     stopped_by = []
-    if sender is None:              # (with an output rank a signal ends the job as MPI does)
-        import signal
+    import signal
 
-        def on_signal(signum, frame):
-            stopped_by.append(signum)
-            sim.request_stop()
+    def on_signal(signum, frame):
+        stopped_by.append(signum)
+        sim.request_stop()
 
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
-        stop_file = os.environ.get("BFCDEM_STOP_FILE")
-        if size > 1 and stop_file:
-            def watch_stop_file(s):
-                """``bfcdem run --np N`` was signalled: stop here, on every rank"""
-                if os.path.exists(stop_file):
-                    try:
-                        stopped_by.append(int(Path(stop_file).read_text() or 15))
-                    except (OSError, ValueError):
-                        stopped_by.append(15)
-                    s.request_stop()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    stop_file = os.environ.get("BFCDEM_STOP_FILE")
+    if size > 1 and stop_file:
+        def watch_stop_file(s):
+            """``bfcdem run --np N`` was signalled: stop here, on every rank"""
+            if os.path.exists(stop_file):
+                try:
+                    stopped_by.append(int(Path(stop_file).read_text() or 15))
+                except (OSError, ValueError):
+                    stopped_by.append(15)
+                s.request_stop()
 
-            sim.every(STOP_FILE_CHECK_STEPS, watch_stop_file)
+        sim.every(STOP_FILE_CHECK_STEPS, watch_stop_file)
 
     tracks: dict[int, list] = {}
 
@@ -261,6 +266,8 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         if bar is not None:
             bar.close()
         save_checkpoint(sim)        # collective: every rank stopped at the same step
+        if sender is not None:
+            sender.close()
         if rank == 0:
             print(f"bfcdem: {exc} by signal {stopped_by[0] if stopped_by else '?'}; checkpoint written to "
                   f"{checkpoint_path} (continue with: bfcdem run --restart {checkpoint_path})", file=sys.stderr)

@@ -6,6 +6,9 @@ Each compute rank sends its own particles at every snapshot with non-blocking se
 a snapshot costs the compute ranks the packing of their particles, not the writing of
 files.  The output rank receives, orders the particles by id and writes the VTU series
 and the final PNG views.
+
+At a checkpoint the compute ranks ask the output rank to flush its samples and wait
+for its answer, so that the samples up to a checkpoint are on disk with it.
 """
 from __future__ import annotations
 
@@ -14,8 +17,8 @@ import numpy as np
 from particles.parallel import FLOAT_FIELDS, INT_FIELDS, _pack, _unpack
 from particles.state import PARTICLE_FIELDS, ParticleState
 
-HEADER, FLOATS, INTS = 900, 901, 902
-SNAPSHOT, SAMPLE = 1, 2          # what a frame is for (header[2] holds the sum)
+HEADER, FLOATS, INTS, FLUSHED = 900, 901, 902, 903
+SNAPSHOT, SAMPLE, FLUSH = 1, 2, 4   # what a frame is for (header[2] holds the sum)
 FLOAT_WIDTH = sum(PARTICLE_FIELDS[k][1] for k in FLOAT_FIELDS)
 
 
@@ -41,6 +44,18 @@ class SnapshotSender:
         header = np.array([dem.time, float(local.n), float(kinds)])
         for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
             self._pending.append((self.world.Isend(buf, dest=self.writer, tag=tag), buf))
+
+    def flush(self, dem, first_compute_rank: bool):
+        """Have the output rank write its samples so far; the first compute rank waits
+        for it (collective over the compute ranks, at checkpoints only)."""
+        self._wait()
+        header = np.array([dem.time, 0.0, float(FLUSH)])
+        f, i = np.empty((0, FLOAT_WIDTH)), np.empty((0, len(INT_FIELDS)), np.int64)
+        for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
+            self.world.Send(buf, dest=self.writer, tag=tag)
+        if first_compute_rank:
+            done = np.empty(1)
+            self.world.Recv(done, source=self.writer, tag=FLUSHED)
 
     def close(self):
         self._wait()
@@ -83,6 +98,10 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
         if kinds & SNAPSHOT:
             last = frame
             writer.write(t, last)
+        if kinds & FLUSH:
+            if recorder is not None:
+                recorder.flush()
+            world.Send(np.ones(1), dest=compute_ranks[0], tag=FLUSHED)
     if recorder is not None:
         recorder.flush()
     if last is not None:

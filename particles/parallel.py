@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import neighbours
-from .dem import DEM
+from . import contact, neighbours
+from . import walls as walls_mod
+from .dem import DEM, SimulationError
 from .integrate import kick_drift
 from .state import PARTICLE_FIELDS, ParticleState
 
@@ -229,6 +230,144 @@ def _scatter_kinematics(data, start, position, velocity, angular_velocity):
             angular_velocity[r, c] = data[m, 6 + c]
 
 
+class MPIEntryPoints:
+    """The MPI library's C functions, for the compiled step loop.
+
+    The parallel step exchanges ghosts and reduces the largest displacement every step;
+    from Python that is a round trip through the interpreter per step.  Calling MPI from
+    compiled code keeps stretches of steps inside one numba call, as the serial DEM does.
+    The functions are passed to the kernel as ctypes arguments (not globals) so that it
+    can still be cached.  Needs an MPI whose handles are C ints (MPICH and its
+    derivatives, as the ``mpich`` wheel); ``available()`` is None elsewhere and the
+    step loop stays in Python."""
+
+    def __init__(self, library: str, comm):
+        import ctypes
+
+        from mpi4py import MPI
+
+        lib = ctypes.CDLL(library)
+        c_int, c_void_p = ctypes.c_int, ctypes.c_void_p
+        self.allreduce = ctypes.CFUNCTYPE(c_int, c_void_p, c_void_p, c_int, c_int, c_int, c_int)(
+            ("MPI_Allreduce", lib))
+        point_to_point = ctypes.CFUNCTYPE(c_int, c_void_p, c_int, c_int, c_int, c_int, c_int, c_void_p)
+        self.isend = point_to_point(("MPI_Isend", lib))
+        self.irecv = point_to_point(("MPI_Irecv", lib))
+        self.waitall = ctypes.CFUNCTYPE(c_int, c_int, c_void_p, c_void_p)(("MPI_Waitall", lib))
+        self.comm = int(MPI._handleof(comm))
+        self.double = int(MPI._handleof(MPI.DOUBLE))
+        self.max = int(MPI._handleof(MPI.MAX))
+        self.status_bytes = int(MPI._sizeof(MPI.Status))
+
+    @classmethod
+    def available(cls, comm):
+        from mpi4py import MPI
+
+        if os.environ.get("BFCDEM_COMPILED_MPI", "1") == "0":
+            return None
+        handles = (MPI.Comm, MPI.Datatype, MPI.Op, MPI.Request)
+        if any(MPI._sizeof(h) != 4 for h in handles):
+            return None
+        library = _loaded_mpi_library()
+        if library is None:
+            return None
+        try:
+            return cls(library, comm)
+        except (OSError, AttributeError):
+            return None
+
+
+def _loaded_mpi_library() -> str | None:
+    """Path of the MPI library mpi4py has loaded (from the process's memory map)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                path = line.split()[-1]
+                name = os.path.basename(path)
+                if name.startswith("libmpi.so") or name.startswith("libmpich.so"):
+                    return path
+    except OSError:
+        pass
+    return None
+
+
+@njit(cache=True)
+def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_velocity, radius, mass,
+                      inertia, species, ids, force_acc, torque_acc, force_quantum, torque_quantum,
+                      force_limit, gravity, external_force, external_torque, first_kick, dt, reference,
+                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll,
+                      wall_row_start, wall_element, wall_history, wall_touching, element_type,
+                      element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
+                      peers, send_rows, send_start, recv_start, send_buffer, recv_buffer, requests,
+                      statuses, mpi_allreduce, mpi_isend, mpi_irecv, mpi_waitall, comm, mpi_double,
+                      mpi_max, tag):
+    """Up to ``n_steps`` parallel steps without leaving compiled code: the same
+    arithmetic as ``ParallelDEM._python_step`` (kick-drift of the owned particles, the
+    largest displacement reduced over the ranks, the ghosts refreshed from the peers,
+    contact forces), so the answer is bitwise the same.
+
+    Stops, as every rank does at the same step, when a particle anywhere has moved half
+    the skin (or is not finite): the lists must be rebuilt.  Returns (steps taken,
+    forces computed for the last step, contacts, wall contacts, forces beyond the limit,
+    MPI error code)."""
+    empty_f = np.zeros((0, 3))
+    empty_o = np.zeros(0)
+    local = np.zeros(1)
+    worst = np.zeros(1)
+    m = n_owned
+    kick = first_kick
+    nc = 0
+    nw = 0
+    n_peers = peers.shape[0]
+    for step in range(n_steps):
+        w = kick_drift(position[:m], velocity[:m], angular_velocity[:m], mass[:m], inertia[:m],
+                       force_acc[:m], torque_acc[:m], force_quantum, torque_quantum, gravity,
+                       external_force[:m], external_torque[:m], kick, dt, reference)
+        kick = dt
+        local[0] = w if w == w else np.inf
+        err = mpi_allreduce(local.ctypes.data, worst.ctypes.data, 1, mpi_double, mpi_max, comm)
+        if err != 0:
+            return step + 1, False, nc, nw, 0, err
+        if not worst[0] < half_skin2:
+            return step + 1, False, nc, nw, 0, 0
+        # ghost refresh: the exchange regions' kinematics, one message each way per peer
+        nreq = 0
+        for k in range(n_peers):
+            count = recv_start[k + 1] - recv_start[k]
+            if count > 0:
+                err |= mpi_irecv(recv_buffer[recv_start[k]:].ctypes.data, 9 * count, mpi_double,
+                                 peers[k], tag, comm, requests[nreq:].ctypes.data)
+                nreq += 1
+        for k in range(n_peers):
+            a, b = send_start[k], send_start[k + 1]
+            _gather_kinematics(position, velocity, angular_velocity, send_rows[a:b], send_buffer[a:b])
+            count = b - a
+            if count > 0:
+                err |= mpi_isend(send_buffer[send_start[k]:].ctypes.data, 9 * count, mpi_double,
+                                 peers[k], tag, comm, requests[nreq:].ctypes.data)
+                nreq += 1
+        if nreq > 0:
+            err |= mpi_waitall(nreq, requests.ctypes.data, statuses.ctypes.data)
+        if err != 0:
+            return step + 1, False, nc, nw, 0, err
+        _scatter_kinematics(recv_buffer, m, position, velocity, angular_velocity)
+        # forces on ghosts are their owners' business
+        force_acc[m:] = 0
+        torque_acc[m:] = 0
+        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
+                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
+                                      force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
+                                      force_limit, False, empty_f, empty_o)
+        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
+                                          wall_row_start, wall_element, wall_history, wall_touching,
+                                          element_type, element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
+                                          dt, force_acc, torque_acc, 1.0 / force_quantum,
+                                          1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
+        if bad + bad_w:
+            return step + 1, True, nc, nw, bad + bad_w, 0
+    return n_steps, True, nc, nw, 0, 0
+
+
 class Exchanger:
     """Counts-then-data exchange of numpy blocks with the peer ranks."""
 
@@ -288,6 +427,7 @@ class ParallelDEM(DEM):
         self._ghost_rows: dict[int, np.ndarray] = {}
         self._ghost_slots: dict[int, slice] = {}
         self._max_radius = float(max(s.radius for s in species))
+        self._mpi = MPIEntryPoints.available(self.comm)
         super().__init__(species, state.take(mine), walls=walls, dt=dt, gravity=gravity, skin=skin,
                          check_dt=check_dt)
 
@@ -371,9 +511,18 @@ class ParallelDEM(DEM):
             self.external_torque = np.zeros((self.state.n, 3))
             self.external_force[: owned.n] = held[:, :3]
             self.external_torque[: owned.n] = held[:, 3:]
-        self._send_buffers = {p: np.empty((len(self._ghost_rows[p]), 9)) for p in self.peers}
-        self._recv_buffers = {p: np.empty((self._ghost_slots[p].stop - self._ghost_slots[p].start, 9))
-                              for p in self.peers}
+        # the ghost refresh's buffers, peer after peer, in one array each way
+        sizes = [len(self._ghost_rows[p]) for p in self.peers]
+        self._send_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._recv_start = np.array([0] + [self._ghost_slots[p].stop - owned.n for p in self.peers], np.int64)
+        self._send_rows = np.concatenate([self._ghost_rows[p] for p in self.peers] + [np.zeros(0, np.int64)]
+                                         ).astype(np.int64)
+        self._send_buffer = np.empty((int(self._send_start[-1]), 9))
+        self._recv_buffer = np.empty((int(self._recv_start[-1]), 9))
+        self._send_buffers = {p: self._send_buffer[self._send_start[k]:self._send_start[k + 1]]
+                              for k, p in enumerate(self.peers)}
+        self._recv_buffers = {p: self._recv_buffer[self._recv_start[k]:self._recv_start[k + 1]]
+                              for k, p in enumerate(self.peers)}
         self._build_lists(recs)
 
     def _refresh_ghosts(self):
@@ -397,34 +546,80 @@ class ParallelDEM(DEM):
                                 st.position, st.velocity, st.angular_velocity)
 
     # -- stepping --------------------------------------------------------------
-    def step(self, n: int = 1):
+    # ``DEM.step`` drives these two: compiled stretches between the steps that evaluate
+    # the external (fluid) forces, which take the Python step.
+
+    def _python_step(self):
+        """One step, each phase called from Python (the external forces evaluated at its
+        end when the step is a multiple of ``external_interval``)."""
         from mpi4py import MPI
 
         st = self.state
-        half_skin2 = (0.5 * self.skin) ** 2
+        m = self.n_owned
+        kick = 0.5 * self.dt if self._synchronized else self.dt
+        local = kick_drift(st.position[:m], st.velocity[:m], st.angular_velocity[:m], st.mass[:m],
+                           st.inertia[:m], self.force_acc[:m], self.torque_acc[:m], self.force_quantum,
+                           self.torque_quantum, self.gravity, self.external_force[:m],
+                           self.external_torque[:m], kick, self.dt, self._reference)
+        self._synchronized = False
+        self.step_count += 1
+        self.time = self.step_count * self.dt
         worst = np.zeros(1)
-        for _ in range(int(n)):
-            st = self.state
-            m = self.n_owned
-            kick = 0.5 * self.dt if self._synchronized else self.dt
-            local = kick_drift(st.position[:m], st.velocity[:m], st.angular_velocity[:m], st.mass[:m],
-                               st.inertia[:m], self.force_acc[:m], self.torque_acc[:m], self.force_quantum,
-                               self.torque_quantum, self.gravity, self.external_force[:m],
-                               self.external_torque[:m], kick, self.dt, self._reference)
-            self._synchronized = False
-            self.step_count += 1
-            self.time = self.step_count * self.dt
-            self.comm.Allreduce(np.array([local if local == local else np.inf]), worst, op=MPI.MAX)
-            rebuilt = not worst[0] < half_skin2
-            if rebuilt:
-                if not np.all(np.isfinite(self.state.position[:m])):
-                    self._raise_non_finite()
-                self.rebuild()
-            else:
-                self._refresh_ghosts()
-            # external (fluid) forces: evaluated every external_interval steps, held in
-            # between (and carried along by migrating particles), as in the serial DEM
-            self.compute_forces(external=self.step_count % self.external_interval == 0)
+        self.comm.Allreduce(np.array([local if local == local else np.inf]), worst, op=MPI.MAX)
+        if not worst[0] < (0.5 * self.skin) ** 2:
+            if not np.all(np.isfinite(self.state.position[:m])):
+                self._raise_non_finite()
+            self.rebuild()
+        else:
+            self._refresh_ghosts()
+        # external (fluid) forces: evaluated every external_interval steps, held in
+        # between (and carried along by migrating particles), as in the serial DEM
+        self.compute_forces(external=self.step_count % self.external_interval == 0)
+
+    def _advance(self, n: int) -> int:
+        """Up to ``n`` steps with the external forces held, in one compiled call where
+        the MPI library allows (``MPIEntryPoints``); returns the steps taken."""
+        mpi = self._mpi
+        if mpi is None:
+            for _ in range(n):
+                self._python_step()
+            return n
+        st, t, w = self.state, self.tables, self.walls
+        kick = 0.5 * self.dt if self._synchronized else self.dt
+        n_requests = 2 * len(self.peers)
+        taken, forced, nc, nw, bad, err = _advance_parallel(
+            n, (0.5 * self.skin) ** 2, self.n_owned, st.position, st.velocity, st.angular_velocity,
+            st.radius, st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
+            self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
+            self.external_force, self.external_torque, kick, self.dt, self._reference,
+            self._row_start, self._neighbour, self._history, self._touching,
+            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
+            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
+            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
+            t.wall_mu_roll, np.asarray(self.peers, np.int64), self._send_rows, self._send_start,
+            self._recv_start, self._send_buffer, self._recv_buffer, np.zeros(n_requests, np.int32),
+            np.zeros(n_requests * mpi.status_bytes, np.uint8), mpi.allreduce, mpi.isend, mpi.irecv,
+            mpi.waitall, mpi.comm, mpi.double, mpi.max, 300)
+        if err:
+            raise RuntimeError(f"step {self.step_count + taken}: an MPI call of the step loop failed "
+                               f"with error code {err}")
+        if taken:
+            self.n_contacts, self.n_wall_contacts = nc, nw
+        self._synchronized = False
+        self.step_count += taken
+        self.time = self.step_count * self.dt
+        if forced:
+            if bad:
+                raise SimulationError(
+                    f"step {self.step_count}: {bad} contact force(s) beyond {self.force_limit:.3g} N "
+                    f"(an overlap of half a diameter): the run has blown up; reduce the time step")
+            return taken
+        # the last step stopped for a rebuild (or a non-finite state)
+        if not np.all(np.isfinite(st.position[: self.n_owned])):
+            self._raise_non_finite()
+        self.rebuild()
+        self.compute_forces(external=False)
+        return taken
 
     # -- reading the state across ranks -----------------------------------------
     def gather(self, root: int = 0):

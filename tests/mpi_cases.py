@@ -113,7 +113,8 @@ def main():
         wk = np.concatenate([r[2] for r in all_recs]); wh = np.concatenate([r[3] for r in all_recs])
         np.savez(args.out, ids=out.ids, position=out.position, velocity=out.velocity,
                  angular_velocity=out.angular_velocity, migrations=migrations, contacts=contacts,
-                 pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh)
+                 pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
+                 compiled_mpi=dem._mpi is not None)
 
 
 if __name__ == "__main__":

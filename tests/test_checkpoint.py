@@ -206,3 +206,30 @@ def test_sigterm_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
     straight = cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path)
     assert straight.returncode == 0
     assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / "R"))
+
+
+@pytest.mark.mpi
+def test_a_run_with_an_output_rank_checkpoints_stops_and_restarts(tmp_path):
+    """``--output-rank``: the compute ranks write the checkpoints (the output rank flushes
+    its samples first); SIGTERM stops the job with a checkpoint, the output rank writes
+    what it has and ends; the restart, with an output rank again, ends where the straight
+    run ends, and the samples of the two parts join without a gap."""
+    from coupling.samples import read_samples
+    text = (CASE.format(duration=2.0) + "[parallel]\nsub_blocks = 2\n").replace(
+        "snapshots = 4", "snapshots = 4\nsample_interval = 0.01")
+    (tmp_path / "ck.toml").write_text(text)
+    stop_with_sigterm(tmp_path, ["--np", "3", "--output-rank"])
+    stopped = read_checkpoint(tmp_path / "T" / "checkpoint.npz")["meta"]["step"]
+    assert 0 < stopped < 200000
+    first = read_samples(tmp_path / "T")          # every sample up to the stop is on disk
+    assert stopped - 1000 < round(first.time[-1] / 1e-5) <= stopped
+    r = cli("run", "--restart", "T/checkpoint.npz", "--np", "3", "--output-rank", "--out", "R", "--quiet",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    straight = cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path)
+    assert straight.returncode == 0
+    assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / "R"))
+    joined, whole = read_samples(tmp_path / "T", tmp_path / "R"), read_samples(tmp_path / "S")
+    on_schedule = np.rint(joined.time / 1e-5).astype(np.int64) % 1000 == 0   # (the restart adds its start)
+    assert np.array_equal(joined.time[on_schedule], whole.time)
+    assert np.array_equal(joined.position[on_schedule], whole.position)

@@ -26,8 +26,9 @@ def mpiexec():
     return found
 
 
-def run(case, ranks, out, steps, serial=False, timeout=600):
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+def run(case, ranks, out, steps, serial=False, timeout=600, compiled_mpi=True):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               BFCDEM_COMPILED_MPI="1" if compiled_mpi else "0")
     if serial:
         cmd = [sys.executable, str(DRIVER), case, str(out), "--steps", str(steps), "--serial"]
     else:
@@ -45,19 +46,24 @@ FIELDS = ("ids", "position", "velocity", "angular_velocity")
 def drum_runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("drum")
     serial = run("drum", 1, d / "s.npz", 2000, serial=True)
-    return serial, {n: run("drum", n, d / f"r{n}.npz", 2000) for n in (1, 2, 4)}
+    runs = {n: run("drum", n, d / f"r{n}.npz", 2000) for n in (1, 2, 4)}
+    runs["2, python loop"] = run("drum", 2, d / "r2p.npz", 2000, compiled_mpi=False)
+    return serial, runs
 
 
-@pytest.mark.parametrize("ranks", [1, 2, 4])
+@pytest.mark.parametrize("ranks", [1, 2, 4, "2, python loop"])
 def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
+    """(The parallel step runs in compiled code calling MPI directly; "python loop" is the
+    same step phase by phase from Python, as on an MPI whose handles are not C ints.)"""
     serial, runs = drum_runs
     got = runs[ranks]
     for key in FIELDS:
         assert np.array_equal(got[key], serial[key]), key
     # the case really tests something: many contacts, and particles crossing sub-blocks
     assert serial["contacts"] > 10000
-    if ranks > 1:
+    if ranks != 1:
         assert got["migrations"] >= 10
+    assert bool(got["compiled_mpi"]) == (ranks != "2, python loop")
 
 
 def test_contact_history_survives_migration(tmp_path):

@@ -2,9 +2,11 @@
 
 The settled uniform drum beds of ``bench/drum_uniform.py`` (1 mm nylon, k_n = 5e4 N/m,
 Δt = 5e-7 s), 1,000 steps timed on 1 rank (the serial DEM) and on 2 (and 4) ranks, the
-drum split into equal axial sub-blocks.  Speed-up = 1-rank time / P-rank time.
+drum split into axial sub-blocks: count-balanced by default (the cuts follow the
+particles so that every rank owns the same number), ``--layout equal`` for the
+paper's equal lengths.  Speed-up = 1-rank time / P-rank time.
 
-    python bench/drum_parallel.py --n 10000,30000,100000 --ranks 1,2
+    python bench/drum_parallel.py --n 10000,30000,100000 --ranks 1,2 --rounds 3 --ceiling
 
 Writes bench/results/drum_parallel.csv (n,ranks,steps,seconds,particle_steps_per_s,speedup)
 and drum_parallel.png (time against N, speed-up against N).  Each multi-rank run is a
@@ -37,7 +39,7 @@ sys.path.insert(0, str(HERE))
 RESULTS = HERE / "results"
 
 
-def worker(n: int, steps: int, repeats: int, soft_steps: int):
+def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
     import time
 
     from mpi4py import MPI
@@ -53,7 +55,7 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int):
     best = np.inf
     for _ in range(repeats):
         dem = ParallelDEM(du.species_for(du.KN, False), state.take(np.arange(state.n)),
-                          SlabLayout.drum(du.DRUM, comm.Get_size()), walls=[du.DRUM], dt=du.DT)
+                          SlabLayout.drum(du.DRUM, comm.Get_size(), balance=balance), walls=[du.DRUM], dt=du.DT)
         dem.step(5)
         comm.Barrier()
         t0 = time.perf_counter()
@@ -100,7 +102,11 @@ def main(argv=None):
     ap.add_argument("--n", default="500,1000,3000,10000,30000,100000")
     ap.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1 = the serial DEM)")
     ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per job (the fastest is kept)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="passes over the whole table, the fastest of each kept (default 1)")
+    ap.add_argument("--layout", choices=("balanced", "equal"), default="balanced",
+                    help="sub-blocks with equal particle counts (default) or the paper's equal lengths")
     ap.add_argument("--ceiling", action="store_true",
                     help="also time P independent serial runs at once (the machine's own ceiling)")
     ap.add_argument("--worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
@@ -108,7 +114,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.worker:
         n, steps, soft = args.worker
-        return worker(n, steps, args.repeats, soft)
+        return worker(n, steps, args.repeats, soft, args.layout == "balanced")
     if args.serial_worker:
         n, steps, soft = args.serial_worker
         return serial_worker(n, steps, args.repeats, soft)
@@ -119,29 +125,48 @@ def main(argv=None):
         ap.error("--n and --ranks take comma-separated integers")
     if min(ns) <= 0 or min(ranks) <= 0:
         ap.error("--n and --ranks must be positive")
+    if args.rounds < 1 or args.repeats < 1:
+        ap.error("--rounds and --repeats must be at least 1")
     mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
+    # every measurement is repeated in --rounds passes over all of them and the fastest
+    # kept: on a shared machine whose speed drifts from minute to minute, a slow spell
+    # then spoils one pass, not one column of the table
+    best: dict = {}
+    for rnd in range(args.rounds):
+        for n in ns:
+            soft = 20000 if n >= 100000 else 30000
+            for p in ranks:
+                if p == 1:
+                    seconds = serial_time(n, args.steps, args.repeats, soft)
+                else:
+                    cmd = [mpiexec, "-n", str(p), sys.executable, "-m", "mpi4py", str(Path(__file__).resolve()),
+                           "--worker", str(n), str(args.steps), str(soft), "--repeats", str(args.repeats),
+                           "--layout", args.layout]
+                    r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+                    line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
+                    if r.returncode or not line:
+                        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
+                    seconds = float(line[0].split()[1])
+                best[(n, p)] = min(seconds, best.get((n, p), np.inf))
+                print(f"pass {rnd + 1}/{args.rounds} N={n:>7} ranks={p} {seconds:8.3f} s", flush=True)
+                if args.ceiling and p > 1:
+                    together = together_time(n, args.steps, args.repeats, soft, p)
+                    best[(n, p, "together")] = min(together, best.get((n, p, "together"), np.inf))
+                    print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} independent serial runs at once: "
+                          f"{together:8.3f} s", flush=True)
     rows, ceiling = [], []
     for n in ns:
-        soft = 20000 if n >= 100000 else 30000
-        base = serial_time(n, args.steps, args.repeats, soft)
+        base = best[(n, 1)] if 1 in ranks else serial_time(n, args.steps, args.repeats,
+                                                           20000 if n >= 100000 else 30000)
         for p in ranks:
-            if p == 1:
-                seconds = base
-            else:
-                cmd = [mpiexec, "-n", str(p), sys.executable, "-m", "mpi4py", str(Path(__file__).resolve()),
-                       "--worker", str(n), str(args.steps), str(soft), "--repeats", str(args.repeats)]
-                r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-                line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
-                if r.returncode or not line:
-                    raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
-                seconds = float(line[0].split()[1])
-            row = dict(n=n, ranks=p, steps=args.steps, seconds=round(seconds, 4),
-                       particle_steps_per_s=f"{n * args.steps / seconds:.4g}", speedup=round(base / seconds, 3))
-            rows.append(row)
+            seconds = best[(n, p)]
+            rows.append(dict(n=n, ranks=p, steps=args.steps, seconds=round(seconds, 4),
+                             particle_steps_per_s=f"{n * args.steps / seconds:.4g}",
+                             speedup=round(base / seconds, 3)))
             print(f"N={n:>7} ranks={p} {seconds:8.3f} s  {n * args.steps / seconds:.3g} particle-steps/s  "
                   f"speed-up {base / seconds:.2f}", flush=True)
-            if args.ceiling and p > 1:
-                together = together_time(n, args.steps, args.repeats, soft, p)
+            if (n, p, "together") in best:
+                together = best[(n, p, "together")]
                 ceiling.append(dict(n=n, copies=p, steps=args.steps, alone_s=round(base, 4),
                                     together_s=round(together, 4),
                                     ceiling_speedup=round(p * base / together, 3)))

@@ -6,7 +6,11 @@ solid body at 0.93 rev/s on the 4-sub-block drum grid (``grids.drum``); drag
 and buoyancy.  Times 1,000 steps without and with the coupling, for the default
 coupling interval (from the particles' response time) and for an interval of 1 step.
 
-    python bench/fluid_cost.py --n 10000,30000,100000
+    python bench/fluid_cost.py --n 10000,30000,100000 --repeats 5
+
+The runs without coupling, with the default interval and with an interval of 1 take
+turns, ``--repeats`` times, and the fastest of each is kept: the machine's speed drifts
+by ±15 % from minute to minute, as much as the cost measured.
 
 Writes bench/results/fluid_cost.csv (n, interval, seconds, contact_seconds, added_fraction,
 fluid_ns_per_particle_step).
@@ -52,7 +56,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", default="10000,30000,100000")
     ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=5, help="turns of the three runs (the fastest of each kept)")
     args = ap.parse_args(argv)
+    if args.repeats < 1 or args.steps < 1:
+        ap.error("--repeats and --steps must be at least 1")
     grid = grids.drum(angular_velocity=0.93 * 2 * math.pi)
     flow = fluid.SolidBodyRotation((0.93 * 2 * math.pi, 0.0, 0.0))
     model = FluidForceModel(fluid.AIR, drag="schiller-naumann", lift="oesterle-bui-dinh",
@@ -60,9 +67,15 @@ def main(argv=None):
     rows = []
     for n in [int(x) for x in args.n.split(",")]:
         state = du.settled_bed(n, False, 20000 if n >= 100000 else 30000, print)
-        base, _ = run(state, args.steps, 0, grid, flow, model)
+        fastest, used = {}, {}
+        for _ in range(args.repeats):
+            for interval in (0, -1, 1):
+                seconds, k = run(state, args.steps, interval, grid, flow, model)
+                fastest[interval] = min(seconds, fastest.get(interval, np.inf))
+                used[interval] = k
+        base = fastest[0]
         for interval in (-1, 1):
-            seconds, k = run(state, args.steps, interval, grid, flow, model)
+            seconds, k = fastest[interval], used[interval]
             added = seconds / base - 1
             rows.append(dict(n=n, interval=k, seconds=round(seconds, 4), contact_seconds=round(base, 4),
                              added_fraction=round(added, 4),

@@ -41,6 +41,8 @@ A case file maps one to one onto the script API's constructors::
 
     [parallel]
     sub_blocks = 4                # equal axial sub-blocks of the drum, dealt to the MPI ranks
+    balance = true                # the cuts follow the particles, equal counts per rank
+                                  # (default; false keeps the paper's fixed equal blocks)
 
 Every key is checked: an unknown key names the nearest valid one, a wrong type or
 value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
@@ -154,7 +156,7 @@ OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_inter
 ANALYSIS = {"average_from": "number", "average_to": "number", "map_cell": "positive", "lacey_cell": "positive",
             "axial_bin": "positive", "end_slice_diameters": "positive", "snapshot_times": "numbers"}
 NEIGHBOURS = {"skin": "positive"}
-PARALLEL = {"sub_blocks": "int"}
+PARALLEL = {"sub_blocks": "int", "balance": "bool"}
 GRID = {"builder": "str", "options": "dict", "walls": "bool"}
 GRID_BUILDERS = ("box", "drum", "pipe", "pipe_bend", "t_junction")
 FLUID = {"medium": "str", "density": "positive", "viscosity": "positive", "flow": "str",
@@ -183,6 +185,7 @@ class Case:
     log_every: int = 0
     skin: float | None = None
     sub_blocks: int = 1
+    balance: bool | None = None     # None: balanced for the drum
     grid: dict | None = None
     fluid: dict | None = None
     release: dict | None = None
@@ -310,10 +313,14 @@ def parse_case(data: dict, where: str = "case") -> Case:
     sub_blocks = par.get("sub_blocks", 1)
     if sub_blocks < 1:
         raise CaseError(f"parallel.sub_blocks = {sub_blocks} is invalid; allowed: an integer >= 1")
+    balance = par.get("balance")
+    if balance and drum is None:
+        raise CaseError("parallel.balance = true is invalid without a [drum]; allowed: it balances the drum's "
+                        "axial sub-blocks (a grid case is split by its blocks)")
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
                 checkpoint_every=checkpoint_every, log_every=log_every,
-                skin=nb.get("skin"), sub_blocks=sub_blocks, grid=grid, fluid=fluid, release=release,
+                skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
                 sample_every=sample_every, analysis=analysis,
                 description=_typed("description", top.get("description", ""), "str"),
                 source=data)

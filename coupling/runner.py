@@ -58,7 +58,8 @@ def layout_for(case: Case, n_ranks: int, grid=None):
     from particles.parallel import GridLayout, SlabLayout
     if case.drum is not None:
         try:
-            return SlabLayout.drum(case.drum, n_ranks, case.sub_blocks)
+            return SlabLayout.drum(case.drum, n_ranks, case.sub_blocks,
+                                   balance=True if case.balance is None else case.balance)
         except ValueError as exc:
             raise CaseError(f"parallel.sub_blocks: {exc}") from None
     try:

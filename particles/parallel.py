@@ -68,28 +68,40 @@ def install_abort_hook():
     sys.excepthook = hook
 
 
+#: bins of the particle-count histogram along the axis that balanced cuts are set from
+BALANCE_BINS = 4096
+
+
 @dataclass(frozen=True)
 class SlabLayout:
     """Sub-blocks that are slabs along a coordinate axis: rank r owns
-    cuts[r-1] <= x[axis] < cuts[r] (the outer slabs extend to infinity)."""
+    cuts[r-1] <= x[axis] < cuts[r] (the outer slabs extend to infinity).
+
+    With ``balance`` the cuts move at every neighbour-list rebuild so that each rank owns
+    nearly the same number of particles (``rebalanced``); without it they stay where
+    they were set (the paper's fixed equal sub-blocks).  Either way the answer is the
+    same, bit for bit: only the work is shared differently."""
 
     axis: int
     cuts: tuple
+    balance: bool = False
 
     @property
     def n_ranks(self) -> int:
         return len(self.cuts) + 1
 
     @classmethod
-    def equal(cls, lower: float, upper: float, n_ranks: int, axis: int = 0) -> "SlabLayout":
+    def equal(cls, lower: float, upper: float, n_ranks: int, axis: int = 0,
+              balance: bool = False) -> "SlabLayout":
         """``n_ranks`` equal slabs of [lower, upper] along ``axis`` (the paper's axial blocks)."""
         if not (isinstance(n_ranks, int) and n_ranks >= 1):
             raise ValueError(f"number of sub-blocks = {n_ranks!r} is invalid; allowed: an integer >= 1")
         edges = np.linspace(lower, upper, n_ranks + 1)
-        return cls(axis=axis, cuts=tuple(float(c) for c in edges[1:-1]))
+        return cls(axis=axis, cuts=tuple(float(c) for c in edges[1:-1]), balance=bool(balance))
 
     @classmethod
-    def grouped(cls, lower: float, upper: float, n_blocks: int, n_ranks: int, axis: int = 0) -> "SlabLayout":
+    def grouped(cls, lower: float, upper: float, n_blocks: int, n_ranks: int, axis: int = 0,
+                balance: bool = False) -> "SlabLayout":
         """``n_blocks`` equal slabs of [lower, upper] dealt to ``n_ranks`` ranks in
         contiguous groups of nearly equal size."""
         if not (isinstance(n_blocks, int) and n_blocks >= 1):
@@ -99,19 +111,57 @@ class SlabLayout:
                              f"sub-block; allowed: 1 to {n_blocks} ranks")
         edges = np.linspace(lower, upper, n_blocks + 1)
         first = [round(r * n_blocks / n_ranks) for r in range(n_ranks + 1)]
-        return cls(axis=axis, cuts=tuple(float(edges[b]) for b in first[1:-1]))
+        return cls(axis=axis, cuts=tuple(float(edges[b]) for b in first[1:-1]), balance=bool(balance))
 
     @classmethod
-    def drum(cls, drum, n_ranks: int, n_blocks: int | None = None) -> "SlabLayout":
+    def drum(cls, drum, n_ranks: int, n_blocks: int | None = None, balance: bool = False) -> "SlabLayout":
         """The drum split into ``n_blocks`` equal axial sub-blocks (the paper's), dealt
-        to ``n_ranks`` ranks."""
+        to ``n_ranks`` ranks; with ``balance`` the cuts then follow the particles."""
         axis = np.asarray(drum.axis, float)
         k = int(np.argmax(np.abs(axis)))
         if not np.allclose(np.abs(axis) / np.linalg.norm(axis), np.eye(3)[k]):
             raise ValueError("axial sub-blocks need a drum axis along x, y or z")
         c = float(np.asarray(drum.centre, float)[k])
         return cls.grouped(c - 0.5 * drum.length, c + 0.5 * drum.length,
-                           n_ranks if n_blocks is None else n_blocks, n_ranks, axis=k)
+                           n_ranks if n_blocks is None else n_blocks, n_ranks, axis=k, balance=balance)
+
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> "SlabLayout":
+        """The layout with its cuts at the quantiles of the particles' count along the
+        axis (collective: every rank passes its owned positions and gets the same cuts).
+
+        The count histogram (``BALANCE_BINS`` bins between the extreme positions) is
+        summed over the ranks; each cut then goes where the cumulative count reaches
+        r/P of the total.  A cut is kept more than ``band`` from the old cuts on either
+        side of it, so that no particle has to move further than a neighbouring rank,
+        and the layout stays as it was when a slab would come out thinner than the
+        exchange band."""
+        from mpi4py import MPI
+
+        if self.n_ranks == 1:
+            return self
+        x = position[:, self.axis]
+        local = np.array([np.min(x, initial=np.inf), -np.max(x, initial=-np.inf)])
+        extent = np.empty(2)
+        comm.Allreduce(local, extent, op=MPI.MIN)
+        lo, hi = float(extent[0]), float(-extent[1])
+        if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+            return self
+        counts = np.histogram(x, bins=BALANCE_BINS, range=(lo, hi))[0].astype(np.int64)
+        total = np.empty_like(counts)
+        comm.Allreduce(counts, total, op=MPI.SUM)
+        cumulative = np.concatenate([[0], np.cumsum(total)]).astype(np.float64)
+        edges = np.linspace(lo, hi, BALANCE_BINS + 1)
+        targets = cumulative[-1] * np.arange(1, self.n_ranks) / self.n_ranks
+        # the first edge at which the cumulative count reaches each target, linear within its bin
+        k = np.searchsorted(cumulative, targets, side="left")
+        below = cumulative[k - 1]
+        within = np.where(cumulative[k] > below, (targets - below) / (cumulative[k] - below), 1.0)
+        wanted = edges[k - 1] + within * (edges[k] - edges[k - 1])
+        old = np.concatenate([[-np.inf], self.cuts, [np.inf]])
+        cuts = np.clip(wanted, old[:-2] + band, old[2:] - band)
+        if np.any(np.diff(cuts) <= band):
+            return self
+        return SlabLayout(axis=self.axis, cuts=tuple(float(c) for c in cuts), balance=True)
 
     def owner(self, position: np.ndarray) -> np.ndarray:
         return np.searchsorted(np.asarray(self.cuts), position[:, self.axis], side="right").astype(np.int64)
@@ -451,6 +501,8 @@ class ParallelDEM(DEM):
             held = np.concatenate([self.external_force[:n_own], self.external_torque[:n_own]], axis=1)
         # migration: particles that left this sub-block move to the rank they entered,
         # with every contact record that involves them
+        if getattr(self.layout, "balance", False):
+            self.layout = self.layout.rebalanced(self.comm, owned.position, self.band)
         dest = self.layout.owner(owned.position)
         dest = np.where(dest < 0, self.rank, dest)      # outside every block: stays (an outlet takes it)
         leaving = dest != self.rank

@@ -7,6 +7,7 @@ unchanged; it writes the final particle states (sorted by id), the number of
 migrations seen and, for the belt case, the tangential springs.
 """
 import argparse
+import dataclasses
 import math
 import sys
 import warnings
@@ -68,6 +69,7 @@ def main():
     ap.add_argument("out")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--serial", action="store_true", help="plain serial DEM (no MPI layer)")
+    ap.add_argument("--balance", action="store_true", help="count-balanced sub-blocks")
     args = ap.parse_args()
     comm = MPI.COMM_WORLD
     sp, walls, st, dt, layout_for, gravity = CASES[args.case]()
@@ -86,8 +88,10 @@ def main():
         np.savez(args.out, migrations=0, contacts=contacts, pair_keys=records[0], pair_hist=records[1],
                  wall_keys=records[2], wall_hist=records[3], **final)
         return
-    dem = ParallelDEM(sp, st, layout_for(comm.Get_size()), walls=walls,
-                      dt=dt, gravity=gravity)
+    layout = layout_for(comm.Get_size())
+    if args.balance:
+        layout = dataclasses.replace(layout, balance=True)
+    dem = ParallelDEM(sp, st, layout, walls=walls, dt=dt, gravity=gravity)
     migrations = 0
     contacts = 0
     prev_owned = None
@@ -106,6 +110,7 @@ def main():
     migrations = comm.allreduce(migrations)
     contacts = comm.allreduce(contacts)
     out = dem.gather()
+    owned_counts = comm.gather(dem.n_owned)
     recs = dem.contact_records()
     all_recs = comm.gather(recs, root=0)
     if comm.Get_rank() == 0:
@@ -114,7 +119,8 @@ def main():
         np.savez(args.out, ids=out.ids, position=out.position, velocity=out.velocity,
                  angular_velocity=out.angular_velocity, migrations=migrations, contacts=contacts,
                  pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
-                 compiled_mpi=dem._mpi is not None)
+                 compiled_mpi=dem._mpi is not None, cuts=np.array(dem.layout.cuts),
+                 equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts))
 
 
 if __name__ == "__main__":

@@ -79,6 +79,8 @@ CASES = [
      "output.snapshots = 0 is invalid; allowed: an integer > 0"),
     ("zero sub-blocks", ("[fill]", "[parallel]\nsub_blocks = 0\n[fill]"),
      "parallel.sub_blocks = 0 is invalid; allowed: an integer >= 1"),
+    ("balance as text", ("[fill]", '[parallel]\nbalance = "yes"\n[fill]'),
+     "parallel.balance = 'yes' is invalid; allowed: true or false"),
     ("unknown grid builder", ("[fill]", '[grid]\nbuilder = "sphere"\n[fill]'),
      "grid.builder = 'sphere' is unknown; valid: box, drum, pipe, pipe_bend, t_junction"),
     ("unknown grid option", ("[fill]", '[grid]\nbuilder = "drum"\noptions = { cells = 8 }\n[fill]'),
@@ -126,6 +128,20 @@ def test_there_are_at_least_25_and_the_docs_list_them():
     table = (Path(__file__).resolve().parent.parent / "docs" / "bad_inputs.md").read_text()
     for what, _, message in CASES:
         assert f"| {what} |" in table and message.split(";")[0] in table, what
+
+
+def test_balance_is_for_the_drum_only(tmp_path):
+    """A grid case is split by its blocks: asking it for balanced axial cuts is an error."""
+    from pathlib import Path
+
+    from coupling.case import CaseError, load_case
+    example = Path(__file__).resolve().parent.parent / "examples" / "bend_transport.toml"
+    case = tmp_path / "bend.toml"
+    case.write_text(example.read_text() + "\n[parallel]\nbalance = true\n")
+    with pytest.raises(CaseError, match=r"^parallel.balance = true is invalid without a \[drum\]"):
+        load_case(str(case))
+    case.write_text(example.read_text() + "\n[parallel]\nbalance = false\n")
+    assert load_case(str(case)).balance is False
 
 
 def test_overlapping_or_outside_particles_at_the_start():

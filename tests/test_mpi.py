@@ -26,14 +26,14 @@ def mpiexec():
     return found
 
 
-def run(case, ranks, out, steps, serial=False, timeout=600, compiled_mpi=True):
+def run(case, ranks, out, steps, serial=False, timeout=600, compiled_mpi=True, extra=()):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                BFCDEM_COMPILED_MPI="1" if compiled_mpi else "0")
     if serial:
         cmd = [sys.executable, str(DRIVER), case, str(out), "--steps", str(steps), "--serial"]
     else:
         cmd = [mpiexec(), "-n", str(ranks), sys.executable, "-m", "mpi4py", str(DRIVER), case, str(out),
-               "--steps", str(steps)]
+               "--steps", str(steps), *extra]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=HERE.parent)
     assert r.returncode == 0, f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}"
     return dict(np.load(out))
@@ -48,10 +48,11 @@ def drum_runs(tmp_path_factory):
     serial = run("drum", 1, d / "s.npz", 2000, serial=True)
     runs = {n: run("drum", n, d / f"r{n}.npz", 2000) for n in (1, 2, 4)}
     runs["2, python loop"] = run("drum", 2, d / "r2p.npz", 2000, compiled_mpi=False)
+    runs["4, balanced"] = run("drum", 4, d / "r4b.npz", 2000, extra=["--balance"])
     return serial, runs
 
 
-@pytest.mark.parametrize("ranks", [1, 2, 4, "2, python loop"])
+@pytest.mark.parametrize("ranks", [1, 2, 4, "2, python loop", "4, balanced"])
 def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
     """(The parallel step runs in compiled code calling MPI directly; "python loop" is the
     same step phase by phase from Python, as on an MPI whose handles are not C ints.)"""
@@ -64,6 +65,17 @@ def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
     if ranks != 1:
         assert got["migrations"] >= 10
     assert bool(got["compiled_mpi"]) == (ranks != "2, python loop")
+
+
+def test_balanced_sub_blocks_share_the_particles_evenly(drum_runs):
+    """Count-balanced cuts follow the particles (they moved from the equal ones) and
+    leave every rank within a few particles of an equal share; equal cuts do not."""
+    _, runs = drum_runs
+    balanced, fixed = runs["4, balanced"], runs[4]
+    assert not np.allclose(balanced["cuts"], balanced["equal_cuts"])
+    share = balanced["owned_counts"].sum() / 4
+    assert np.abs(balanced["owned_counts"] - share).max() <= 0.05 * share, balanced["owned_counts"]
+    assert np.abs(fixed["owned_counts"] - share).max() > np.abs(balanced["owned_counts"] - share).max()
 
 
 def test_contact_history_survives_migration(tmp_path):

@@ -155,7 +155,23 @@ def pair_forces(position, velocity, angular_velocity, radius, inertia, species, 
                 row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                 force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
-    """Add every particle–particle contact of the half neighbour list to the sums.
+    """Add every particle–particle contact of the half neighbour list to the sums
+    (:func:`pair_forces_in_ranges` over whole rows)."""
+    return pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
+                                 row_start[:-1], row_start[1:], neighbour, history, touching, kn, kt, cn,
+                                 ct, mu, mu_roll, dt, force_acc, torque_acc, inv_force_quantum,
+                                 inv_torque_quantum, force_limit, report, report_force, report_overlap)
+
+
+@njit(cache=True)
+def pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
+                          first, last, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
+                          force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
+                          report, report_force, report_overlap):
+    """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
+    every row i to the sums.  (A parallel step splits each row in two, the pairs with
+    ghosts last, and evaluates the first part while the ghosts are on their way; the
+    fixed-point sums make the split invisible in the result.)
 
     ``row_start``/``neighbour``: CSR half list (row i holds the j of each candidate
     pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame, valid
@@ -167,9 +183,9 @@ def pair_forces(position, velocity, angular_velocity, radius, inertia, species, 
     """
     n_contacts = 0
     n_bad = 0
-    n = row_start.shape[0] - 1
+    n = first.shape[0]
     for i in range(n):
-        for k in range(row_start[i], row_start[i + 1]):
+        for k in range(first[i], last[i]):
             j = neighbour[k]
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]

@@ -280,6 +280,49 @@ def _scatter_kinematics(data, start, position, velocity, angular_velocity):
             angular_velocity[r, c] = data[m, 6 + c]
 
 
+@njit(cache=True)
+def _ghost_pairs_last(row_start, neighbour, history, touching, n_owned, split):
+    """Reorder each row of the half list so that its pairs with ghosts come last (the
+    entries' histories and flags move with them); split[i] is where they start.  Rows
+    of ghosts hold only pairs with ghosts (split[i] = row_start[i])."""
+    n = row_start.shape[0] - 1
+    width = 0
+    for i in range(n):
+        width = max(width, row_start[i + 1] - row_start[i])
+    tmp_j = np.empty(width, neighbour.dtype)
+    tmp_h = np.empty((width, 3))
+    tmp_t = np.empty(width, touching.dtype)
+    for i in range(n):
+        a, b = row_start[i], row_start[i + 1]
+        if i >= n_owned:
+            split[i] = a
+            continue
+        m = 0
+        for k in range(a, b):               # owned neighbours first, in their order
+            if neighbour[k] < n_owned:
+                tmp_j[m] = neighbour[k]
+                tmp_h[m, 0] = history[k, 0]
+                tmp_h[m, 1] = history[k, 1]
+                tmp_h[m, 2] = history[k, 2]
+                tmp_t[m] = touching[k]
+                m += 1
+        split[i] = a + m
+        for k in range(a, b):               # then the ghosts
+            if neighbour[k] >= n_owned:
+                tmp_j[m] = neighbour[k]
+                tmp_h[m, 0] = history[k, 0]
+                tmp_h[m, 1] = history[k, 1]
+                tmp_h[m, 2] = history[k, 2]
+                tmp_t[m] = touching[k]
+                m += 1
+        for q in range(b - a):
+            neighbour[a + q] = tmp_j[q]
+            history[a + q, 0] = tmp_h[q, 0]
+            history[a + q, 1] = tmp_h[q, 1]
+            history[a + q, 2] = tmp_h[q, 2]
+            touching[a + q] = tmp_t[q]
+
+
 class MPIEntryPoints:
     """The MPI library's C functions, for the compiled step loop.
 
@@ -348,13 +391,15 @@ def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_
                       row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll,
                       wall_row_start, wall_element, wall_history, wall_touching, element_type,
                       element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
-                      peers, send_rows, send_start, recv_start, send_buffer, recv_buffer, requests,
-                      statuses, mpi_allreduce, mpi_isend, mpi_irecv, mpi_waitall, comm, mpi_double,
-                      mpi_max, tag):
+                      ghost_split, peers, send_rows, send_start, recv_start, send_buffer, recv_buffer,
+                      requests, statuses, mpi_allreduce, mpi_isend, mpi_irecv, mpi_waitall, comm,
+                      mpi_double, mpi_max, tag):
     """Up to ``n_steps`` parallel steps without leaving compiled code: the same
     arithmetic as ``ParallelDEM._python_step`` (kick-drift of the owned particles, the
     largest displacement reduced over the ranks, the ghosts refreshed from the peers,
-    contact forces), so the answer is bitwise the same.
+    contact forces), so the answer is bitwise the same.  While the ghosts are on their
+    way the pairs of owned particles and the wall contacts are evaluated; the pairs with
+    ghosts (``ghost_split`` onwards in each row) once they have arrived.
 
     Stops, as every rank does at the same step, when a particle anywhere has moved half
     the skin (or is not finite): the lists must be rebuilt.  Returns (steps taken,
@@ -396,25 +441,31 @@ def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_
                 err |= mpi_isend(send_buffer[send_start[k]:].ctypes.data, 9 * count, mpi_double,
                                  peers[k], tag, comm, requests[nreq:].ctypes.data)
                 nreq += 1
-        if nreq > 0:
-            err |= mpi_waitall(nreq, requests.ctypes.data, statuses.ctypes.data)
-        if err != 0:
-            return step + 1, False, nc, nw, 0, err
-        _scatter_kinematics(recv_buffer, m, position, velocity, angular_velocity)
-        # forces on ghosts are their owners' business
-        force_acc[m:] = 0
+        # meanwhile: the pairs among owned particles and the wall contacts
+        force_acc[m:] = 0             # forces on ghosts are their owners' business
         torque_acc[m:] = 0
-        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
-                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
-                                      force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
-                                      force_limit, False, empty_f, empty_o)
+        nc, bad = contact.pair_forces_in_ranges(
+            position, velocity, angular_velocity, radius, inertia, species, ids, row_start[:-1], ghost_split,
+            neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
+            1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
         nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
                                           wall_row_start, wall_element, wall_history, wall_touching,
                                           element_type, element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
                                           dt, force_acc, torque_acc, 1.0 / force_quantum,
                                           1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
-        if bad + bad_w:
-            return step + 1, True, nc, nw, bad + bad_w, 0
+        if nreq > 0:
+            err |= mpi_waitall(nreq, requests.ctypes.data, statuses.ctypes.data)
+        if err != 0:
+            return step + 1, False, nc, nw, 0, err
+        _scatter_kinematics(recv_buffer, m, position, velocity, angular_velocity)
+        # then the pairs with ghosts
+        nc_ghost, bad_ghost = contact.pair_forces_in_ranges(
+            position, velocity, angular_velocity, radius, inertia, species, ids, ghost_split, row_start[1:],
+            neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
+            1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
+        nc += nc_ghost
+        if bad + bad_w + bad_ghost:
+            return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0
     return n_steps, True, nc, nw, 0, 0
 
 
@@ -577,6 +628,12 @@ class ParallelDEM(DEM):
                               for k, p in enumerate(self.peers)}
         self._build_lists(recs)
 
+    def _build_lists(self, records, grids=None):
+        super()._build_lists(records, grids)
+        self._ghost_split = np.empty(self.state.n, np.int64)
+        _ghost_pairs_last(self._row_start, self._neighbour, self._history, self._touching, self.n_owned,
+                          self._ghost_split)
+
     def _refresh_ghosts(self):
         """Send the exchange regions' new positions, velocities and spins (every step).
 
@@ -648,7 +705,8 @@ class ParallelDEM(DEM):
             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
-            t.wall_mu_roll, np.asarray(self.peers, np.int64), self._send_rows, self._send_start,
+            t.wall_mu_roll, self._ghost_split, np.asarray(self.peers, np.int64), self._send_rows,
+            self._send_start,
             self._recv_start, self._send_buffer, self._recv_buffer, np.zeros(n_requests, np.int32),
             np.zeros(n_requests * mpi.status_bytes, np.uint8), mpi.allreduce, mpi.isend, mpi.irecv,
             mpi.waitall, mpi.comm, mpi.double, mpi.max, 300)

@@ -152,20 +152,20 @@ def _add_opposite(acc, a, b, x, y, z, inv_quantum):
 
 @njit(cache=True)
 def pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
-                row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
+                row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                 force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
                 report, report_force, report_overlap):
     """Add every particle–particle contact of the half neighbour list to the sums
     (:func:`pair_forces_in_ranges` over whole rows)."""
     return pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
-                                 row_start[:-1], row_start[1:], neighbour, history, touching, kn, kt, cn,
+                                 row_start[:-1], row_start[1:], neighbour, reach, history, touching, kn, kt, cn,
                                  ct, mu, mu_roll, dt, force_acc, torque_acc, inv_force_quantum,
                                  inv_torque_quantum, force_limit, report, report_force, report_overlap)
 
 
 @njit(cache=True)
 def pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
-                          first, last, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
+                          first, last, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
                           force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
                           report, report_force, report_overlap):
     """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
@@ -177,6 +177,8 @@ def pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia,
     pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame, valid
     while ``touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
     byte of memory traffic, not 24).
+    ``reach[k]``: r_i + r_j of entry k (:func:`particles.neighbours.pair_reach`), kept with
+    the list so that the many entries not in contact need not look up the radius of j.
     Returns (number of contacts, number of forces beyond ``force_limit``).
     With ``report`` the history is left untouched and each entry's force on the
     lower-id particle and its overlap are written to ``report_force``/``report_overlap``.
@@ -190,7 +192,7 @@ def pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia,
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
             dz = position[j, 2] - position[i, 2]
-            rsum = radius[i] + radius[j]
+            rsum = reach[k]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 >= rsum * rsum:
                 if touching[k] and not report:

@@ -25,7 +25,7 @@ DEFAULT_SKIN_FRACTION = 0.3
 def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, mass, inertia,
              species, ids, force_acc, torque_acc, force_quantum, torque_quantum, force_limit, gravity,
              external_force, external_torque, first_kick, dt, reference,
-             row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll,
+             row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
              wall_row_start, wall_element, wall_history, wall_touching, element_type, element_params,
              wkn, wkt, wcn, wct, wmu, wmu_roll):
     """Up to ``n_steps`` whole steps without leaving compiled code.
@@ -47,7 +47,8 @@ def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, 
         if not worst < half_skin2:
             return step + 1, False, nc, nw, 0
         nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
-                                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
+                                      row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
+                                      dt,
                                       force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
                                       force_limit, False, empty_f, empty_o)
         nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
@@ -133,6 +134,7 @@ class DEM:
         self.n_wall_contacts = 0
         self._row_start = np.zeros(n + 1, np.int64)
         self._neighbour = np.zeros(0, np.int32)
+        self._reach = np.zeros(0)
         self._history = np.zeros((0, 3))
         self._touching = np.zeros(0, np.uint8)
         self._wall_row_start = np.zeros(n + 1, np.int64)
@@ -234,6 +236,8 @@ class DEM:
                 break
             capacity *= 2
         self._row_start, self._neighbour = row_start, neighbour
+        self._reach = np.empty(len(neighbour))
+        neighbours.pair_reach(row_start, neighbour, st.radius, self._reach)
         self._history = np.zeros((len(neighbour), 3))
         self._touching = np.zeros(len(neighbour), np.uint8)
         self._wall_row_start, self._wall_element = wrs, wel[: wrs[-1]].copy()
@@ -260,7 +264,7 @@ class DEM:
         empty = np.zeros((0, 3))
         nc, bad = contact.pair_forces(
             st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, st.ids,
-            self._row_start, self._neighbour, self._history, self._touching,
+            self._row_start, self._neighbour, self._reach, self._history, self._touching,
             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
             self.force_limit, False, empty, np.zeros(0))
         nw, bad_w = walls_mod.wall_forces(
@@ -325,7 +329,7 @@ class DEM:
             st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
             self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
             self.external_force, self.external_torque, kick, self.dt, self._reference,
-            self._row_start, self._neighbour, self._history, self._touching,
+            self._row_start, self._neighbour, self._reach, self._history, self._touching,
             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
@@ -400,7 +404,7 @@ class DEM:
         K = len(self._neighbour)
         pf = np.zeros((K, 3)); po = np.zeros(K)
         contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
-                            st.ids, self._row_start, self._neighbour, self._history, self._touching,
+                            st.ids, self._row_start, self._neighbour, self._reach, self._history, self._touching,
                             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
                             True, pf, po)
         W = len(self._wall_element)
@@ -447,6 +451,7 @@ class DEM:
 
     def memory_bytes(self) -> int:
         arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque,
-                  self._row_start, self._neighbour, self._history, self._touching, self._wall_row_start,
+                  self._row_start, self._neighbour, self._reach, self._history, self._touching,
+                  self._wall_row_start,
                   self._wall_element, self._wall_history, self._wall_touching, self._reference]
         return self.state.nbytes() + sum(a.nbytes for a in arrays)

@@ -140,6 +140,16 @@ def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, di
 
 
 @njit(cache=True)
+def pair_reach(row_start, neighbour, radius, reach):
+    """reach[k] = r_i + r_j for every entry k = (i, j) of the half list: the contact
+    distance, stored beside the list (the pair kernel reads it in list order instead
+    of looking up the radius of j for every candidate)."""
+    for i in range(row_start.shape[0] - 1):
+        for k in range(row_start[i], row_start[i + 1]):
+            reach[k] = radius[i] + radius[neighbour[k]]
+
+
+@njit(cache=True)
 def touching_records(row_start, neighbour, history, touching, ids):
     """The pairs in contact as records keyed by global ids: (pairs (T, 2) with the lower
     id first, history (T, 3) in the lower id's frame).  Records survive renumbering,

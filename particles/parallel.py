@@ -388,7 +388,7 @@ def _loaded_mpi_library() -> str | None:
 def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_velocity, radius, mass,
                       inertia, species, ids, force_acc, torque_acc, force_quantum, torque_quantum,
                       force_limit, gravity, external_force, external_torque, first_kick, dt, reference,
-                      row_start, neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll,
+                      row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
                       wall_row_start, wall_element, wall_history, wall_touching, element_type,
                       element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
                       ghost_split, peers, send_rows, send_start, recv_start, send_buffer, recv_buffer,
@@ -446,7 +446,7 @@ def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_
         torque_acc[m:] = 0
         nc, bad = contact.pair_forces_in_ranges(
             position, velocity, angular_velocity, radius, inertia, species, ids, row_start[:-1], ghost_split,
-            neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
+            neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
             1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
         nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
                                           wall_row_start, wall_element, wall_history, wall_touching,
@@ -461,7 +461,7 @@ def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_
         # then the pairs with ghosts
         nc_ghost, bad_ghost = contact.pair_forces_in_ranges(
             position, velocity, angular_velocity, radius, inertia, species, ids, ghost_split, row_start[1:],
-            neighbour, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
+            neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
             1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
         nc += nc_ghost
         if bad + bad_w + bad_ghost:
@@ -633,6 +633,7 @@ class ParallelDEM(DEM):
         self._ghost_split = np.empty(self.state.n, np.int64)
         _ghost_pairs_last(self._row_start, self._neighbour, self._history, self._touching, self.n_owned,
                           self._ghost_split)
+        neighbours.pair_reach(self._row_start, self._neighbour, self.state.radius, self._reach)
 
     def _refresh_ghosts(self):
         """Send the exchange regions' new positions, velocities and spins (every step).
@@ -701,7 +702,7 @@ class ParallelDEM(DEM):
             st.radius, st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
             self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
             self.external_force, self.external_torque, kick, self.dt, self._reference,
-            self._row_start, self._neighbour, self._history, self._touching,
+            self._row_start, self._neighbour, self._reach, self._history, self._touching,
             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,

@@ -9,7 +9,8 @@ paper's equal lengths.  Speed-up = 1-rank time / P-rank time.
     python bench/drum_parallel.py --n 10000,30000,100000 --ranks 1,2 --rounds 3 --ceiling
 
 Writes bench/results/drum_parallel.csv (n,ranks,steps,seconds,particle_steps_per_s,speedup)
-and drum_parallel.png (time against N, speed-up against N).  Each multi-rank run is a
+and drum_parallel.png (time against N, speed-up against N); drum_parallel_equal.* with
+``--layout equal``.  Each multi-rank run is a
 separate ``mpiexec -n P python -m mpi4py`` job; a run's time is the slowest rank's.
 
 ``--ceiling`` also measures what the machine itself allows: P copies of the serial
@@ -172,7 +173,7 @@ def main(argv=None):
                                     ceiling_speedup=round(p * base / together, 3)))
                 print(f"N={n:>7} {p} independent serial runs at once: {together:8.3f} s each, "
                       f"ceiling speed-up {p * base / together:.2f}", flush=True)
-    out = RESULTS / "drum_parallel.csv"
+    out = RESULTS / ("drum_parallel.csv" if args.layout == "balanced" else "drum_parallel_equal.csv")
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

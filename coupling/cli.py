@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 import time
@@ -45,7 +46,6 @@ def launch(argv: list[str], n_ranks: int) -> int:
     if mpiexec is None:
         print("bfcdem: error: --np needs mpiexec (the mpich package installs it beside Python)", file=sys.stderr)
         return 2
-    import signal
     import tempfile
 
     # A signal to this command stops the run cleanly on every rank, with a checkpoint:
@@ -129,7 +129,6 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         if rank == writer_rank:
             from .output_rank import run_writer
 
-            import signal
             # a signal stops the compute ranks, which checkpoint and then end this loop
             signal.signal(signal.SIGTERM, lambda signum, frame: None)
             signal.signal(signal.SIGINT, lambda signum, frame: None)
@@ -178,7 +177,6 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     if case.checkpoint_every and checkpoint_path is not None:
         sim.every(case.checkpoint_every, save_checkpoint)
     stopped_by = []
-    import signal
 
     def on_signal(signum, frame):
         stopped_by.append(signum)

@@ -235,6 +235,7 @@ class DEM:
             if not overflow:
                 break
             capacity *= 2
+        self._arrange_pairs(row_start, neighbour)
         self._row_start, self._neighbour = row_start, neighbour
         self._reach = np.empty(len(neighbour))
         neighbours.pair_reach(row_start, neighbour, st.radius, self._reach)
@@ -252,6 +253,10 @@ class DEM:
                                            self._wall_history, self._wall_touching)
         self._reference = st.position[:n_own].copy()
         self.rebuilds += 1
+
+    def _arrange_pairs(self, row_start, neighbour):
+        """Reorder the entries within the rows of a freshly built list (before any
+        history is put on it); the serial DEM keeps them as built."""
 
     # -- forces --------------------------------------------------------------------
     def compute_forces(self, external: bool = True):
@@ -281,9 +286,12 @@ class DEM:
                 add(self)
         self.n_contacts, self.n_wall_contacts = nc, nw
         if bad or bad_w:
-            raise SimulationError(
-                f"step {self.step_count}: {bad + bad_w} contact force(s) beyond {self.force_limit:.3g} N "
-                f"(an overlap of half a diameter): the run has blown up; reduce the time step")
+            self._raise_blown_up(bad + bad_w)
+
+    def _raise_blown_up(self, bad: int):
+        raise SimulationError(
+            f"step {self.step_count}: {bad} contact force(s) beyond {self.force_limit:.3g} N "
+            f"(an overlap of half a diameter): the run has blown up; reduce the time step")
 
     # -- time stepping -------------------------------------------------------------
     def step(self, n: int = 1):
@@ -334,6 +342,11 @@ class DEM:
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
             t.wall_mu_roll)
+        return self._after_advance(taken, forced, nc, nw, bad)
+
+    def _after_advance(self, taken: int, forced: bool, nc: int, nw: int, bad: int) -> int:
+        """The bookkeeping after a compiled stretch of ``taken`` steps; a stretch that
+        stopped for a rebuild is finished here (lists rebuilt, forces computed)."""
         if taken:
             self.n_contacts, self.n_wall_contacts = nc, nw
         self._synchronized = False
@@ -341,12 +354,10 @@ class DEM:
         self.time = self.step_count * self.dt
         if forced:
             if bad:
-                raise SimulationError(
-                    f"step {self.step_count}: {bad} contact force(s) beyond {self.force_limit:.3g} N "
-                    f"(an overlap of half a diameter): the run has blown up; reduce the time step")
+                self._raise_blown_up(bad)
             return taken
         # the last step stopped for a rebuild (or a non-finite state)
-        if not np.all(np.isfinite(st.position)):
+        if not np.all(np.isfinite(self.state.position[: self.n_owned])):
             self._raise_non_finite()
         self.rebuild()
         self.compute_forces(external=False)

@@ -31,7 +31,7 @@ from numba import njit
 
 from . import contact, neighbours
 from . import walls as walls_mod
-from .dem import DEM, SimulationError
+from .dem import DEM
 from .integrate import kick_drift
 from .state import PARTICLE_FIELDS, ParticleState
 
@@ -281,46 +281,29 @@ def _scatter_kinematics(data, start, position, velocity, angular_velocity):
 
 
 @njit(cache=True)
-def _ghost_pairs_last(row_start, neighbour, history, touching, n_owned, split):
-    """Reorder each row of the half list so that its pairs with ghosts come last (the
-    entries' histories and flags move with them); split[i] is where they start.  Rows
-    of ghosts hold only pairs with ghosts (split[i] = row_start[i])."""
+def _ghost_pairs_last(row_start, neighbour, n_owned, split):
+    """Reorder each row of a fresh half list so that its pairs with ghosts come last;
+    split[i] is where they start.  Rows of ghosts hold only pairs with ghosts
+    (split[i] = row_start[i])."""
     n = row_start.shape[0] - 1
     width = 0
     for i in range(n):
         width = max(width, row_start[i + 1] - row_start[i])
-    tmp_j = np.empty(width, neighbour.dtype)
-    tmp_h = np.empty((width, 3))
-    tmp_t = np.empty(width, touching.dtype)
+    row = np.empty(width, neighbour.dtype)
     for i in range(n):
         a, b = row_start[i], row_start[i + 1]
         if i >= n_owned:
             split[i] = a
             continue
         m = 0
-        for k in range(a, b):               # owned neighbours first, in their order
-            if neighbour[k] < n_owned:
-                tmp_j[m] = neighbour[k]
-                tmp_h[m, 0] = history[k, 0]
-                tmp_h[m, 1] = history[k, 1]
-                tmp_h[m, 2] = history[k, 2]
-                tmp_t[m] = touching[k]
-                m += 1
-        split[i] = a + m
-        for k in range(a, b):               # then the ghosts
-            if neighbour[k] >= n_owned:
-                tmp_j[m] = neighbour[k]
-                tmp_h[m, 0] = history[k, 0]
-                tmp_h[m, 1] = history[k, 1]
-                tmp_h[m, 2] = history[k, 2]
-                tmp_t[m] = touching[k]
-                m += 1
-        for q in range(b - a):
-            neighbour[a + q] = tmp_j[q]
-            history[a + q, 0] = tmp_h[q, 0]
-            history[a + q, 1] = tmp_h[q, 1]
-            history[a + q, 2] = tmp_h[q, 2]
-            touching[a + q] = tmp_t[q]
+        for ghosts in range(2):             # owned neighbours first, then the ghosts
+            if ghosts:
+                split[i] = a + m
+            for k in range(a, b):
+                if (neighbour[k] >= n_owned) == (ghosts == 1):
+                    row[m] = neighbour[k]
+                    m += 1
+        neighbour[a:b] = row[: b - a]
 
 
 class MPIEntryPoints:
@@ -529,6 +512,10 @@ class ParallelDEM(DEM):
         self._ghost_slots: dict[int, slice] = {}
         self._max_radius = float(max(s.radius for s in species))
         self._mpi = MPIEntryPoints.available(self.comm)
+        self._peer_ranks = np.asarray(self.peers, np.int64)
+        if self._mpi is not None:       # one send and one receive per peer and step
+            self._requests = np.zeros(2 * len(self.peers), np.int32)
+            self._statuses = np.zeros(2 * len(self.peers) * self._mpi.status_bytes, np.uint8)
         super().__init__(species, state.take(mine), walls=walls, dt=dt, gravity=gravity, skin=skin,
                          check_dt=check_dt)
 
@@ -628,12 +615,11 @@ class ParallelDEM(DEM):
                               for k, p in enumerate(self.peers)}
         self._build_lists(recs)
 
-    def _build_lists(self, records, grids=None):
-        super()._build_lists(records, grids)
-        self._ghost_split = np.empty(self.state.n, np.int64)
-        _ghost_pairs_last(self._row_start, self._neighbour, self._history, self._touching, self.n_owned,
-                          self._ghost_split)
-        neighbours.pair_reach(self._row_start, self._neighbour, self.state.radius, self._reach)
+    def _arrange_pairs(self, row_start, neighbour):
+        """Pairs with ghosts last in each row: the compiled step evaluates the others
+        while the ghosts are on their way."""
+        self._ghost_split = np.empty(len(row_start) - 1, np.int64)
+        _ghost_pairs_last(row_start, neighbour, self.n_owned, self._ghost_split)
 
     def _refresh_ghosts(self):
         """Send the exchange regions' new positions, velocities and spins (every step).
@@ -696,7 +682,6 @@ class ParallelDEM(DEM):
             return n
         st, t, w = self.state, self.tables, self.walls
         kick = 0.5 * self.dt if self._synchronized else self.dt
-        n_requests = 2 * len(self.peers)
         taken, forced, nc, nw, bad, err = _advance_parallel(
             n, (0.5 * self.skin) ** 2, self.n_owned, st.position, st.velocity, st.angular_velocity,
             st.radius, st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
@@ -706,31 +691,13 @@ class ParallelDEM(DEM):
             t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
             self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
-            t.wall_mu_roll, self._ghost_split, np.asarray(self.peers, np.int64), self._send_rows,
-            self._send_start,
-            self._recv_start, self._send_buffer, self._recv_buffer, np.zeros(n_requests, np.int32),
-            np.zeros(n_requests * mpi.status_bytes, np.uint8), mpi.allreduce, mpi.isend, mpi.irecv,
-            mpi.waitall, mpi.comm, mpi.double, mpi.max, 300)
+            t.wall_mu_roll, self._ghost_split, self._peer_ranks, self._send_rows, self._send_start,
+            self._recv_start, self._send_buffer, self._recv_buffer, self._requests, self._statuses,
+            mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall, mpi.comm, mpi.double, mpi.max, 300)
         if err:
             raise RuntimeError(f"step {self.step_count + taken}: an MPI call of the step loop failed "
                                f"with error code {err}")
-        if taken:
-            self.n_contacts, self.n_wall_contacts = nc, nw
-        self._synchronized = False
-        self.step_count += taken
-        self.time = self.step_count * self.dt
-        if forced:
-            if bad:
-                raise SimulationError(
-                    f"step {self.step_count}: {bad} contact force(s) beyond {self.force_limit:.3g} N "
-                    f"(an overlap of half a diameter): the run has blown up; reduce the time step")
-            return taken
-        # the last step stopped for a rebuild (or a non-finite state)
-        if not np.all(np.isfinite(st.position[: self.n_owned])):
-            self._raise_non_finite()
-        self.rebuild()
-        self.compute_forces(external=False)
-        return taken
+        return self._after_advance(taken, forced, nc, nw, bad)
 
     # -- reading the state across ranks -----------------------------------------
     def gather(self, root: int = 0):

@@ -243,3 +243,130 @@ def cross_section_position(samples: Samples, end_width: float | None = None):
                 out.setdefault(name, {})[region] = (float(np.mean(np.hypot(h[sel], v[sel]))),
                                                     float(np.mean(h[sel])) * frame.rising_side)
     return out
+
+
+# ---------------------------------------------------------------- the flow regime
+
+#: a wall-layer particle rides with the wall when its speed around the axis is at least
+#: this fraction of the wall's there (a bed sliding at half the wall speed does not ride)
+RIDING_RATIO = 0.8
+#: the wall layer: centres within this many of their own diameters of the drum's side wall
+WALL_LAYER_DIAMETERS = 0.6
+
+
+@dataclass(frozen=True)
+class Polar:
+    """Positions and velocities in the drum's cross-section, per frame and particle:
+    ``rho`` the distance from the axis, ``angle`` the angle from the bottom toward the
+    rising side (degrees: 0 at the bottom, 90 level with the axis on the rising side, 180
+    at the top, negative on the falling side), ``speed_ratio`` the speed around the axis,
+    in the drum's turning sense, over that of solid-body rotation Ω ρ, ``h``, ``v`` the
+    cross-section coordinates and ``vh``, ``vv`` the velocity's components in them."""
+
+    rho: np.ndarray
+    angle: np.ndarray
+    speed_ratio: np.ndarray
+    h: np.ndarray
+    v: np.ndarray
+    vh: np.ndarray
+    vv: np.ndarray
+    speed: np.ndarray
+    present: np.ndarray
+
+
+def polar(samples: Samples) -> Polar:
+    frame = DrumFrame.of(samples)
+    _, h, v = frame.coordinates(samples.position)
+    vel = np.asarray(samples.velocity, float)
+    vh, vv = vel @ frame.horizontal, vel @ frame.vertical
+    rho = np.hypot(h, v)
+    angle = np.degrees(np.arctan2(h * frame.rising_side, -v))
+    omega = abs(frame.angular_velocity)
+    # (axial × r)·u / ρ is the speed around the axis in the positive sense; its sign
+    # follows the turning of the drum
+    around = (h * vv - v * vh) / np.maximum(rho, 1e-12) * frame.rising_side
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = around / (omega * rho) if omega > 0 else np.full_like(rho, np.nan)
+    return Polar(rho, angle, ratio, h, v, vh, vv, np.linalg.norm(vel, axis=-1), _present(samples))
+
+
+#: bins of the speed ratio centred on multiples of 0.05 (so 0, 0.5 and 1 are bin centres)
+SPEED_RATIO_EDGES = np.linspace(-0.525, 1.525, 42)
+
+
+def regime(samples: Samples, layer_diameters: float = WALL_LAYER_DIAMETERS) -> dict:
+    """Which flow regime the bed is in, over all the frames of ``samples``:
+
+    * ``wall_layer`` — the particles whose centres lie within ``layer_diameters`` of their
+      own diameters of the side wall: the distribution of their speed ratio v_θ/(Ω ρ)
+      (``histogram`` over :data:`SPEED_RATIO_EDGES`, shares summing to 1), its mean and
+      median, and ``riding_fraction``, the share moving with the wall
+      (ratio ≥ :data:`RIDING_RATIO`);
+    * ``carry_angle_deg`` — how far the wall carries the bed: the angle from the bottom
+      (toward the rising side) below which 95 % of the riding wall-layer particles are
+      (None when none rides);
+    * ``bed_angle_deg`` — the angle of the bed's centroid from the bottom;
+    * ``rotation_ratio`` — the bed's angular momentum about the axis over that of the
+      same particles in solid-body rotation with the drum (1: turning with it, 0: still);
+    * ``mobile_fraction`` — the share of particles that move more than one of their own
+      diameters in a second (displacements over 1 s between frames, so that the
+      vibration of a resting bed does not count; None when the frames span less)."""
+    p = polar(samples)
+    frame = DrumFrame.of(samples)
+    d = 2.0 * samples.radius[None, :]
+    present = p.present
+    layer = present & (0.5 * frame.diameter - p.rho < layer_diameters * d)
+    ratios = p.speed_ratio[layer]
+    ratios = ratios[np.isfinite(ratios)]
+    riding = layer & (p.speed_ratio >= RIDING_RATIO)
+    hist = np.histogram(np.clip(ratios, SPEED_RATIO_EDGES[0], SPEED_RATIO_EDGES[-1]), bins=SPEED_RATIO_EDGES)[0]
+    omega = abs(frame.angular_velocity)
+    h, v = p.h[present], p.v[present]
+    around = ((p.h * p.vv - p.v * p.vh) * frame.rising_side)[present]
+    out = {"wall_layer": {
+        "diameters": layer_diameters, "samples": int(ratios.size),
+        "histogram": (hist / max(hist.sum(), 1)).tolist(),
+        "mean_speed_ratio": float(np.mean(ratios)) if ratios.size else None,
+        "median_speed_ratio": float(np.median(ratios)) if ratios.size else None,
+        "riding_fraction": float(riding.sum() / max(layer.sum(), 1)) if layer.any() else None},
+        "riding_ratio": RIDING_RATIO,
+        "carry_angle_deg": float(np.percentile(p.angle[riding], 95)) if riding.sum() >= 10 else None,
+        "bed_angle_deg": float(np.degrees(np.arctan2(np.mean(h) * frame.rising_side, -np.mean(v))))
+        if h.size else None,
+        "rotation_ratio": float(around.sum() / (omega * np.sum(h * h + v * v))) if omega > 0 and h.size else None,
+        "mobile_fraction": mobile_fraction(samples)}
+    return out
+
+
+def mobile_fraction(samples: Samples, seconds: float = 1.0) -> float | None:
+    """The share of (particle, frame) pairs whose displacement over the next ``seconds``
+    exceeds the particle's diameter."""
+    lag = int(round(seconds / samples.interval)) if samples.interval > 0 else 0
+    if lag < 1 or samples.n_frames <= lag:
+        return None
+    step = np.linalg.norm(samples.position[lag:] - samples.position[:-lag], axis=-1)
+    ok = np.isfinite(step)
+    if not ok.any():
+        return None
+    return float(np.mean(step[ok] > 2.0 * np.broadcast_to(samples.radius[None, :], step.shape)[ok]))
+
+
+def end_view(samples: Samples, cell: float = 2.5e-3):
+    """The time-averaged end view (the cross-section seen along the axis): particles per
+    frame in square cells, and their mean velocity there.
+
+    Returns (h_edges, v_edges, density, mean_vh, mean_vv), arrays (n_h, n_v); the mean
+    velocities are NaN in empty cells."""
+    frame = DrumFrame.of(samples)
+    p = polar(samples)
+    r = 0.5 * frame.diameter
+    edges = np.linspace(-r, r, max(1, int(round(frame.diameter / cell))) + 1)
+    sel = p.present
+    h, v = p.h[sel], p.v[sel]
+    counts = np.histogram2d(h, v, bins=(edges, edges))[0]
+    sum_h = np.histogram2d(h, v, bins=(edges, edges), weights=p.vh[sel])[0]
+    sum_v = np.histogram2d(h, v, bins=(edges, edges), weights=p.vv[sel])[0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_h = np.where(counts > 0, sum_h / counts, np.nan)
+        mean_v = np.where(counts > 0, sum_v / counts, np.nan)
+    return edges, edges.copy(), counts / max(samples.n_frames, 1), mean_h, mean_v

@@ -21,6 +21,7 @@ A case file maps one to one onto the script API's constructors::
     diameter = 0.050
     length = 0.090
     revolutions_per_second = 0.93
+    walls = "analytic"            # or "grid": the drum grid's wall faces (the paper's walls)
 
     [fill]
     method = "lattice"            # or "random"
@@ -148,7 +149,10 @@ SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitutio
            "wall_restitution": "number", "wall_friction": "number", "rolling_friction": "number",
            "wall_rolling_friction": "number"}
 DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": "number",
-        "centre": "vec3", "axis": "vec3"}
+        "centre": "vec3", "axis": "vec3", "walls": "str"}
+#: where the drum's walls come from: the analytic cylinder and end disks, or the wall
+#: faces of the [grid] (builder "drum"), the paper's boundary-fitted walls
+DRUM_WALLS = ("analytic", "grid")
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive",
@@ -192,11 +196,14 @@ class Case:
     sample_every: int = 0
     analysis: dict = field(default_factory=dict)
     description: str = ""
+    drum_walls: str = "analytic"
     source: dict = field(default_factory=dict, repr=False)
 
     @property
     def walls(self) -> list:
-        return ([self.drum] if self.drum is not None else []) + list(self.planes)
+        """The analytic walls (the drum's own unless it takes them from the grid) and planes."""
+        own = [self.drum] if self.drum is not None and self.drum_walls == "analytic" else []
+        return own + list(self.planes)
 
 
 def parse_case(data: dict, where: str = "case") -> Case:
@@ -224,6 +231,9 @@ def parse_case(data: dict, where: str = "case") -> Case:
     if "drum" in top:
         d = _table(top["drum"], "drum", DRUM, required=("diameter", "length"))
         rps = d.pop("revolutions_per_second", 0.0)
+        drum_walls = d.pop("walls", "analytic")
+        if drum_walls not in DRUM_WALLS:
+            raise CaseError(f"drum.walls = {drum_walls!r} is unknown; valid: {', '.join(DRUM_WALLS)}")
         drum = Drum(angular_velocity=2 * math.pi * rps, **d)
     planes = []
     for k, w in enumerate(_typed("walls", top.get("walls", []), "list")):
@@ -317,13 +327,41 @@ def parse_case(data: dict, where: str = "case") -> Case:
     if balance and drum is None:
         raise CaseError("parallel.balance = true is invalid without a [drum]; allowed: it balances the drum's "
                         "axial sub-blocks (a grid case is split by its blocks)")
+    if drum is not None:
+        _check_drum_walls(drum, drum_walls, grid)
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
                 checkpoint_every=checkpoint_every, log_every=log_every,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
                 sample_every=sample_every, analysis=analysis,
                 description=_typed("description", top.get("description", ""), "str"),
-                source=data)
+                drum_walls=drum_walls if drum is not None else "analytic", source=data)
+
+
+def _check_drum_walls(drum: Drum, walls: str, grid: dict | None):
+    """One set of drum walls: the analytic drum with a drum grid that only carries the
+    fluid, or the drum grid's own wall faces, of the drum's size and turning with it."""
+    grid_walls = grid is not None and grid.get("walls", True)
+    if walls == "analytic":
+        if grid_walls and grid["builder"] == "drum":
+            raise CaseError("grid.walls: the [drum] has its own analytic walls; give [grid] walls = false "
+                            "(the grid carries the fluid only) or [drum] walls = \"grid\"")
+        return
+    if grid is None or grid["builder"] != "drum" or not grid_walls:
+        raise CaseError("drum.walls = 'grid' needs a [grid] with builder = \"drum\" and its walls on")
+    import inspect
+
+    import grids.builders
+    params = inspect.signature(grids.builders.drum).parameters
+    options = grid.get("options", {})
+    for key, want in (("diameter", drum.diameter), ("length", drum.length),
+                      ("angular_velocity", drum.angular_velocity)):
+        got = options.get(key, params[key].default)
+        if not isinstance(got, (int, float)) or abs(got - want) > 1e-9 * max(1.0, abs(want)):
+            raise CaseError(f"grid.options.{key} = {got!r} is invalid with drum.walls = 'grid'; allowed: the "
+                            f"drum's {want:.10g}")
+    if any(abs(c) > 0 for c in drum.centre) or tuple(drum.axis) != (1.0, 0.0, 0.0):
+        raise CaseError("drum.walls = 'grid' needs the drum at the origin with axis [1, 0, 0], as the drum grid is")
 
 
 def _check_fluid(f: dict, grid, drum) -> dict:

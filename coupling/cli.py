@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
@@ -408,6 +409,91 @@ def summary_lines(summary: dict) -> list[str]:
     return lines
 
 
+def run_ensemble(args) -> int:
+    """``bfcdem run CASE --seeds K``: the members as separate processes, then the pooled analysis."""
+    from . import ensemble
+    problem = None
+    if args.seeds is None:
+        problem = "--jobs is for ensembles; give --seeds K too"
+    elif args.seeds < 1:
+        problem = f"--seeds = {args.seeds} is invalid; allowed: an integer >= 1"
+    elif args.jobs is not None and args.jobs < 1:
+        problem = f"--jobs = {args.jobs} is invalid; allowed: an integer >= 1"
+    elif args.restart is not None or args.output_rank:
+        problem = "--seeds runs members from the case's start; --restart and --output-rank are for single runs"
+    elif args.np is not None and args.np < 1:
+        problem = f"--np = {args.np} is invalid; allowed: an integer >= 1"
+    elif args.steps is not None and args.steps <= 0:
+        problem = f"--steps = {args.steps} is invalid; allowed: an integer > 0"
+    if problem:
+        print(f"bfcdem: error: {problem}", file=sys.stderr)
+        return 2
+    try:
+        case = load_case(args.case)
+        seeds = ensemble.member_seeds(case.source, args.seeds)
+        out = Path(args.out) if args.out else Path("bfcdem-output") / f"{case.name}-ensemble-{time.strftime('%Y%m%d-%H%M%S')}"
+        quiet = (lambda *a, **k: None) if args.quiet else print
+        runs = ensemble.run_ensemble(case.source, out, seeds, n_ranks=args.np or 1, jobs=args.jobs,
+                                     steps=args.steps, log=quiet)
+    except CaseError as exc:
+        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        return 1
+    print(f"bfcdem: ensemble of {len(runs)} members in {out}")
+    if case.drum is not None and case.sample_every:
+        draw_ensemble(out, case)
+    return 0
+
+
+def draw_ensemble(folder, case=None, out=None, average_from=None, average_to=None) -> dict:
+    """The pooled analysis of an ensemble folder's finished members into ``out``
+    (default ``FOLDER/ensemble``); prints the headline numbers with their intervals."""
+    from . import ensemble
+    from .ensemble_report import write_ensemble_report
+    if case is None:
+        from .case import parse_case
+        case = parse_case(json.loads((Path(folder) / ensemble.MANIFEST).read_text())["case"])
+    options = report_options(case)
+    if average_from is not None:
+        options.average_from = average_from
+    if average_to is not None:
+        options.average_to = average_to
+    runs = ensemble.members(folder)
+    target = Path(out) if out is not None else Path(folder) / "ensemble"
+    pooled = write_ensemble_report(runs, target, options, title=f"{case.name}:")
+    for line in ensemble_lines(pooled):
+        print(f"bfcdem: {line}")
+    print(f"bfcdem: pooled analysis of {len(runs)} members in {target} (summary.json, lacey.png, regime.png, "
+          f"circulation.png, maps.png); each member's own in its analysis/")
+    return pooled
+
+
+def _with_interval(x: dict | None, spec: str = ".3f") -> str:
+    if not x or x.get("mean") is None:
+        return "n/a"
+    if x.get("low") is None:
+        return f"{x['mean']:{spec}} (one member)"
+    return f"{x['mean']:{spec}} [{x['low']:{spec}}, {x['high']:{spec}}]"
+
+
+def ensemble_lines(pooled: dict) -> list[str]:
+    """The headline numbers of a pooled summary: mean [95 % interval] over the members."""
+    lines = [f"{pooled['member_count']} members; mean [95 % interval over the seeds]"]
+    r = pooled["regime"]
+    lines.append(f"wall layer riding with the wall: {_with_interval(r['wall_layer']['riding_fraction'])}; "
+                 f"speed ratio {_with_interval(r['wall_layer']['mean_speed_ratio'])}; bed rotation ratio "
+                 f"{_with_interval(r['rotation_ratio'])}; carry angle {_with_interval(r['carry_angle_deg'], '.1f')} deg")
+    if "lacey" in pooled:
+        la = pooled["lacey"]
+        lines.append(f"Lacey index of {la['species']}: window mean {_with_interval(la['window_mean'])}, "
+                     f"lowest 1 s mean {_with_interval(la['lowest_1s_mean_in_window'])}")
+    e = pooled["end_slices"]
+    lines.append(f"{e['species']} in the end slices over overall: {_with_interval(e['ratio'], '.2f')}")
+    return lines
+
+
 def analyse(args) -> int:
     """``bfcdem analyse``: the case comes from the run folder's checkpoint (its [analysis] table)."""
     case = None
@@ -415,6 +501,17 @@ def analyse(args) -> int:
         if not Path(folder).is_dir():
             print(f"bfcdem: error: run folder {folder!r} does not exist", file=sys.stderr)
             return 2
+    from .ensemble import is_ensemble
+    if any(is_ensemble(f) for f in args.runs):
+        if len(args.runs) != 1:
+            print("bfcdem: error: give one ensemble folder at a time", file=sys.stderr)
+            return 2
+        try:
+            draw_ensemble(args.runs[0], out=args.out, average_from=args.average_from, average_to=args.average_to)
+        except (ValueError, KeyError) as exc:
+            print(f"bfcdem: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     ckpt = Path(args.runs[-1]) / "checkpoint.npz"
     if ckpt.exists():
         from .case import parse_case
@@ -447,6 +544,11 @@ def main(argv=None) -> int:
     p_run.add_argument("--np", type=int, default=None, metavar="N",
                        help="run on N MPI ranks (launches the installed mpiexec); "
                             "or start the whole command under mpiexec -n N")
+    p_run.add_argument("--seeds", type=int, default=None, metavar="K",
+                       help="run an ensemble of K members with fill seeds s0 .. s0+K-1 into --out, "
+                            "pooled with 95 %% intervals (a finished member is not rerun)")
+    p_run.add_argument("--jobs", type=int, default=None, metavar="J",
+                       help="with --seeds: members run at once (default: one per free core)")
     sub.add_parser("cases", help="list the built-in cases")
     p_an = sub.add_parser("analyse", help="draw the drum analysis of a run (and its restarts) from its samples")
     p_an.add_argument("runs", nargs="+", metavar="RUN", help="run folders holding samples/ (a run and its restarts)")
@@ -456,10 +558,14 @@ def main(argv=None) -> int:
     p_an.add_argument("--average-to", type=float, default=None, metavar="T",
                       help="end of the window [s] (default: the last sample)")
     p_res = sub.add_parser("results", help="rerun the paper's drum studies (what is missing) and write docs/results.md")
-    p_res.add_argument("--np", type=int, default=2, metavar="N", help="MPI ranks per run (default 2)")
     p_res.add_argument("--runs", default="bfcdem-results", help="folder of the runs (default bfcdem-results)")
     p_res.add_argument("--docs", default="docs", help="folder of the page and its figures (default docs)")
     p_res.add_argument("--steps", type=int, default=None, help="shorten every run to this many steps (a trial)")
+    p_res.add_argument("--seeds", type=int, default=None, metavar="K",
+                       help="at most K members per ensemble (default: each study's own, 3)")
+    p_res.add_argument("--jobs", type=int, default=None, metavar="J",
+                       help="member runs at once (default: one per core)")
+    p_res.add_argument("--screen-only", action="store_true", help="only the calibration screen")
     args = parser.parse_args(argv)
     warnings.showwarning = _warning_line
     if args.command == "results":
@@ -474,6 +580,8 @@ def main(argv=None) -> int:
     if args.steps is not None and args.steps <= 0:
         print(f"bfcdem: error: --steps = {args.steps} is invalid; allowed: an integer > 0", file=sys.stderr)
         return 2
+    if args.seeds is not None or args.jobs is not None:
+        return run_ensemble(args)
     if args.np is not None:
         if args.np < 1:
             print(f"bfcdem: error: --np = {args.np} is invalid; allowed: an integer >= 1", file=sys.stderr)

@@ -13,7 +13,11 @@
 * ``repose.png``, ``repose.csv`` — the dynamic angle of repose over time;
 * ``top_view_tNNN.NNs.png`` — top views of the bed at chosen times (the paper's
   Figs. 6, 7 and 10), ``top_views.png`` — all of them on one page;
-* ``summary.json`` — the numbers (averaging window, indices, fractions, angles).
+* ``regime.png``, ``regime.csv`` — the wall layer's speed around the axis over the
+  wall's (is the bed carried or does the wall slide under it);
+* ``circulation.png``, ``circulation.csv`` — the time-averaged end view: density and
+  mean velocity in the cross-section (does the bed rise with the wall and fall back);
+* ``summary.json`` — the numbers (averaging window, indices, fractions, angles, regime).
 
 The folder only ever holds files derived from the samples, so drawing again replaces
 them; the samples themselves are never touched.
@@ -82,6 +86,17 @@ def _large_species(samples: Samples) -> int:
     return int(np.argmax(sizes))
 
 
+def running_mean(x: np.ndarray, width: int) -> np.ndarray:
+    """The centred running mean of ``width`` frames (NaN where the window is not full)."""
+    out = np.full(len(x), np.nan)
+    if width > len(x):
+        return out
+    c = np.concatenate([[0.0], np.cumsum(np.nan_to_num(x))])
+    lo = width // 2
+    out[lo:lo + len(x) - width + 1] = (c[width:] - c[:-width]) / width
+    return out
+
+
 LACEY_BIN_FACTORS = (0.5, 1.0, 1.5)     # the bin sizes shown, in units of lacey_cell
 
 
@@ -113,6 +128,11 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
                                                   if len(present) >= 2 else None),
                    "difference_between_half_windows": {n: analysis.map_difference(first[n], second[n])
                                                        for n in present if n in first and n in second}}
+    noise = [v for v in out["maps"]["difference_between_half_windows"].values()]
+    between = out["maps"]["difference_between_species"]
+    # the species' difference in units of the half-window difference (the sampling noise)
+    out["maps"]["noise_ratio"] = (between / float(np.mean(noise)) if between is not None and noise
+                                  and np.mean(noise) > 0 else None)
     series["axial"] = analysis.axial_profiles(window, options.axial_bin)
     _, share, fraction = series["axial"]
     out["axial"] = {n: {"share_cv": float(np.std(share[n]) / np.mean(share[n])),
@@ -135,6 +155,11 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
         out["lacey"]["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
         later = t >= 20.0 - 1e-9
         out["lacey"]["min_from_20s"] = float(np.nanmin(m[later])) if later.any() else None
+        # a single frame's index of a few hundred particles jumps by about 0.1: the lowest
+        # one-second mean is the index's low point without that noise
+        smooth = running_mean(m, max(1, int(round(1.0 / samples.interval))) if samples.interval > 0 else 1)
+        out["lacey"]["lowest_1s_mean_in_window"] = (float(np.nanmin(smooth[in_window]))
+                                                    if np.isfinite(smooth[in_window]).any() else None)
     large = _large_species(samples)
     width = options.end_slice_diameters * 2.0 * float(samples.radius[samples.species == large].max())
     series["ends"] = analysis.end_slice_fraction(samples, width, large)
@@ -158,20 +183,28 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
     out["cross_section"] = {n: {region: {"distance_from_axis": d, "toward_rising_wall": h}
                                 for region, (d, h) in where.items()}
                             for n, where in analysis.cross_section_position(window, width).items()}
+    out["regime"] = analysis.regime(window)
+    series["end_view"] = analysis.end_view(window, options.map_cell)
     out["notes"] = list(options.notes)
     return out, series
 
 
 def write_report(samples: Samples, folder, options: ReportOptions | None = None, title: str = "") -> dict:
     """Every figure, its CSV and summary.json into ``folder``; returns the summary."""
+    options = options or ReportOptions()
+    summary, series = analyse(samples, options)
+    draw_report(samples, folder, options, summary, series, title)
+    return summary
+
+
+def draw_report(samples: Samples, folder, options: ReportOptions, summary: dict, series: dict, title: str = ""):
+    """The figures, CSV files and summary.json of an analysis already made (:func:`analyse`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    options = options or ReportOptions()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    summary, series = analyse(samples, options)
     t0, t1 = summary["window"]["from"], summary["window"]["to"]
     window = samples.window(t0, t1)
     names = samples.species_names
@@ -179,23 +212,8 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     frame = analysis.DrumFrame.of(samples)
     span = f"t = {t0:.3g} to {t1:.3g} s, {window.n_frames} frames"
 
-    # maps (Figs. 8, 9, 11, 12)
     s_edges, h_edges, maps = series["maps"]
-    top = max(m.max() for m in maps.values())
-    fig, axes = plt.subplots(len(present), 1, figsize=(7.5, 2.6 * len(present) + 0.6), squeeze=False)
-    for ax, name in zip(axes[:, 0], present):
-        mesh = ax.pcolormesh(s_edges / frame.length, h_edges * 1e3, maps[name].T, cmap="viridis", vmin=0.0, vmax=top)
-        ax.set_title(f"{name}: share of its positions per {options.map_cell * 1e3:g} mm cell")
-        ax.set_xlabel("x / L"); ax.set_ylabel("y [mm]")
-        fig.colorbar(mesh, ax=ax, label="share")
-        ss = 0.5 * (s_edges[1:] + s_edges[:-1])
-        hh = 0.5 * (h_edges[1:] + h_edges[:-1])
-        S, H = np.meshgrid(ss, hh, indexing="ij")
-        _csv(folder / f"maps_{name}.csv", ["x_over_L", "y_m", "share"],
-             [S.ravel() / frame.length, H.ravel(), maps[name].ravel()])
-    fig.suptitle(f"{title} time-averaged top view ({span})".strip())
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(present) + 0.6)))
-    _savefig(fig, folder / "maps.png"); plt.close(fig)
+    draw_maps(plt, folder, s_edges, h_edges, {n: maps[n] for n in present}, frame, options, title, span)
 
     # axial profiles
     edges, share, fraction = series["axial"]
@@ -267,6 +285,9 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
     _savefig(fig, folder / "repose.png"); plt.close(fig)
     _csv(folder / "repose.csv", ["time_s", "angle_deg"], [t, angle])
 
+    draw_speed_ratios(plt, folder, summary["regime"], title, span)
+    draw_circulation(plt, folder, series["end_view"], frame, title)
+
     # top views (Figs. 6, 7, 10)
     picked = sorted({int(np.argmin(np.abs(samples.time - ts))) for ts in options.snapshot_times
                      if ts <= samples.time[-1] + 0.5 * max(samples.interval, 1e-12)})
@@ -285,6 +306,68 @@ def write_report(samples: Samples, folder, options: ReportOptions | None = None,
 
     _atomic_text(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def draw_maps(plt, folder: Path, s_edges, h_edges, maps: dict, frame, options: ReportOptions, title: str,
+              span: str):
+    """maps.png and maps_<species>.csv: the time-averaged top views (Figs. 8, 9, 11, 12)."""
+    top = max(m.max() for m in maps.values())
+    fig, axes = plt.subplots(len(maps), 1, figsize=(7.5, 2.6 * len(maps) + 0.6), squeeze=False)
+    for ax, (name, share) in zip(axes[:, 0], maps.items()):
+        mesh = ax.pcolormesh(s_edges / frame.length, h_edges * 1e3, share.T, cmap="viridis", vmin=0.0, vmax=top)
+        ax.set_title(f"{name}: share of its positions per {options.map_cell * 1e3:g} mm cell")
+        ax.set_xlabel("x / L"); ax.set_ylabel("y [mm]")
+        fig.colorbar(mesh, ax=ax, label="share")
+        ss = 0.5 * (s_edges[1:] + s_edges[:-1])
+        hh = 0.5 * (h_edges[1:] + h_edges[:-1])
+        S, H = np.meshgrid(ss, hh, indexing="ij")
+        _csv(folder / f"maps_{name}.csv", ["x_over_L", "y_m", "share"], [S.ravel() / frame.length, H.ravel(), share.ravel()])
+    fig.suptitle(f"{title} time-averaged top view" + (f" ({span})" if span else ""))
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(maps) + 0.6)))
+    _savefig(fig, folder / "maps.png"); plt.close(fig)
+
+
+def draw_speed_ratios(plt, folder: Path, regime: dict, title: str, span: str):
+    """regime.png and regime.csv: the wall layer's speed around the axis over the wall's."""
+    edges = analysis.SPEED_RATIO_EDGES
+    share = np.asarray(regime["wall_layer"]["histogram"])
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.bar(0.5 * (edges[1:] + edges[:-1]), share, width=np.diff(edges), color="C0", edgecolor="k", lw=0.3)
+    ax.axvline(regime["riding_ratio"], color="r", lw=0.8, ls="--", label="riding with the wall")
+    ax.axvline(0.0, color="k", lw=0.6, ls=":")
+    ax.set_xlabel(r"wall layer: $v_\theta / (\Omega\, r)$  (0 still, 1 with the wall)"); ax.set_ylabel("share")
+    riding = regime["wall_layer"]["riding_fraction"]
+    ax.set_title(f"{title} wall layer ({span}): riding fraction "
+                 + ("—" if riding is None else f"{riding:.2f}"), fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _savefig(fig, folder / "regime.png"); plt.close(fig)
+    _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "share"], [edges[:-1], edges[1:], share])
+
+
+def draw_circulation(plt, folder: Path, end_view, frame, title: str):
+    """circulation.png and circulation.csv: the end view with the mean velocities, the
+    view that shows whether the bed rises with the wall and falls back down its surface."""
+    h_edges, v_edges, density, mean_h, mean_v = end_view
+    fig, ax = plt.subplots(figsize=(5.6, 5.0))
+    mesh = ax.pcolormesh(h_edges * 1e3, v_edges * 1e3, density.T, cmap="Greys")
+    hh, vv = 0.5 * (h_edges[1:] + h_edges[:-1]), 0.5 * (v_edges[1:] + v_edges[:-1])
+    H, V = np.meshgrid(hh, vv, indexing="ij")
+    shown = density > 0.05 * max(density.max(), 1e-30)
+    ax.quiver(1e3 * H[shown], 1e3 * V[shown], mean_h[shown], mean_v[shown], color="C3", scale_units="xy",
+              angles="xy", scale=abs(frame.angular_velocity) * 4e-3, width=0.004)
+    R = 500 * frame.diameter
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(R * np.cos(t), R * np.sin(t), "k-", lw=1)
+    ax.set_aspect("equal"); ax.set_xlabel("y [mm] (the wall rises at +y)" if frame.rising_side > 0 else "y [mm]")
+    ax.set_ylabel("z [mm]")
+    fig.colorbar(mesh, ax=ax, label="particles per cell (mean)", shrink=0.8)
+    # scale: the wall speed draws an arrow a quarter of the radius long
+    ax.set_title(f"{title} end view: density and mean velocity\n(arrow of R/4: the wall speed)".strip(), fontsize=10)
+    fig.tight_layout()
+    _savefig(fig, folder / "circulation.png"); plt.close(fig)
+    _csv(folder / "circulation.csv", ["y_m", "z_m", "particles_per_cell", "mean_vy", "mean_vz"],
+         [H.ravel(), V.ravel(), density.ravel(), mean_h.ravel(), mean_v.ravel()])
 
 
 def _top_view(ax, samples: Samples, k: int, frame):

@@ -151,3 +151,75 @@ def test_cross_section_position_by_region():
     assert where["a"]["ends"] == pytest.approx((math.hypot(0.01, 0.02), -0.01), rel=1e-6)
     turned = analysis.cross_section_position(samples_of(pos, [0, 0], drum=dict(DRUM, angular_velocity=-1.0)))
     assert turned["a"]["middle"][1] == pytest.approx(-0.01, rel=1e-6)
+
+
+# ---------------------------------------------------------------- the flow regime
+
+def ring_bed(n_ring=400, n_inner=400, omega=5.84, speed=1.0, lo=-30.0, hi=120.0, rng=None):
+    """A bed with a wall layer: n_ring particles touching the side wall at angles from the
+    bottom spread evenly over [lo, hi] degrees toward the rising side (+y for omega > 0),
+    and n_inner further in; all moving at ``speed`` times solid-body rotation with the drum."""
+    rng = rng or np.random.default_rng(5)
+    r = 1.65e-3
+    rising = 1.0 if omega >= 0 else -1.0
+    ang = np.radians(np.linspace(lo, hi, n_ring))
+    rho = np.concatenate([np.full(n_ring, 0.5 * D - r), rng.uniform(0.012, 0.018, n_inner)])
+    ang = np.concatenate([ang, np.radians(rng.uniform(-20.0, 60.0, n_inner))])
+    y, z = rising * rho * np.sin(ang), -rho * np.cos(ang)
+    x = rng.uniform(-0.04, 0.04, len(rho))
+    pos = np.column_stack([x, y, z])
+    vel = speed * omega * np.column_stack([np.zeros_like(x), -z, y])      # omega x_hat × r
+    drum = dict(DRUM, angular_velocity=omega)
+    s = samples_of(pos, np.zeros(len(rho), int), drum=drum)
+    s.velocity[:] = vel[None].astype(np.float32)
+    return s, n_ring
+
+
+@pytest.mark.parametrize("omega", [5.84, -5.84])
+def test_regime_of_a_bed_turning_with_the_drum(omega):
+    s, n_ring = ring_bed(omega=omega)
+    out = analysis.regime(s)
+    assert out["wall_layer"]["samples"] == n_ring
+    assert out["wall_layer"]["riding_fraction"] == 1.0
+    assert out["wall_layer"]["mean_speed_ratio"] == pytest.approx(1.0, abs=1e-5)
+    assert out["rotation_ratio"] == pytest.approx(1.0, abs=1e-5)
+    # ring angles evenly over [-30, 120]: the 95th percentile is at -30 + 0.95 * 150
+    assert out["carry_angle_deg"] == pytest.approx(112.5, abs=0.5)
+    assert out["bed_angle_deg"] > 0      # the bed sits toward the rising side
+    hist = np.asarray(out["wall_layer"]["histogram"])
+    assert hist.sum() == pytest.approx(1.0)
+    k = np.searchsorted(analysis.SPEED_RATIO_EDGES, 1.0, side="right") - 1
+    assert hist[k] == pytest.approx(1.0)
+
+
+def test_regime_of_a_still_bed_and_of_one_sliding_at_half_the_wall_speed():
+    still = analysis.regime(ring_bed(speed=0.0)[0])
+    assert still["wall_layer"]["riding_fraction"] == 0.0
+    assert still["carry_angle_deg"] is None
+    assert still["rotation_ratio"] == 0.0
+    half = analysis.regime(ring_bed(speed=0.5)[0])
+    assert half["wall_layer"]["riding_fraction"] == 0.0
+    assert half["wall_layer"]["median_speed_ratio"] == pytest.approx(0.5, abs=1e-5)
+    assert half["rotation_ratio"] == pytest.approx(0.5, abs=1e-5)
+
+
+def test_mobile_fraction_counts_displacements_beyond_one_diameter_in_a_second():
+    t = np.arange(201) * 0.01                   # 2 s of frames
+    start = np.array([[0.0, 0.0, -0.02], [0.01, 0.0, -0.02], [-0.01, 0.0, -0.02]])
+    drift = np.array([0.9, 1.1, 0.0]) * 3.3e-3   # diameters per second
+    pos = start[None] + t[:, None, None] * np.column_stack([drift, np.zeros(3), np.zeros(3)])[None]
+    pos[:, 2, 1] += 1e-3 * np.sin(2 * np.pi * 50 * t)      # a vibration of 1 mm that goes nowhere
+    s = samples_of(pos, [0, 0, 0], times=t)
+    assert analysis.mobile_fraction(s) == pytest.approx(1 / 3)
+    assert analysis.mobile_fraction(s.window(0.0, 0.5)) is None     # shorter than a second
+
+
+def test_end_view_counts_a_particle_in_its_cell_with_its_velocity():
+    s = samples_of(np.array([[[0.0, 0.0101, -0.0201]], [[0.0, 0.0101, -0.0201]]]), [0], times=[0.0, 0.01])
+    s.velocity[:, 0] = [0.0, 0.2, -0.1]
+    h_edges, v_edges, density, mean_h, mean_v = analysis.end_view(s, cell=2.5e-3)
+    i = np.searchsorted(h_edges, 0.0101) - 1
+    j = np.searchsorted(v_edges, -0.0201) - 1
+    assert density[i, j] == 1.0 and density.sum() == 1.0       # one particle per frame
+    assert mean_h[i, j] == pytest.approx(0.2) and mean_v[i, j] == pytest.approx(-0.1)
+    assert np.isnan(mean_h[0, 0])

@@ -99,19 +99,37 @@ def test_samples_are_the_same_on_two_ranks_and_with_an_output_rank(serial_run, t
 
 
 def test_results_page_from_shortened_runs(tmp_path):
-    """``bfcdem results`` runs the four studies (shortened here), then writes the page
-    with its figures; a second call reuses the finished runs."""
+    """``bfcdem results``' pieces on two shortened studies (a screen point and case-2, one
+    seed each): the members run, are pooled, and the page links figures that exist; a
+    second pass reuses the finished members; an unfinished member is not silently used."""
+    from coupling import results
+    from coupling.results_page import write_page
     runs, docs = tmp_path / "runs", tmp_path / "docs"
-    assert main(["results", "--np", "1", "--steps", "1000", "--runs", str(runs), "--docs", str(docs)]) == 0
-    page = (docs / "results.md").read_text()
+    studies = (results.screen_studies()[0], results.STUDIES[1])
+    folders = results.run_studies(runs, studies, seeds=1, steps=1000, jobs=2, log=lambda *a: None)
+    pooled = results.analyse_studies(folders, studies, log=lambda *a: None)
+    page_path = write_page(pooled, folders, studies, runs, docs, shortened=True)
+    page = page_path.read_text()
     assert "**These runs are shortened**" in page
-    for study in ("case1", "case1-axial", "case1-rolling-0.02", "case1-rolling-0.1", "case2", "uniform"):
-        assert json.loads((runs / study / "run.json").read_text())["steps"] == 1000
-    for link in [line.split("](")[1].rstrip(")") for line in page.splitlines() if line.startswith("![")]:
+    assert "## The calibration screen" in page and "## case-2" in page
+    assert pooled["case2"]["end_slices"]["overall_fraction"]["mean"] == pytest.approx(50 / 300)
+    for study in folders.values():
+        assert json.loads((study / "seed-1" / "run.json").read_text())["steps"] == 1000
+    links = [line.split("](")[1].rstrip(")") for line in page.splitlines() if line.startswith("![")]
+    assert links
+    for link in links:
         assert (docs / link).stat().st_size > 0, link
-    stamp = (runs / "case2" / "run.json").stat().st_mtime
-    assert main(["results", "--np", "1", "--runs", str(runs), "--docs", str(docs)]) == 0
-    assert (runs / "case2" / "run.json").stat().st_mtime == stamp
-    # an unfinished run is not silently used or overwritten
-    (runs / "case1" / "run.json").unlink()
-    assert main(["results", "--np", "1", "--runs", str(runs), "--docs", str(docs)]) == 2
+    stamp = (runs / "case2" / "seed-1" / "run.json").stat().st_mtime
+    results.run_studies(runs, studies, seeds=1, steps=1000, jobs=2, log=lambda *a: None)
+    assert (runs / "case2" / "seed-1" / "run.json").stat().st_mtime == stamp
+    (runs / "case2" / "seed-1" / "run.json").unlink()
+    with pytest.raises(ValueError, match="unfinished run"):
+        results.run_studies(runs, studies, seeds=1, steps=1000, jobs=2, log=lambda *a: None)
+
+
+@pytest.mark.parametrize("flag", ["--seeds", "--jobs", "--steps"])
+def test_results_refuses_bad_counts(tmp_path, capsys, flag):
+    assert main(["results", flag, "0", "--runs", str(tmp_path / "r"), "--docs", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{flag} = 0 is invalid" in err[0]
+    assert not (tmp_path / "r").exists()

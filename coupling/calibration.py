@@ -53,7 +53,10 @@ class Point:
 
 POINTS = tuple(
     [Point(kt, 0.4, mr) for kt in KT_RATIOS for mr in (0.0, 0.05, 0.1)]
-    + [Point("mindlin", mw, mr) for mw in (0.6, 0.8) for mr in (0.0, 0.05, 0.1)])
+    + [Point("mindlin", mw, mr) for mw in (0.6, 0.8) for mr in (0.0, 0.05, 0.1)]
+    # a second stage: none of the above rides with the wall, so the grip is pushed on
+    # to where rolling resistance stands in for the shape and roughness of real beads
+    + [Point("mindlin", mw, mr) for mw, mr in ((0.8, 0.2), (0.8, 0.4), (1.0, 0.1), (1.0, 0.4))])
 
 
 def screen_changes(data: dict, point: Point) -> dict:
@@ -80,3 +83,4 @@ def circulates(pooled: dict) -> bool | None:
 
 def point_of(name: str) -> Point | None:
     return next((p for p in POINTS if p.name == name), None)
+

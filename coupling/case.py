@@ -61,7 +61,8 @@ from particles.species import Species
 from particles.walls import Drum, Plane
 
 BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial",
-                 "drum-case1-rolling-0.02", "drum-case1-rolling-0.1")
+                 "drum-case1-rolling-0.02", "drum-case1-rolling-0.1", "drum-case1-high-grip",
+                 "drum-case2-high-grip")
 
 
 class CaseError(ValueError):

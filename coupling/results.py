@@ -9,7 +9,7 @@ ensemble folder (:mod:`coupling.ensemble`): ``RUNS/<study>/seed-<s>/``.  The stu
 * ``screen/<point>`` — case-1 for 10 s at every point of the calibration screen
   (:mod:`coupling.calibration`), three seeds each;
 * ``case1``, ``case2`` — the paper-literal cases, 40 s, three seeds;
-* ``case1-calibrated``, ``case2-calibrated`` — the calibrated cases, 40 s, three seeds;
+* ``case1-high-grip``, ``case2-high-grip`` — case-1 and case-2 at the strongest grip of the screen, 40 s, three seeds;
 * ``case1-grid-walls`` — case-1 against the drum grid's wall faces (the paper's walls);
 * ``case1-axial`` — case-1 started separated along the axis (one run);
 * ``uniform`` — the 10,000-sphere bed, 1 s, on 2 ranks (one run).
@@ -51,8 +51,8 @@ class Study:
 STUDIES = (
     Study("case1", "drum-case1"),
     Study("case2", "drum-case2"),
-    Study("case1-calibrated", "drum-case1-calibrated"),
-    Study("case2-calibrated", "drum-case2-calibrated"),
+    Study("case1-high-grip", "drum-case1-high-grip"),
+    Study("case2-high-grip", "drum-case2-high-grip"),
     Study("case1-grid-walls", "drum-case1", {"drum.walls": "grid", "grid.walls": True}),
     Study("case1-axial", "drum-case1-axial", seeds=1),
     Study("uniform", "drum-uniform", seeds=1, ranks=2),

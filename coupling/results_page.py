@@ -13,13 +13,21 @@ from . import calibration
 from .output import _atomic
 
 
-def _ci(x, spec: str = ".2f", scale: float = 1.0) -> str:
-    """mean [low, high] of a pooled number; the mean alone for one member; a dash for none."""
+def _ci(x, spec: str = ".2f", scale: float = 1.0, fraction: bool = False) -> str:
+    """mean [low, high] of a pooled number; the mean alone for one member; a dash for none.
+    A ``fraction``'s interval is shown within [0, 1]."""
     if not isinstance(x, dict) or x.get("mean") is None:
         return "—"
     if x.get("low") is None:
         return format(x["mean"] * scale, spec)
-    return f"{x['mean'] * scale:{spec}} [{x['low'] * scale:{spec}}, {x['high'] * scale:{spec}}]"
+    low, high = x["low"], x["high"]
+    if fraction:
+        low, high = max(low, 0.0), min(high, 1.0)
+    return f"{x['mean'] * scale:{spec}} [{low * scale:{spec}}, {high * scale:{spec}}]"
+
+
+def _yes(ok) -> str:
+    return "—" if ok is None else ("yes" if ok else "no")
 
 
 def _get(pooled: dict, *path):
@@ -84,20 +92,30 @@ def _header(shortened: bool) -> list[str]:
 
 
 def _timing(runs: Path, folders: dict) -> list[str]:
-    path = runs / "timings.json"
-    calls = json.loads(path.read_text()) if path.exists() else []
+    """Run time of the members, and the wall clock from the first member's start to the
+    last one's end (the members run two at a time, so the span is about half the sum)."""
+    import datetime as dt
     members = [m for f in folders.values() for m in sorted(Path(f).glob("seed-*/run.json"))]
     records = [json.loads(m.read_text()) for m in members]
+    if not records:
+        return []
     compute = sum(r["wall_clock_s"] for r in records)
-    ran = [c for c in calls if c["members_run"]]
-    wall = sum(c["wall_clock_s"] for c in ran)
-    machine = f"{records[0]['cpus']} CPUs ({records[0]['machine']})" if records else "—"
+    ends = [dt.datetime.strptime(r["finished"], "%Y-%m-%d %H:%M:%S") for r in records]
+    starts = [e - dt.timedelta(seconds=r["wall_clock_s"]) for e, r in zip(ends, records)]
+    span = (max(ends) - min(starts)).total_seconds()
+    by_length = {}
+    for r in records:
+        by_length.setdefault(round(r["simulated_s"], 6), []).append(r["wall_clock_s"])
     return [
         "## How long it took",
         "",
-        f"{len(records)} member runs, {compute / 60:.0f} minutes of run time in all; the calls of `bfcdem results` "
-        f"that ran them took {wall / 60:.0f} minutes of wall clock ({len(ran)} call(s), members two at a time on "
-        f"{machine}; the rest of each call, the analysis and this page, about a minute).",
+        f"{len(records)} member runs: {compute / 60:.0f} minutes of run time in all, {span / 60:.0f} minutes of wall "
+        f"clock from the first start to the last end on {records[0]['cpus']} CPUs ({records[0]['machine']}), two "
+        "members at a time; the analysis and this page take a few minutes more.",
+        "",
+        "| simulated | members | run time each (min–max) |",
+        "|---|---|---|",
+        *[f"| {t:g} s | {len(w)} | {min(w) / 60:.1f}–{max(w) / 60:.1f} min |" for t, w in sorted(by_length.items())],
         "",
     ]
 
@@ -112,8 +130,10 @@ def _methods() -> list[str]:
         f"with v_θ/(Ω r) ≥ {0.8:g}.",
         "- **Carry angle**: the angle from the bottom, toward the rising wall, below which 95 % of the riding "
         "wall-layer particles are: how far the wall carries the bed before it leaves it.",
-        "- **Bed angle**: the angle of the bed's centroid from the bottom.  A bed that slides as a block on a wall "
-        "of friction μ_w sits near atan μ_w (21.8° for 0.4).",
+        "- **Bed angle**: the angle of the bed's centroid from the bottom.  A single sphere on the wall of this "
+        "drum (Ω²R/g = 0.087) can be held by Coulomb friction up to sin θ = μ_w (cos θ + Ω²R/g), 23.7° for the "
+        "paper's μ_w = 0.4; a sheet of spheres along the wall, pressed together along its length, also presses "
+        "on the curved wall and is held higher (a capstan), so a high bed angle alone does not mean a riding bed.",
         "- **Rotation ratio**: the bed's angular momentum about the axis over that of the same particles turning "
         "with the drum (1 solid-body, 0 still; a circulating bed, up with the wall and down its surface, between).",
         "- **Mobile fraction**: the share of particles that move more than one diameter in a second.",
@@ -150,10 +170,10 @@ def _screen(pooled: dict, folders: dict, img: Path) -> list[str]:
     for point, s in rows:
         lines.append(
             f"| {calibration.KT_RATIOS[point.kt]:.2f} ({point.kt}) | {point.wall_friction:g} | {point.rolling:g} | "
-            f"{'yes' if point.paper_values_only else 'no'} | {_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'))} | "
+            f"{'yes' if point.paper_values_only else 'no'} | {_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'), fraction=True)} | "
             f"{_ci(_get(s, 'regime', 'rotation_ratio'))} | {_ci(_get(s, 'regime', 'bed_angle_deg'), '.1f')} | "
-            f"{_ci(_get(s, 'regime', 'carry_angle_deg'), '.0f')} | {_ci(_get(s, 'regime', 'mobile_fraction'))} | "
-            f"{_ci(_get(s, 'lacey', 'window_mean'))} | {_verdict(calibration.circulates(s)).replace('met', 'yes')} |")
+            f"{_ci(_get(s, 'regime', 'carry_angle_deg'), '.0f')} | {_ci(_get(s, 'regime', 'mobile_fraction'), fraction=True)} | "
+            f"{_ci(_get(s, 'lacey', 'window_mean'))} | {_yes(calibration.circulates(s))} |")
     lines += [""]
     first = next(name for name in pooled if name.startswith("screen/"))
     return lines + _figure(folders[first] / "ensemble", "circulation.png", img, "screen-paper",
@@ -167,11 +187,11 @@ def _regime_rows(pooled: dict, names: list[str]) -> list[str]:
         s = pooled.get(name)
         if s is None:
             continue
-        lines.append(f"| {name} | {_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'))} | "
+        lines.append(f"| {name} | {_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'), fraction=True)} | "
                      f"{_ci(_get(s, 'regime', 'rotation_ratio'))} | {_ci(_get(s, 'regime', 'bed_angle_deg'), '.1f')} | "
                      f"{_ci(_get(s, 'regime', 'carry_angle_deg'), '.0f')} | "
-                     f"{_ci(_get(s, 'regime', 'mobile_fraction'))} | "
-                     f"{_verdict(calibration.circulates(s)).replace('met', 'yes')} |")
+                     f"{_ci(_get(s, 'regime', 'mobile_fraction'), fraction=True)} | "
+                     f"{_yes(calibration.circulates(s))} |")
     return lines + [""]
 
 
@@ -190,7 +210,7 @@ def _case1_row(name: str, s: dict) -> str:
 
 
 def _case1(pooled: dict, folders: dict, img: Path) -> list[str]:
-    names = [n for n in ("case1-calibrated", "case1", "case1-grid-walls") if n in pooled]
+    names = [n for n in ("case1-high-grip", "case1", "case1-grid-walls") if n in pooled]
     if not names:
         return []
     lines = [
@@ -236,7 +256,7 @@ def _case2_row(name: str, s: dict) -> str:
 
 
 def _case2(pooled: dict, folders: dict, img: Path) -> list[str]:
-    names = [n for n in ("case2-calibrated", "case2") if n in pooled]
+    names = [n for n in ("case2-high-grip", "case2") if n in pooled]
     if not names:
         return []
     lines = [

@@ -1,18 +1,21 @@
 """``bfcdem results``: the paper's drum studies rerun as ensembles, analysed and written up.
 
-    bfcdem results                 # the screen, the ensembles, the page (about 80 minutes on 2 cores)
-    bfcdem results --screen-only   # the calibration screen alone (about 35 minutes)
+    bfcdem results                 # the screen, the ensembles, the page (about 2 hours on 2 cores)
+    bfcdem results --screen-only   # the calibration screen alone (about 40 minutes)
 
 Runs go into ``--runs`` (default ``bfcdem-results``), one folder per study, each an
 ensemble folder (:mod:`coupling.ensemble`): ``RUNS/<study>/seed-<s>/``.  The studies:
 
 * ``screen/<point>`` — case-1 for 10 s at every point of the calibration screen
   (:mod:`coupling.calibration`), three seeds each;
-* ``case1``, ``case2`` — the paper-literal cases, 40 s, three seeds;
-* ``case1-high-grip``, ``case2-high-grip`` — case-1 and case-2 at the strongest grip of the screen, 40 s, three seeds;
-* ``case1-grid-walls`` — case-1 against the drum grid's wall faces (the paper's walls);
+* ``case1``, ``case2`` — the paper-literal cases, 40 s, five and three seeds;
+* ``case1-high-grip``, ``case2-high-grip`` — case-1 and case-2 at the strongest grip of
+  the screen, 40 s, three seeds;
+* ``case1-grid-walls`` — case-1 against the drum grid's wall faces (the paper's walls),
+  three seeds;
 * ``case1-axial`` — case-1 started separated along the axis (one run);
-* ``uniform`` — the 10,000-sphere bed, 1 s, on 2 ranks (one run).
+* ``uniform`` — the 10,000-sphere bed, 1 s (one run; the answer is the same on any
+  number of ranks, and one rank per run keeps both cores busy).
 
 Members run as separate processes, one per core; a finished member is used again, so
 the page can be redrawn from existing runs in a minute, and an interrupted call goes
@@ -34,7 +37,7 @@ from . import calibration, ensemble
 from .output import _atomic
 from .results_page import write_page
 
-SEEDS = 3
+SEEDS = 3          # members of an ensemble (Student's t at 2 degrees of freedom: 4.30)
 
 
 @dataclass(frozen=True)
@@ -48,14 +51,15 @@ class Study:
     ranks: int = 1
 
 
+# in the order they are started: the longest first, so that the cores stay busy to the end
 STUDIES = (
-    Study("case1", "drum-case1"),
+    Study("uniform", "drum-uniform", seeds=1),
+    Study("case1", "drum-case1", seeds=5),
     Study("case2", "drum-case2"),
     Study("case1-high-grip", "drum-case1-high-grip"),
     Study("case2-high-grip", "drum-case2-high-grip"),
     Study("case1-grid-walls", "drum-case1", {"drum.walls": "grid", "grid.walls": True}),
     Study("case1-axial", "drum-case1-axial", seeds=1),
-    Study("uniform", "drum-uniform", seeds=1, ranks=2),
 )
 
 

@@ -63,7 +63,7 @@ def write_page(pooled: dict, folders: dict, studies, runs: Path, docs: Path, sho
     img = docs / "img" / "results"
     img.mkdir(parents=True, exist_ok=True)
     lines = _header(shortened) + _timing(runs, folders) + _methods()
-    for section in (_screen, _case1, _case2, _walls, _axial_and_uniform):
+    for section in (_conclusion, _screen, _case1, _case2, _walls, _axial_and_uniform):
         lines += section(pooled, folders, img)
     page = docs / "results.md"
     _atomic(page, lambda p: p.write_text("\n".join(lines) + "\n"))
@@ -144,6 +144,36 @@ def _methods() -> list[str]:
         "between the same species' maps of the two halves of the window (the sampling noise).",
         "",
     ]
+
+
+def _conclusion(pooled: dict, folders: dict, img: Path) -> list[str]:
+    """What the screen says about the regime, read from its rows."""
+    rows = [(calibration.point_of(name.split("/", 1)[1]), s) for name, s in pooled.items()
+            if name.startswith("screen/")]
+    rows = [(p, s) for p, s in rows if _mean(s, "regime", "rotation_ratio") is not None]
+    if not rows:
+        return []
+    circulating = [p for p, s in rows if calibration.circulates(s)]
+    best, best_s = max(rows, key=lambda r: _mean(r[1], "regime", "rotation_ratio"))
+    paper = [s for p, s in rows if p.paper_values_only]
+    lines = ["## In short", ""]
+    if circulating:
+        lines.append(f"{len(circulating)} of the {len(rows)} screened sets circulate: "
+                     + ", ".join(p.name for p in circulating) + ".")
+    else:
+        lines.append(
+            f"**No screened set reaches the circulating regime** of the paper's experiment ({len(rows)} sets, "
+            f"{calibration.SCREEN_SEEDS} seeds each).  At the paper's wall friction 0.4, whatever k_t and rolling "
+            "resistance, the wall slides under a bed that hardly moves (riding fraction at most "
+            f"{max(_mean(s, 'regime', 'wall_layer', 'riding_fraction') for s in paper):.3f}, rotation ratio at most "
+            f"{max(_mean(s, 'regime', 'rotation_ratio') for s in paper):.3f}).  More grip lifts the bed as a sheet "
+            "along the rising wall, but the sheet still slides: the strongest, "
+            f"`{best.name}`, gives a riding fraction of {_ci(_get(best_s, 'regime', 'wall_layer', 'riding_fraction'), '.3f', fraction=True)} "
+            f"and a rotation ratio of {_ci(_get(best_s, 'regime', 'rotation_ratio'), '.3f')} (1 would be turning with "
+            "the drum).  The sweep's table below is therefore the result; `drum-case1-high-grip` and "
+            "`drum-case2-high-grip` carry that strongest set to 40 s, as the nearest approach, not as a calibration "
+            "that reproduces the paper's regime.")
+    return lines + [""]
 
 
 def _screen(pooled: dict, folders: dict, img: Path) -> list[str]:
@@ -237,7 +267,10 @@ def _case1(pooled: dict, folders: dict, img: Path) -> list[str]:
         lines += _figure(folder / "ensemble", "lacey.png", img, name, f"Lacey index of {name} over the seeds")
         lines += _figure(folder / "ensemble", "circulation.png", img, name, f"end view of {name}")
         lines += _figure(folder / "ensemble", "regime.png", img, name, f"wall-layer speeds of {name}")
-        lines += _figure(folder / "ensemble", "maps.png", img, name, f"time-averaged maps of {name}")
+        lines += _figure(folder / "ensemble", "maps.png", img, name,
+                         f"time-averaged maps of {name} (the paper's Figs. 8, 9)")
+        lines += _figure(folder / "seed-1" / "analysis", "top_views.png", img, name,
+                         f"top views of {name}, seed 1 (the paper's Figs. 6, 7)")
     return lines
 
 

@@ -105,7 +105,7 @@ def test_results_page_from_shortened_runs(tmp_path):
     from coupling import results
     from coupling.results_page import write_page
     runs, docs = tmp_path / "runs", tmp_path / "docs"
-    studies = (results.screen_studies()[0], results.STUDIES[1])
+    studies = (results.screen_studies()[0], next(s for s in results.STUDIES if s.name == "case2"))
     folders = results.run_studies(runs, studies, seeds=1, steps=1000, jobs=2, log=lambda *a: None)
     pooled = results.analyse_studies(folders, studies, log=lambda *a: None)
     page_path = write_page(pooled, folders, studies, runs, docs, shortened=True)

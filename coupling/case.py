@@ -113,6 +113,16 @@ def _typed(where, value, kind):
         if not (isinstance(value, list) and len(value) == 3):
             raise CaseError(f"{where} = {value!r} is invalid; allowed: a list of 3 numbers")
         return tuple(_typed(where, v, "number") for v in value)
+    if kind == "direction":
+        v = _typed(where, value, "vec3")
+        if not any(v):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a list of 3 numbers, not all zero (a direction)")
+        return v
+    if kind == "seed":
+        v = _typed(where, value, "int")
+        if not 0 <= v < 2**63:
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: an integer >= 0")
+        return v
     if kind == "counts":
         if not isinstance(value, dict):
             raise CaseError(f"{where} = {value!r} is invalid; allowed: a table species-name = count")
@@ -148,9 +158,9 @@ SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitutio
            "wall_restitution": "number", "wall_friction": "number", "rolling_friction": "number",
            "wall_rolling_friction": "number"}
 DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": "number",
-        "centre": "vec3", "axis": "vec3"}
-PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "vec3", "velocity": "vec3"}
-FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "int", "gap": "number"}
+        "centre": "vec3", "axis": "direction"}
+PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "direction", "velocity": "vec3"}
+FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "seed", "gap": "number"}
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive",
           "log_interval": "positive", "sample_interval": "positive"}
 ANALYSIS = {"average_from": "number", "average_to": "number", "map_cell": "positive", "lacey_cell": "positive",
@@ -165,7 +175,7 @@ FLUID = {"medium": "str", "density": "positive", "viscosity": "positive", "flow"
          "method": "str"}
 FLOWS = ("still", "uniform", "solid-body", "stokes", "navier-stokes", "file")
 MEDIA = ("air", "water")
-RELEASE = {"counts": "counts", "lower": "vec3", "upper": "vec3", "velocity": "vec3", "seed": "int"}
+RELEASE = {"counts": "counts", "lower": "vec3", "upper": "vec3", "velocity": "vec3", "seed": "seed"}
 
 
 @dataclass
@@ -240,9 +250,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
 
         import grids.builders
         params = inspect.signature(getattr(grids.builders, grid["builder"])).parameters
-        for key in grid.get("options", {}):
-            if key not in params:
-                raise _unknown(f"grid.options ({grid['builder']})", key, [p for p in params])
+        _check_grid_options(grid["builder"], grid.get("options", {}), params)
     if drum is None and not planes and grid is None:
         raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or a [grid]")
     dt = t["step"]
@@ -256,7 +264,8 @@ def parse_case(data: dict, where: str = "case") -> Case:
         duration = t["duration"]
     else:
         raise CaseError("time: missing key 'duration' (or 'revolutions')")
-    steps = max(1, int(round(duration / dt)))
+    steps = _step_count(duration, dt, "time.revolutions" if "revolutions" in t else "time.duration",
+                        t.get("revolutions", duration))
     if ("fill" in top) == ("release" in top):
         raise CaseError("give the particles by a [fill] of the drum or a [release] in a box, one of the two")
     fill = release = None
@@ -270,6 +279,9 @@ def parse_case(data: dict, where: str = "case") -> Case:
         fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
                 "counts": [f["counts"].get(n, 0) for n in names], "seed": f.get("seed", 0),
                 "gap": f.get("gap", 0.05)}
+        if fill["gap"] < 0:
+            raise CaseError(f"fill.gap = {fill['gap']!r} is invalid; allowed: a number >= 0 (the lattice spacing "
+                            "is (1 + gap) times the largest diameter)")
         from .fill import ARRANGEMENTS, METHODS
         if fill["method"] not in METHODS:
             raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
@@ -326,6 +338,50 @@ def parse_case(data: dict, where: str = "case") -> Case:
                 source=data)
 
 
+#: the most steps a case may ask for (10,000 s at a step of a microsecond)
+MAX_STEPS = 10**10
+#: the most cells a grid may ask for, as the product of its integer options (an upper estimate)
+MAX_GRID_CELLS = 10**7
+
+
+def _step_count(duration: float, dt: float, key: str, value: float) -> int:
+    """The run's number of steps; more than :data:`MAX_STEPS` is a CaseError naming ``key``."""
+    ratio = duration / dt
+    if not ratio <= MAX_STEPS:
+        raise CaseError(f"{key} = {value:g} is invalid: {ratio:.3g} steps of time.step = {dt:g} s; allowed: at "
+                        f"most {MAX_STEPS:.0e} steps ({MAX_STEPS * dt:.3g} s)")
+    return max(1, int(round(ratio)))
+
+
+def _check_grid_options(builder: str, options: dict, params) -> None:
+    """Each option of a grid builder typed as its default is, counts >= 1, and the
+    product of the counts bounded before anything is allocated."""
+    where = f"grid.options ({builder})"
+    cells = 1
+    for key, value in options.items():
+        default = params[key].default if key in params else None
+        if key not in params or not isinstance(default, (int, float, str, tuple)):
+            raise _unknown(where, key, [k for k, p in params.items() if isinstance(p.default, (int, float, str, tuple))])
+        name = f"grid.options.{key}"
+        if isinstance(default, tuple):
+            kind = "int" if all(isinstance(d, int) for d in default) else "number"
+            if not (isinstance(value, list) and len(value) == len(default)):
+                raise CaseError(f"{name} = {value!r} is invalid; allowed: a list of {len(default)} "
+                                f"{'integers' if kind == 'int' else 'numbers'}")
+            values = [_typed(name, v, kind) for v in value]
+        else:
+            kind = {bool: "bool", int: "int", float: "number", str: "str"}[type(default)]
+            values = [_typed(name, value, kind)]
+        if kind == "int":
+            if min(values) < 1:
+                raise CaseError(f"{name} = {value!r} is invalid; allowed: integers >= 1 (cell counts)")
+            for v in values:
+                cells *= v ** 3 if key == "resolution" else v
+    if cells > MAX_GRID_CELLS:
+        raise CaseError(f"grid.options: the integer options of {builder} multiply to {cells:.3g} cells; allowed: "
+                        f"at most {MAX_GRID_CELLS:.0e}")
+
+
 def _check_fluid(f: dict, grid, drum) -> dict:
     """Names and combinations of the [fluid] table; the defaults filled in."""
     from particles.fluid_forces import law_codes
@@ -373,13 +429,29 @@ def load_case(spec: str) -> Case:
         where = spec
     else:
         path = Path(spec)
-        if not path.exists():
-            raise CaseError(f"case {spec!r} is neither a file nor a built-in case; built-in: "
-                            f"{', '.join(BUILTIN_CASES)}")
-        text = path.read_text()
+        text = _read_case_file(path)
         where = str(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{where}: not valid TOML: {exc}") from None
     return parse_case(data, where)
+
+
+def _read_case_file(path: Path) -> str:
+    """The text of a case file; anything that is not a readable UTF-8 file is a CaseError."""
+    builtin = f"allowed: a case file (TOML) or a built-in case: {', '.join(BUILTIN_CASES)}"
+    try:
+        if not path.exists():
+            raise CaseError(f"case {str(path)!r} is neither a file nor a built-in case; {builtin}")
+        if path.is_dir():
+            raise CaseError(f"case {str(path)!r} is a directory; {builtin}")
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise CaseError(f"case {str(path)!r} is not a text file (byte {exc.start} is not UTF-8); "
+                        f"allowed: a case file in TOML (UTF-8)") from None
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, CaseError):
+            raise
+        raise CaseError(f"case {str(path)!r} cannot be read ({getattr(exc, 'strerror', None) or exc}); "
+                        f"{builtin}") from None

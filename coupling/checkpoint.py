@@ -66,14 +66,22 @@ def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path | 
 def read_checkpoint(path) -> dict:
     """The checkpoint's arrays and its ``meta`` (time, step, dt, case)."""
     path = Path(path)
+    if not zipfile.is_zipfile(path):
+        what = "does not exist" if not path.exists() else "is a directory" if path.is_dir() else \
+            "is not a checkpoint (not an .npz archive)"
+        raise ValueError(f"{str(path)!r} {what}; allowed: a checkpoint.npz written by bfcdem run")
     try:
         with np.load(path) as data:
             out = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"checkpoint {str(path)!r} cannot be read: {exc}") from None
-    if "meta" not in out:
-        raise ValueError(f"checkpoint {str(path)!r} is not a bfcdem checkpoint")
-    out["meta"] = json.loads(out["meta"].tobytes().decode())
+    try:
+        out["meta"] = json.loads(out["meta"].tobytes().decode())
+    except (KeyError, ValueError):
+        raise ValueError(f"{str(path)!r} is not a bfcdem checkpoint (an .npz archive without its meta record); "
+                         f"allowed: a checkpoint.npz written by bfcdem run") from None
+    if not isinstance(out["meta"], dict):
+        raise ValueError(f"{str(path)!r} is not a bfcdem checkpoint; allowed: a checkpoint.npz written by bfcdem run")
     if out["meta"].get("format") != FORMAT:
         raise ValueError(f"checkpoint {str(path)!r} has format {out['meta'].get('format')!r}; "
                          f"this version reads {FORMAT!r}")

@@ -21,6 +21,10 @@ from particles.walls import Drum
 
 ARRANGEMENTS = ("mixed", "axial", "sided", "layered")
 METHODS = ("lattice", "random")
+#: the most lattice sites a fill may lay out (each costs about 100 bytes while filling)
+MAX_LATTICE_SITES = 10**7
+#: the most particles placed one by one at random (each try is tested against all placed)
+MAX_RANDOM_PARTICLES = 20_000
 
 
 def _drum_frame(drum: Drum):
@@ -49,6 +53,9 @@ def fill_drum(drum: Drum, species: list[Species], counts: list[int], method: str
     for s, c in zip(species, counts):
         if not (isinstance(c, (int, np.integer)) and c >= 0):
             raise ValueError(f"count of species {s.name!r} = {c!r} is invalid; allowed: an integer >= 0")
+    if method == "random" and sum(counts) > MAX_RANDOM_PARTICLES:
+        raise ValueError(f"method 'random' places at most {MAX_RANDOM_PARTICLES} particles and fill.counts asks "
+                         f"for {sum(counts)}; allowed: method = 'lattice' for more")
     rng = np.random.default_rng(seed)
     centre, axis, side, up = _drum_frame(drum)
     R, H = 0.5 * drum.diameter, 0.5 * drum.length
@@ -70,6 +77,7 @@ def _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement):
     d_max = max(species[s].diameter for s in present) if present else 1.0
     a = (1.0 + gap) * d_max
     edge = a * (1.0 + 2.0 * jitter)          # room for the jitter of a full super-cell
+    _check_lattice_size(R, H, a, edge)
     xs = np.arange(-H + 0.5 * edge, H - 0.5 * edge + 1e-15, a)
     ys = np.arange(-R + 0.5 * edge, R - 0.5 * edge + 1e-15, a)
     X, Y, Z = np.meshgrid(xs, ys, ys, indexing="ij")
@@ -106,6 +114,17 @@ def _lattice_fill(species, counts, R, H, rng, gap, jitter, arrangement):
     local = local + rng.uniform(-jitter, jitter, local.shape) * own[:, None]
     order = np.lexsort((local[:, 0], local[:, 1], local[:, 2]))
     return local[order], species_index[order]
+
+
+def _check_lattice_size(R, H, a, edge):
+    """The lattice's site count, from the drum's size alone, before any site is made."""
+    along = max(0.0, (2 * H - edge) / a) + 1
+    across = max(0.0, (2 * R - edge) / a) + 1
+    sites = along * across * across
+    if not sites <= MAX_LATTICE_SITES:
+        raise ValueError(f"the lattice over the drum (drum.diameter = {2 * R:g} m, drum.length = {2 * H:g} m) "
+                         f"would have {sites:.3g} sites of {a:.3g} m; allowed: at most {MAX_LATTICE_SITES:.0e} "
+                         f"(lengths are in metres)")
 
 
 def _arrange(counts, local, arrangement, rng):

@@ -19,14 +19,36 @@ from pathlib import Path
 import numpy as np
 
 
+def check_out_folder(base: str | os.PathLike) -> Path:
+    """``base`` as an output folder: new, or an empty folder, below folders only; else a
+    FileExistsError saying what it is (nothing is created here)."""
+    path = Path(base)
+    allowed = "choose a new or empty folder (nothing was overwritten)"
+    for parent in reversed(path.parents):
+        if parent.exists() and not parent.is_dir():
+            raise FileExistsError(f"--out {str(path)!r} lies below {str(parent)!r}, which is a file; {allowed}")
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(f"--out {str(path)!r} is a file; {allowed}")
+    if path.is_dir():
+        try:
+            empty = not any(path.iterdir())
+        except OSError as exc:
+            raise FileExistsError(f"--out {str(path)!r} cannot be read ({exc.strerror}); {allowed}") from None
+        if not empty:
+            raise FileExistsError(f"output folder {str(path)!r} exists and is not empty; "
+                                  "choose a new one (nothing was overwritten)")
+    return path
+
+
 def new_run_folder(base: str | os.PathLike | None, name: str) -> Path:
     """A fresh folder: ``base`` itself if it does not exist yet, else ``base/name-TIME[-k]``."""
     if base is not None:
-        path = Path(base)
-        if path.exists() and any(path.iterdir()):
-            raise FileExistsError(f"output folder {str(path)!r} exists and is not empty; "
-                                  "choose a new one (nothing was overwritten)")
-        path.mkdir(parents=True, exist_ok=True)
+        path = check_out_folder(base)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FileExistsError(f"--out {str(path)!r} cannot be made ({exc.strerror}); choose a folder "
+                                  "where this user may write") from None
         return path
     root = Path("bfcdem-output")
     stamp = time.strftime("%Y%m%d-%H%M%S")

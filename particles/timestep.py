@@ -124,3 +124,143 @@ def check_time_step(species: list[Species], tables: ContactTables, dt: float, wa
                 f"{100 * (high / m.restitution - 1):+.0f} %, mean {mean:.3f}) instead of {m.restitution:.3f}",
                 ContactResolutionWarning, stacklevel=3)
     return modes
+
+
+# ------------------------------------------------------------------ fluid forces
+#
+# The fluid force is evaluated every ``interval`` steps from the particle's velocity
+# and held in between (a zeroth-order hold).  With the kick–drift steps the velocity
+# after a hold of h = interval·Δt is
+#
+#     v' − u_f = (v − u_f)(1 − h/τ)
+#
+# for a linear drag F = m (u_f − v)/τ, so the slip is damped while |1 − h/τ| < 1, i.e.
+#
+#     h < 2τ                                        (the stability limit)
+#
+# and decays by 1 − h/τ per interval instead of exp(−h/τ) (the accuracy).  The same
+# holds for the spin under the damping torque with τ_R = I/(8π μ r³ h_R).  For a
+# nonlinear law τ is that of its linearisation, τ = m / (∂F/∂v): Stokes drag
+# 3π μ d gives τ_S = ρ_p d²/(18 μ); Schiller–Naumann multiplies ∂F/∂v by
+# d(f·Re)/dRe = 1 + 0.15·1.687 Re^0.687 (0.44 Re/12 above Re = 1000), so the
+# response is faster at the Reynolds number of the case's fastest slip.  Buoyancy is a
+# constant force (no limit); the fluid's added mass is not modelled.  The Magnus lift
+# turns the slip rather than damping it and is left out of the limit.
+
+#: fewer holds than this per response time get a warning on the accuracy
+MIN_INTERVALS_PER_RESPONSE = 10.0
+
+
+class FluidTimeStepError(TimeStepError):
+    """The coupling is unstable; ``key`` is "step" or "interval" (what to reduce)."""
+
+    def __init__(self, message: str, key: str):
+        super().__init__(message)
+        self.key = key
+
+
+class CouplingAccuracyWarning(UserWarning):
+    pass
+
+
+@dataclass(frozen=True)
+class FluidMode:
+    label: str                  # "drag on N3", "damping torque on N3"
+    response_time: float        # τ of the linearised law at the case's slip [s]
+    reynolds: float             # the Reynolds number it was taken at
+
+    @property
+    def critical_hold(self) -> float:
+        """The longest hold interval·Δt that is still stable (exclusive) [s]."""
+        return 2.0 * self.response_time
+
+
+def drag_slope(law: str, reynolds: float) -> float:
+    """d(f·Re)/dRe of the drag law: ∂F/∂v over its Stokes value."""
+    if law == "stokes":
+        return 1.0
+    if reynolds <= 1000.0:
+        return 1.0 + 0.15 * 1.687 * reynolds**0.687
+    return 0.44 * reynolds / 12.0
+
+
+def torque_slope(law: str, reynolds: float) -> float:
+    """d(h·Re_R)/dRe_R of the torque law: ∂T/∂Ω over its Stokes value."""
+    if law == "stokes" or reynolds <= 32.0:
+        return 1.0
+    return (19.35 * math.sqrt(reynolds) + 128.4) / (64.0 * math.pi)
+
+
+def settling_speed(s: Species, density: float, viscosity: float, law: str, gravity: float,
+                   buoyancy: bool) -> float:
+    """Terminal speed of ``s`` falling in the fluid under ``gravity`` [m/s] (bisection
+    on m g' = 3π μ d f(Re) v)."""
+    from .fluid_forces import schiller_naumann_drag_factor
+    g = gravity * (1.0 - density / s.density if buoyancy else 1.0)
+    weight = abs(g) * s.density * math.pi * s.diameter**3 / 6.0
+    if weight == 0.0:
+        return 0.0
+
+    def drag(v):
+        f = 1.0 if law == "stokes" else schiller_naumann_drag_factor(density * s.diameter * v / viscosity)
+        return 3.0 * math.pi * viscosity * s.diameter * f * v
+
+    lo, hi = 0.0, weight / (3.0 * math.pi * viscosity * s.diameter)     # the Stokes speed is the fastest
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if drag(mid) < weight else (lo, mid)
+    return hi
+
+
+def fluid_modes(species: list[Species], density: float, viscosity: float, drag: str, torque: str,
+                slip: float, spin: float) -> list[FluidMode]:
+    """The response times of drag (and damping torque, unless ``torque`` is "none") of
+    every species at the slip speed ``slip`` [m/s] and relative spin ``spin`` [rad/s]
+    (plus the spin a slip can give it, slip/r) that the case can reach."""
+    modes = []
+    for s in species:
+        d = s.diameter
+        re = density * d * slip / viscosity
+        tau = s.density * d * d / (18.0 * viscosity)
+        modes.append(FluidMode(f"drag on {s.name}", tau / drag_slope(drag, re), re))
+        if torque != "none":
+            re_r = density * d * d * (spin + slip / s.radius) / viscosity
+            tau_r = s.density * d * d / (60.0 * viscosity)
+            modes.append(FluidMode(f"damping torque on {s.name}", tau_r / torque_slope(torque, re_r), re_r))
+    return modes
+
+
+def check_fluid_time_step(modes: list[FluidMode], dt: float, interval: int) -> FluidMode:
+    """Raise :class:`FluidTimeStepError` if holding the fluid force over ``interval``
+    steps of ``dt`` is unstable for any mode; warn where fewer than
+    :data:`MIN_INTERVALS_PER_RESPONSE` holds fit in a response time.  Returns the
+    fastest mode."""
+    worst = min(modes, key=lambda m: m.response_time)
+    hold = interval * dt
+    where = f"the {worst.label} (response time {worst.response_time:.3g} s at Re = {worst.reynolds:.3g})"
+    if dt >= worst.critical_hold:
+        raise FluidTimeStepError(
+            f"time step {dt:.3g} s is at or beyond the stability limit of {where}: the fluid force held over a "
+            f"step must be shorter than twice the response time; largest allowed step: {worst.critical_hold:.3g} s",
+            "step")
+    if hold >= worst.critical_hold:
+        largest = math.ceil(worst.critical_hold / dt) - 1
+        raise FluidTimeStepError(
+            f"{interval} steps of {dt:.3g} s ({hold:.3g} s) are at or beyond the stability limit of {where}: "
+            f"the fluid force must be held for less than twice the response time; largest allowed interval: "
+            f"{largest} steps", "interval")
+    if hold * MIN_INTERVALS_PER_RESPONSE > worst.response_time:
+        warnings.warn(_accuracy_note(worst, hold), CouplingAccuracyWarning, stacklevel=3)
+    return worst
+
+
+def _accuracy_note(mode: FluidMode, hold: float) -> str:
+    ratio = hold / mode.response_time
+    head = (f"the fluid force is held for {hold:.3g} s, {ratio:.2f} of the response time of the {mode.label} "
+            f"({mode.response_time:.3g} s; at most {1 / MIN_INTERVALS_PER_RESPONSE:g} recommended)")
+    if ratio >= 1.0:
+        return (f"{head}: its slip overshoots, changing sign every hold and shrinking by {abs(1 - ratio):.2f} "
+                f"per hold instead of {math.exp(-ratio):.2f}")
+    effective = -hold / math.log(1.0 - ratio)
+    return (f"{head}: the slip relaxes with a response time of {effective:.3g} s instead of "
+            f"{mode.response_time:.3g} s ({100 * (effective / mode.response_time - 1):+.0f} %)")

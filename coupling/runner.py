@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .case import Case, CaseError
+from .guards import EscapeGuard, SpeedGuard, speed_bound, speed_scales  # noqa: F401 (EscapeGuard: API)
 from .simulation import Simulation
 
 
@@ -39,10 +40,7 @@ def flow_of(spec: dict, grid, medium):
     if flow == "solid-body":
         return fluid.SolidBodyRotation(spec["angular_velocity"])
     if flow == "file":
-        try:
-            return fluid.import_velocity(spec["file"], grid)
-        except (OSError, ValueError) as exc:
-            raise CaseError(f"fluid.file: {exc}") from None
+        return _imported_velocity(spec["file"], grid)
     inlet = None
     if any(f.kind == "inlet" for b in grid.blocks for f in b.faces.values()):
         if spec.get("inlet_mean_velocity") is None:
@@ -50,6 +48,22 @@ def flow_of(spec: dict, grid, medium):
         inlet = fluid.poiseuille_inlets(grid, spec["inlet_mean_velocity"])
     solve = fluid.solve_stokes if flow == "stokes" else fluid.solve_navier_stokes
     return solve(grid, medium, inlet_profile=inlet)
+
+
+def _imported_velocity(path: str, grid):
+    """The velocity of ``fluid.file`` on the grid; a file that is missing or that the
+    reader cannot take is a CaseError (whatever the reader raises: it is the user's file)."""
+    import os
+
+    import fluid
+    if not os.path.isfile(path) or not os.access(path, os.R_OK):
+        raise CaseError(f"fluid.file = {path!r} is not a readable file; allowed: a velocity field that meshio "
+                        f"reads (.vtu, .vtk, .xdmf, ...), its path relative to where bfcdem runs")
+    try:
+        return fluid.import_velocity(path, grid)
+    except Exception as exc:          # noqa: BLE001 (third-party readers raise anything)
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise CaseError(f"fluid.file = {path!r} cannot be used: {text}") from None
 
 
 def layout_for(case: Case, n_ranks: int, grid=None):
@@ -106,7 +120,7 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
                                    velocity=r["velocity"])
     except ValueError as exc:
         raise CaseError(f"{'fill' if case.fill is not None else 'release'}: {exc}") from None
-    check_start(state, case.drum, grid)
+    check_start(state, case.drum, grid, walls)
     sim = Simulation(case.species, walls=walls, dt=case.dt, gravity=case.gravity, skin=case.skin, layout=layout,
                      comm=comm)
     sim.add_state(state)
@@ -117,30 +131,52 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     run = Run(case=case, sim=sim, grid=grid)
     if case.drum is not None:
         sim.every(exit_check_every, EscapeGuard(case.drum))
+    fluid_speed = 0.0
     if case.fluid is not None:
-        from .fluid_coupling import FluidCoupling
+        from .fluid_coupling import FluidCoupling, check_coupling_step
         medium = fluid_of(case.fluid)
         model = FluidForceModel(medium, drag=case.fluid["drag"], lift=case.fluid["lift"],
                                 torque=case.fluid["torque"], buoyancy=case.fluid["buoyancy"])
         velocity = flow_of(case.fluid, grid, medium)
-        run.coupling = FluidCoupling(grid, velocity, model, interval=case.fluid.get("interval"),
-                                     method=case.fluid["method"]).attach(sim.dem)
-    if grid is not None and any(f.kind in ("inlet", "outlet") for b in grid.blocks for f in b.faces.values()):
+        coupling = FluidCoupling(grid, velocity, model, interval=case.fluid.get("interval"),
+                                 method=case.fluid["method"])
+        fluid_speed = check_coupling_step(case, coupling, sim.dem, _slip_scales(case, grid, coupling))
+        run.coupling = coupling.attach(sim.dem)
+    bound, why = speed_bound(speed_scales(case, sim.dem, grid, fluid_speed))
+    sim.every(exit_check_every, SpeedGuard(bound, why))     # before the outlets take anyone out
+    if grid is not None:
         import grids
         from .transport import ExitRecorder
         sampler = run.coupling.sampler if run.coupling is not None else grids.ParticleSampler(grid)
-        run.exits = ExitRecorder(sampler)
-        sim.every(exit_check_every, run.exits)
+        recorder = ExitRecorder(sampler, check_time=exit_check_every * case.dt)
+        sim.every(exit_check_every, recorder)
+        if any(f.kind in ("inlet", "outlet") for b in grid.blocks for f in b.faces.values()):
+            run.exits = recorder
     return run
+
+
+def _slip_scales(case: Case, grid, coupling) -> dict:
+    """Speeds [m/s] for the Reynolds numbers of the coupling check: the fastest wall,
+    the fluid, the release, and a free fall across the domain."""
+    from .guards import domain_extent, wall_speed
+    fields = coupling.fields
+    fluid_speed = max(float(np.linalg.norm(u, axis=-1).max()) for u in fields.velocity)
+    vorticity = max(float(np.linalg.norm(w, axis=-1).max()) for w in fields.vorticity)
+    release = float(np.linalg.norm(case.release["velocity"])) if case.release is not None else 0.0
+    walls = wall_speed(case.walls, grid if case.grid.get("walls", True) else None)
+    g = float(np.linalg.norm(case.gravity))
+    return {"fluid": fluid_speed, "vorticity": vorticity, "walls": walls, "release": release,
+            "free fall": float(np.sqrt(2.0 * g * domain_extent(case, grid)))}
 
 
 #: overlap allowed between particles at the start, as a fraction of the smaller diameter
 START_OVERLAP_TOLERANCE = 0.01
 
 
-def check_start(state, drum=None, grid=None):
-    """The initial particles must lie inside the domain and overlap at most by
-    :data:`START_OVERLAP_TOLERANCE`; a CaseError names the first offender."""
+def check_start(state, drum=None, grid=None, walls=()):
+    """The initial particles must lie inside the domain and overlap each other and the
+    ``walls`` at most by :data:`START_OVERLAP_TOLERANCE`; a CaseError names the first
+    offender."""
     from scipy.spatial import cKDTree
     if state.n == 0:
         return
@@ -157,6 +193,7 @@ def check_start(state, drum=None, grid=None):
             p = int(np.flatnonzero(loc.outside)[0])
             raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} is outside the grid "
                             f"at the start")
+    _check_wall_overlaps(state, walls)
     tree = cKDTree(state.position)
     pairs = tree.query_pairs(2.0 * float(state.radius.max()), output_type="ndarray")
     if len(pairs):
@@ -172,23 +209,21 @@ def check_start(state, drum=None, grid=None):
                             f"smaller diameter")
 
 
-class EscapeGuard:
-    """Stops the run when a particle's centre has left the drum (through a wall: a
-    blown-up contact or too large a step), naming the step, the id and the position."""
-
-    def __init__(self, drum):
-        self.drum = drum
-
-    def __call__(self, sim):
-        from particles.dem import SimulationError
-        dem = sim.dem
-        st = dem.state
-        m = dem.n_owned
-        inside = self.drum.contains(st.position[:m], np.zeros(m))
-        if not inside.all():
-            p = int(np.flatnonzero(~inside)[0])
-            raise SimulationError(f"step {dem.step_count}: particle id {int(st.ids[p])} at "
-                                  f"{st.position[p].tolist()} has left the drum through its wall")
+def _check_wall_overlaps(state, walls):
+    """No particle may start inside or behind a wall (beyond the overlap tolerance)."""
+    from particles.walls import WallSet, deepest_wall_overlaps
+    wall_set = WallSet(list(walls))
+    if not wall_set.n_elements:
+        return
+    overlap, element = deepest_wall_overlaps(state.position, state.radius, wall_set.element_type,
+                                             wall_set.element_params)
+    bad = np.flatnonzero(overlap > START_OVERLAP_TOLERANCE * 2.0 * state.radius)
+    if len(bad):
+        p = int(bad[0])
+        wall = wall_set.walls[wall_set.element_wall[element[p]]]
+        raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} (radius {state.radius[p]:.3g} m) "
+                        f"overlaps the wall {getattr(wall, 'name', type(wall).__name__)!r} by {overlap[p]:.3g} m at "
+                        f"the start (it lies in or behind it); allowed: {START_OVERLAP_TOLERANCE:.0%} of its diameter")
 
 
 def trajectories_png(path, tracks: dict, grid=None, title: str = ""):

@@ -439,6 +439,13 @@ class DEM:
                         wall_particles=st.ids[wrows[wlive]], wall_elements=self._wall_element[wlive],
                         wall_names=names, wall_overlap=wo[wlive], wall_force=wf[wlive])
 
+    def contact_count(self) -> int:
+        """Contacts in force at the last force evaluation: particle pairs (one across a
+        sub-block boundary counted on one rank only) plus this rank's wall contacts."""
+        n = neighbours.count_touching(self._row_start, self._neighbour, self._touching, self.state.ids,
+                                      self.n_owned) if len(self._row_start) == self.state.n + 1 else 0
+        return int(n) + int(self.n_wall_contacts)
+
     def spring_energy(self) -> float:
         """Elastic energy in the normal springs, ½ k_n δ² summed over contacts [J]
         (tangential springs are not included)."""

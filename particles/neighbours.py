@@ -150,6 +150,21 @@ def pair_reach(row_start, neighbour, radius, reach):
 
 
 @njit(cache=True)
+def count_touching(row_start, neighbour, touching, ids, n_owned):
+    """The pairs of the list in contact, each once over all ranks: a pair of an owned
+    particle and a ghost counts on the rank that owns its lower-id member."""
+    count = 0
+    for i in range(row_start.shape[0] - 1):
+        for k in range(row_start[i], row_start[i + 1]):
+            if touching[k]:
+                j = neighbour[k]
+                lower = i if ids[i] < ids[j] else j
+                if lower < n_owned:
+                    count += 1
+    return count
+
+
+@njit(cache=True)
 def touching_records(row_start, neighbour, history, touching, ids):
     """The pairs in contact as records keyed by global ids: (pairs (T, 2) with the lower
     id first, history (T, 3) in the lower id's frame).  Records survive renumbering,
@@ -252,6 +267,22 @@ def spatial_order(position: np.ndarray, cell_size: float) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
+#: a level's cell grid has at most max(MIN_CELL_CAP, CELLS_PER_PARTICLE · N) cells: a
+#: sparse bed (or one blown apart) gets larger cells instead of a grid that does not fit
+#: in memory (any cell at least 2 r_max + skin wide finds every pair)
+MIN_CELL_CAP = 1 << 21
+CELLS_PER_PARTICLE = 8
+
+
+def _capped_dims(extent, cell_size, cap):
+    """Cells per axis of each level's grid over ``extent``; ``cell_size`` (per level) is
+    enlarged in place where the grid would hold more than ``cap`` cells."""
+    for L in range(len(cell_size)):
+        while np.prod(np.floor(extent / cell_size[L]) + 1.0) > cap:
+            cell_size[L] *= 1.25
+    return np.maximum((extent[None, :] / cell_size[:, None]).astype(np.int64) + 1, 1)
+
+
 class CellGrids:
     """The per-level cell grids of one build (kept for the cell-order renumbering)."""
 
@@ -266,7 +297,7 @@ class CellGrids:
             lo = np.zeros(3); hi = np.zeros(3)
         self.origin = lo
         extent = np.maximum(hi - lo, 0.0)
-        self.dims = np.maximum((extent[None, :] / self.cell_size[:, None]).astype(np.int64) + 1, 1)
+        self.dims = _capped_dims(extent, self.cell_size, max(MIN_CELL_CAP, CELLS_PER_PARTICLE * len(position)))
         counts = self.dims.prod(axis=1)
         self.level_cell_offset = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.cell_of, self.cell_start, self.cell_particles = _bin_levels(

@@ -495,6 +495,36 @@ def build_wall_list(position, radius, element_type, element_params, skin, capaci
     return row_start, element, False
 
 
+def deepest_wall_overlaps(position, radius, element_type, element_params):
+    """(overlap, element) per particle: how far it reaches into its most overlapped
+    wall element (r − gap; 0 and −1 where it touches none).  For start-up checks."""
+    n = len(position)
+    capacity = max(64, 4 * n)
+    while True:
+        row_start, element, overflow = build_wall_list(np.ascontiguousarray(position, dtype=np.float64),
+                                                       np.ascontiguousarray(radius, dtype=np.float64),
+                                                       element_type, element_params, 0.0, capacity)
+        if not overflow:
+            break
+        capacity *= 2
+    return _deepest_overlaps(position, radius, element_type, element_params, row_start, element)
+
+
+@njit(cache=True)
+def _deepest_overlaps(position, radius, element_type, element_params, row_start, element):
+    n = position.shape[0]
+    overlap = np.zeros(n)
+    deepest = np.full(n, -1, np.int64)
+    for i in range(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            e = element[k]
+            gap = element_gap(element_type[e], element_params, e, position[i, 0], position[i, 1], position[i, 2])[0]
+            if radius[i] - gap > overlap[i]:
+                overlap[i] = radius[i] - gap
+                deepest[i] = e
+    return overlap, deepest
+
+
 # -- forces ----------------------------------------------------------------------------
 
 @njit(cache=True)

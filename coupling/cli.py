@@ -26,6 +26,23 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(f"bfcdem: warning: {message}", file=sys.stderr, flush=True)
 
 
+def mpi_world_rank() -> int:
+    """This process's rank in the MPI job it was started in (0 outside mpiexec)."""
+    for var in ("PMI_RANK", "OMPI_COMM_WORLD_RANK"):
+        if var in os.environ:
+            try:
+                return int(os.environ[var])
+            except ValueError:
+                pass
+    return 0
+
+
+def error_line(message) -> None:
+    """Print a one-line error, once per job (by rank 0 under mpiexec)."""
+    if mpi_world_rank() == 0:
+        print(f"bfcdem: error: {message}", file=sys.stderr, flush=True)
+
+
 def mpi_world_size() -> int:
     """The size of the MPI job this process was started in (1 outside mpiexec)."""
     for var in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS"):
@@ -83,7 +100,7 @@ def writer_step_pending(sim, case) -> bool:
     return sim.step_count % case.snapshot_every != 0
 
 
-def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
+def run_case(case_spec: str | None, out: str | None, quiet: bool, steps: int | None,
              output_rank: bool = False, restart: str | None = None) -> int:
     from particles.dem import SimulationError
 
@@ -91,19 +108,15 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     from .simulation import RunInterrupted
 
     size = mpi_world_size()
+    quiet_asked = quiet             # (ranks other than 0 are made quiet below)
     checkpoint = None
+    if out is not None:
+        from .output import check_out_folder
+        check_out_folder(out)          # on every rank, before anything is built
     if restart is not None:
-        from .case import parse_case
-        from .checkpoint import read_checkpoint
-        try:
-            checkpoint = read_checkpoint(restart)
-        except ValueError as exc:
-            raise CaseError(f"--restart: {exc}") from None
-        if not checkpoint["meta"].get("case"):
-            raise CaseError(f"--restart: {restart} holds no case to continue")
-        case = parse_case(checkpoint["meta"]["case"], where=f"{restart} (its case)")
+        checkpoint, case = restart_case(restart, case_spec)
     else:
-        case = load_case(case_spec)
+        case = load_case(case_spec or DEFAULT_CASE)
     rank = 0
     if size > 1:
         from particles.parallel import install_abort_hook, pin_threads
@@ -114,6 +127,7 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         if rank != 0:
             quiet = True
             warnings.simplefilter("ignore")
+
     from .runner import build, trajectories_png
     names = [s.name for s in case.species]
     compute, sender = None, None
@@ -150,8 +164,8 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         from .checkpoint import restore
         try:
             restore(sim.dem, checkpoint)
-        except ValueError as exc:
-            raise CaseError(f"--restart: {exc}") from None
+        except (ValueError, KeyError) as exc:
+            raise CaseError(f"--restart: {restart} cannot be restored: {exc}") from None
     total = max(0, case.steps - sim.step_count) if steps is None else steps
     writer = SnapshotWriter(folder, names) if (rank == 0 and sender is None) else None
     # every compute rank takes part in a checkpoint (gathered to rank 0, which writes)
@@ -228,16 +242,20 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         sim.every(case.sample_every, sample)
     n = sim.n_particles
     bar = None
+    contacts = ContactCount(sim, size > 1)
     if not quiet:
         from tqdm import tqdm
         bar = tqdm(total=total, unit="step", desc=case.name, file=sys.stderr, mininterval=0.5)
 
     def progress(done, total_steps, elapsed):
+        if quiet_asked:
+            return
+        in_force = contacts()       # collective: every rank takes part
         if bar is not None:
             bar.update(done - bar.n)
             rate = n * done / elapsed if elapsed > 0 else 0.0
             bar.set_postfix_str(f"{rate:.3g} particle-steps/s, t={sim.time:.3f} s, "
-                                f"{sim.dem.n_contacts} contacts", refresh=False)
+                                f"{in_force} contacts", refresh=False)
 
     t_start = time.perf_counter()
     step_start = sim.step_count
@@ -245,10 +263,9 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     def log_line(s):
         """time, step, rate, kinetic energy, contacts (collective in a parallel run)"""
         dem = s.dem
-        ke, nc = dem.kinetic_energy(), dem.n_contacts + dem.n_wall_contacts
+        ke, nc = dem.kinetic_energy(), contacts()
         if size > 1:
-            comm = dem.comm
-            ke, nc = comm.allreduce(ke), comm.allreduce(nc)
+            ke = dem.comm.allreduce(ke)
         if rank == 0 and not quiet_log:
             rate = n * (s.step_count - step_start) / max(time.perf_counter() - t_start, 1e-9)
             msg = (f"bfcdem: t = {s.time:.5g} s, step {s.step_count}, {rate:.3g} particle-steps/s, "
@@ -273,18 +290,23 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
     except SimulationError as exc:
         if bar is not None:
             bar.close()
+        # a guard stops every rank at the same step: the failed state is gathered and
+        # written, the message printed once; any other failure is this rank's alone
+        collective = size == 1 or getattr(exc, "collective", False)
         failed = None
-        if checkpoint_path is not None and size == 1:
+        if checkpoint_path is not None and collective:
             # the state at the failure, for a look; checkpoint.npz keeps the last good one
             from .checkpoint import write_checkpoint
             failed = write_checkpoint(checkpoint_path.with_name("checkpoint-failed.npz"), sim.dem,
                                       case_source=case.source)
+        if sender is not None and collective:
+            sender.close()
         where = f"; snapshots up to t = {writer.entries[-1][0]:.4g} s are in {folder}" if writer else ""
         if failed is not None:
             where += f"; the failed state is in {failed}"
-        print(f"bfcdem: error: {exc}{where}", file=sys.stderr)
-        if size > 1:
-            sys.stderr.flush()
+        if rank == 0 or not collective:
+            print(f"bfcdem: error: {exc}{where}", file=sys.stderr, flush=True)
+        if not collective:
             from mpi4py import MPI
             MPI.COMM_WORLD.Abort(1)
         return 1
@@ -333,6 +355,63 @@ def run_case(case_spec: str, out: str | None, quiet: bool, steps: int | None,
         if case.drum is not None:
             draw_analysis([folder], case)
     return 0
+
+
+class ContactCount:
+    """The contacts in force now, particle pairs and wall contacts, over all ranks (a
+    pair across a sub-block boundary counted once): the one count that the progress
+    bar and the log lines show."""
+
+    def __init__(self, sim, parallel: bool):
+        self.sim = sim
+        self.parallel = parallel
+
+    def __call__(self) -> int:
+        dem = self.sim.dem
+        local = dem.contact_count()
+        return int(dem.comm.allreduce(local)) if self.parallel else local
+
+
+DEFAULT_CASE = "drum-default"
+
+
+def restart_case(restart: str, case_spec: str | None):
+    """(checkpoint, its case) for ``--restart``; a case named beside it must be the
+    checkpoint's own, key for key."""
+    from .case import parse_case
+    from .checkpoint import read_checkpoint
+    try:
+        checkpoint = read_checkpoint(restart)
+    except ValueError as exc:
+        raise CaseError(f"--restart: {exc}") from None
+    source = checkpoint["meta"].get("case")
+    if not isinstance(source, dict) or not source:
+        raise CaseError(f"--restart: {restart} holds no case to continue")
+    case = parse_case(source, where=f"{restart} (its case)")
+    if case_spec is not None:
+        differs = first_difference(load_case(case_spec).source, source)
+        if differs is not None:
+            raise CaseError(f"--restart: {restart} continues case {case.name!r}, and the case given, "
+                            f"{case_spec!r}, differs from it at {differs}; allowed: the checkpoint's own "
+                            f"case, or --restart alone")
+    return checkpoint, case
+
+
+def first_difference(a, b, where: str = "") -> str | None:
+    """The first key (dotted) at which two case tables differ, None if they are equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            inner = first_difference(a.get(key), b.get(key), f"{where}.{key}" if where else key)
+            if inner is not None:
+                return inner
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for k, (x, y) in enumerate(zip(a, b)):
+            inner = first_difference(x, y, f"{where}[{k}]")
+            if inner is not None:
+                return inner
+        return None
+    return None if a == b and type(a) is type(b) else (where or "the top level")
 
 
 def _recorder(folder, case):
@@ -435,8 +514,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="bfcdem", description="Parallel DEM on boundary-fitted grids")
     sub = parser.add_subparsers(dest="command", required=True)
     p_run = sub.add_parser("run", help="run a case (default: the built-in drum-default)")
-    p_run.add_argument("case", nargs="?", default="drum-default",
-                       help=f"a case file (TOML) or a built-in case: {', '.join(BUILTIN_CASES)}")
+    p_run.add_argument("case", nargs="?", default=None,
+                       help=f"a case file (TOML) or a built-in case: {', '.join(BUILTIN_CASES)} "
+                            f"(default {DEFAULT_CASE}; with --restart, the checkpoint's)")
     p_run.add_argument("--out", default=None, help="output folder (new or empty); default bfcdem-output/NAME-TIME")
     p_run.add_argument("--steps", type=int, default=None, help="run this many steps instead of the case's")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -488,18 +568,14 @@ def main(argv=None) -> int:
                 if compute_ranks < 1:
                     raise CaseError("--output-rank needs --np 2 or more (compute ranks plus one writer)")
                 if args.restart is not None:
-                    from .case import parse_case
-                    from .checkpoint import read_checkpoint
-                    try:
-                        spec = parse_case(read_checkpoint(args.restart)["meta"]["case"])
-                    except ValueError as exc:
-                        raise CaseError(f"--restart: {exc}") from None
+                    spec = restart_case(args.restart, args.case)[1]
                 else:
-                    spec = load_case(args.case)
+                    spec = load_case(args.case or DEFAULT_CASE)
                 layout_for(spec, compute_ranks)     # a layout that does not fit fails here
             except CaseError as exc:
                 print(f"bfcdem: error: {exc}", file=sys.stderr)
                 return 2
+            warn_if_oversubscribed(args.np)
             rest = [a for a in (argv if argv is not None else sys.argv[1:])]
             i = rest.index("--np") if "--np" in rest else None
             if i is not None:
@@ -510,9 +586,32 @@ def main(argv=None) -> int:
     try:
         return run_case(args.case, args.out, args.quiet, args.steps, args.output_rank, args.restart)
     except (CaseError, FileExistsError) as exc:
-        print(f"bfcdem: error: {exc}", file=sys.stderr)
+        error_line(exc)
         return 2
 
 
+def warn_if_oversubscribed(n_ranks: int) -> None:
+    """A warning when the ranks asked for are more than the cores this process may use."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if n_ranks > cores:
+        warnings.warn(f"--np {n_ranks} is more than the {cores} cores of this machine: the ranks take turns "
+                      f"on the cores and wait for each other every step, so the run will be many times slower "
+                      f"than on {cores} rank{'s' if cores > 1 else ''}")
+
+
+def finish(code: int):
+    """Exit with ``code``.  Under mpiexec a rank that ends on purpose with a non-zero
+    code (bad input, a stop by a signal, a guard) ends MPI itself first: the runner of
+    ``python -m mpi4py`` would otherwise abort the job and print an abort line as if
+    it had crashed."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    mpi = sys.modules.get("mpi4py.MPI")
+    if code and mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
+        mpi.Finalize()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    finish(main())

@@ -85,7 +85,8 @@ def main():
         o = np.argsort(s.ids)
         final = dict(ids=s.ids[o], position=s.position[o], velocity=v[o], angular_velocity=w[o])
         records = dem.contact_records()
-        np.savez(args.out, migrations=0, contacts=contacts, pair_keys=records[0], pair_hist=records[1],
+        np.savez(args.out, migrations=0, contacts=contacts, contact_count=dem.contact_count(),
+                 pair_keys=records[0], pair_hist=records[1],
                  wall_keys=records[2], wall_hist=records[3], **final)
         return
     layout = layout_for(comm.Get_size())
@@ -111,6 +112,7 @@ def main():
     contacts = comm.allreduce(contacts)
     out = dem.gather()
     owned_counts = comm.gather(dem.n_owned)
+    contact_count = comm.allreduce(dem.contact_count())     # each pair once over the ranks
     recs = dem.contact_records()
     all_recs = comm.gather(recs, root=0)
     if comm.Get_rank() == 0:
@@ -118,6 +120,7 @@ def main():
         wk = np.concatenate([r[2] for r in all_recs]); wh = np.concatenate([r[3] for r in all_recs])
         np.savez(args.out, ids=out.ids, position=out.position, velocity=out.velocity,
                  angular_velocity=out.angular_velocity, migrations=migrations, contacts=contacts,
+                 contact_count=contact_count,
                  pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
                  compiled_mpi=dem._mpi is not None, cuts=np.array(dem.layout.cuts),
                  equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts))

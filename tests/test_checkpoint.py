@@ -110,9 +110,9 @@ def test_cli_restart_continues_bitwise(tmp_path):
     assert same(last_snapshot(tmp_path / "A"), last_snapshot(tmp_path / "C"))
 
 
-def stop_with_sigterm(tmp_path, extra):
-    """Start ck.toml into T, send SIGTERM once its second snapshot is there; check it
-    stopped with a checkpoint."""
+def stop_with_sigterm(tmp_path, extra, sig=None):
+    """Start ck.toml into T, send SIGTERM (or ``sig``) once its second snapshot is there;
+    check it stopped with a checkpoint, the signal's exit code and no abort line."""
     import signal
     import subprocess
     import sys
@@ -123,10 +123,12 @@ def stop_with_sigterm(tmp_path, extra):
     while not (tmp_path / "T" / "particles_000001.vtu").exists():
         assert time.time() < deadline and p.poll() is None, "the run ended before it could be stopped"
         time.sleep(0.05)
-    p.send_signal(signal.SIGTERM)
+    sig = signal.SIGTERM if sig is None else sig
+    p.send_signal(sig)
     out, err = p.communicate(timeout=180)
-    assert p.returncode == 128 + signal.SIGTERM, err
+    assert p.returncode == 128 + sig, err
     assert "checkpoint written" in err
+    assert "Abort" not in err and "BAD TERMINATION" not in out + err, err
 
 
 def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
@@ -143,7 +145,7 @@ def test_restart_from_a_bad_file_is_one_line(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
     r = cli("run", "--restart", "junk.npz", "--quiet", cwd=tmp_path)
     assert r.returncode == 2
-    assert r.stderr.startswith("bfcdem: error: --restart: checkpoint 'junk.npz' cannot be read")
+    assert r.stderr.startswith("bfcdem: error: --restart: 'junk.npz' is not a checkpoint (not an .npz archive)")
     assert len(r.stderr.strip().splitlines()) == 1
 
 
@@ -194,11 +196,13 @@ def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path):
 
 
 @pytest.mark.mpi
-def test_sigterm_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
-    """``bfcdem run --np 2`` stopped by SIGTERM: every rank stops at the same step, the
-    checkpoint is written, and the restart on 2 ranks ends where the straight run ends."""
+def test_ctrl_c_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
+    """``bfcdem run --np 2`` stopped by SIGINT (Ctrl-C): every rank stops at the same
+    step, the checkpoint is written, exit code 130 and no abort line; the restart on 2
+    ranks ends where the straight run ends."""
+    import signal
     (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0) + "[parallel]\nsub_blocks = 2\n")
-    stop_with_sigterm(tmp_path, ["--np", "2"])
+    stop_with_sigterm(tmp_path, ["--np", "2"], signal.SIGINT)
     stopped_at = read_checkpoint(tmp_path / "T" / "checkpoint.npz")["meta"]["step"]
     assert 0 < stopped_at < 200000
     r = cli("run", "--restart", "T/checkpoint.npz", "--np", "2", "--out", "R", "--quiet", cwd=tmp_path)

@@ -60,6 +60,9 @@ def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
     got = runs[ranks]
     for key in FIELDS:
         assert np.array_equal(got[key], serial[key]), key
+    # the contacts in force at the end, as the progress bar and the log lines count
+    # them, are the same on any number of ranks (a pair across a cut counted once)
+    assert got["contact_count"] == serial["contact_count"] > 0
     # the case really tests something: many contacts, and particles crossing sub-blocks
     assert serial["contacts"] > 10000
     if ranks != 1:
@@ -159,6 +162,56 @@ def test_cli_layout_that_does_not_fit_is_a_clear_error(tmp_path):
     assert r.stderr.strip() == ("bfcdem: error: parallel.sub_blocks: 5 ranks for 4 sub-blocks: each rank "
                                 "needs at least one sub-block; allowed: 1 to 4 ranks")
     assert not (tmp_path / "bfcdem-output").exists()
+
+
+def test_an_error_in_the_ranks_prints_one_line_and_exits_2(tmp_path):
+    """A case that every rank refuses while building (more particles than the drum
+    holds): one line, from rank 0, exit code 2, no abort line, nothing written."""
+    (tmp_path / "over.toml").write_text(CASE.replace("N3 = 200", "N3 = 400000"))
+    r = cli("run", "over.toml", "--np", "2", "--quiet", cwd=tmp_path)
+    assert r.returncode == 2
+    lines = [l for l in r.stderr.splitlines() if not l.startswith("bfcdem: warning:")]
+    assert lines == ["bfcdem: error: fill: the drum holds only 3375 lattice super-cells of edge 0.00347 m; "
+                     "the particles asked for need 400000"], r.stderr
+    assert not (tmp_path / "bfcdem-output").exists()
+
+
+PIPE_ESCAPE = """name = "pipe-escape"
+[time]
+step = 1.0e-5
+duration = 0.01
+gravity = [0.0, 0.0, 0.0]
+[[species]]
+name = "s"
+diameter = 1.0e-3
+density = 1000.0
+restitution = 0.5
+friction = 0.3
+normal_stiffness = 1.0e3
+[grid]
+builder = "pipe"
+options = { radius = 0.01, length = 0.1, cells_around = 8, cells_radial = 2, cells_axial = 8, axial_blocks = 2 }
+[release]
+counts = { s = 2 }
+lower = [0.045, -0.002, 0.0]
+upper = [0.055, 0.002, 0.001]
+velocity = [0.0, 0.0, -230.0]
+"""
+
+
+def test_a_guard_stops_every_rank_with_one_message_and_a_failed_checkpoint(tmp_path):
+    """Two beads shot through the pipe's wall (2.3 mm a step, more than a diameter): on
+    2 ranks the run stops at the same step everywhere, prints one line, gathers the
+    failed state and exits 1, without an abort."""
+    from coupling.checkpoint import read_checkpoint
+    (tmp_path / "pipe.toml").write_text(PIPE_ESCAPE)
+    r = cli("run", "pipe.toml", "--np", "2", "--out", "out", "--quiet", cwd=tmp_path)
+    assert r.returncode == 1
+    lines = [l for l in r.stderr.splitlines() if not l.startswith("bfcdem: warning:")]
+    assert len(lines) == 1 and lines[0].startswith("bfcdem: error: step 100: particle id 0 at ["), r.stderr
+    assert "has left the grid, not through an inlet or outlet" in lines[0]
+    failed = read_checkpoint(tmp_path / "out" / "checkpoint-failed.npz")
+    assert failed["meta"]["step"] == 100 and len(failed["particle_ids"]) == 2
 
 
 def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):

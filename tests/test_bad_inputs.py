@@ -106,6 +106,45 @@ CASES = [
     ("top-view times as one number", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nsnapshot_times = 5.0\n[fill]"),
      "analysis.snapshot_times = 5.0 is invalid; allowed: a non-empty list of numbers"),
     ("not TOML at all", ("name = \"tiny\"", "name = tiny"), "case.toml: not valid TOML:"),
+    ("a zero vector for the drum axis", ("length = 0.03", "length = 0.03\naxis = [0, 0, 0]"),
+     "drum.axis = [0, 0, 0] is invalid; allowed: a list of 3 numbers, not all zero (a direction)"),
+    ("a zero vector for a plane normal", ("[fill]", '[[walls]]\ntype = "plane"\npoint = [0, 0, -0.02]\nnormal = [0, 0, 0]\n[fill]'),
+     "walls[0].normal = [0, 0, 0] is invalid; allowed: a list of 3 numbers, not all zero (a direction)"),
+    ("a negative seed", ("[fill]", "[fill]\nseed = -1"), "fill.seed = -1 is invalid; allowed: an integer >= 0"),
+    ("a negative lattice gap", ("[fill]", "[fill]\ngap = -0.5"), "fill.gap = -0.5 is invalid; allowed: a number >= 0"),
+    ("a drum given in millimetres", ("diameter = 0.05", "diameter = 50"),
+     "fill: the lattice over the drum (drum.diameter = 50 m, drum.length = 0.03 m) would have 1.79e+09 sites"),
+    ("a random fill of too many particles", ("[fill]\ncounts = { N3 = 40 }", '[fill]\nmethod = "random"\ncounts = { N3 = 40000 }'),
+     "fill: method 'random' places at most 20000 particles and fill.counts asks for 40000"),
+    ("a duration of 1e295 s", ("duration = 0.001", "duration = 1e295"),
+     "time.duration = 1e+295 is invalid: 1e+300 steps of time.step = 1e-05 s; allowed: at most 1e+10 steps"),
+    ("particles released behind a wall",
+     ("[fill]\ncounts = { N3 = 40 }", '[[walls]]\ntype = "plane"\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n'
+      '[release]\ncounts = { N3 = 4 }\nlower = [-0.01, -0.01, -0.01]\nupper = [0.01, 0.01, -0.004]'),
+     "particle 0 at ["),
+    ("a release box with no room", ("[fill]\ncounts = { N3 = 40 }",
+                                    '[release]\ncounts = { N3 = 2 }\nlower = [0, 0, 0]\nupper = [0.004, 0.004, 0.004]'),
+     "release: no room for another 'N3' particle in the box"),
+    ("a grid of too many cells", ("[fill]", '[grid]\nbuilder = "box"\noptions = { shape = [100000, 100000, 100000] }\n[fill]'),
+     "grid.options: the integer options of box multiply to 1e+15 cells; allowed: at most 1e+07"),
+    ("a cell count as a fraction", ("[fill]", '[grid]\nbuilder = "drum"\noptions = { cells_around = 24.5 }\n[fill]'),
+     "grid.options.cells_around = 24.5 is invalid; allowed: an integer"),
+    ("a flow file that is missing", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\nflow = "file"\nfile = "flow.vtu"\n[fill]'),
+     "fluid.file = 'flow.vtu' is not a readable file; allowed: a velocity field that meshio reads"),
+    ("a flow file that is not a velocity field", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\nflow = "file"\nfile = "case.toml"\n[fill]'),
+     "fluid.file = 'case.toml' cannot be used:"),
+    ("a coupling interval beyond the stability limit of the fluid forces",
+     ("[fill]", '[grid]\nbuilder = "drum"\noptions = { length = 0.03, axial_blocks = 1, cells_around = 8, cells_radial = 2, cells_axial = 4 }\nwalls = false\n[fluid]\nmedium = "water"\n' 'interval = 100000\n[fill]'),
+     "fluid.interval: 100000 steps of 1e-05 s (1 s) are at or beyond the stability limit of the drag on N3"),
+    ("a time step beyond the stability limit of the fluid forces (5 um grains in still water)",
+     ("diameter = 3.3e-3\ndensity = 1140.0\nrestitution = 0.77\nfriction = 0.4\nnormal_stiffness = 5.0e4\n[drum]\n"
+      "diameter = 0.05\nlength = 0.03\nrevolutions_per_second = 0.93\n[fill]\ncounts = { N3 = 40 }",
+      "diameter = 5.0e-6\ndensity = 2500.0\nrestitution = 0.77\nfriction = 0.4\nnormal_stiffness = 1.0e-4\n"
+      '[grid]\nbuilder = "box"\noptions = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [2, 2, 2] }\n'
+      '[fluid]\nmedium = "water"\n[release]\ncounts = { N3 = 20 }\nlower = [-0.005, -0.005, -0.005]\n'
+      'upper = [0.005, 0.005, 0.005]'),
+     "time.step: time step 1e-05 s is at or beyond the stability limit of the damping torque on N3 (response time "
+     "1.04e-06 s"),
 ]
 
 
@@ -122,11 +161,85 @@ def test_bad_input_is_one_clear_line(what, edit, message, tmp_path, monkeypatch,
     assert not (tmp_path / "bfcdem-output").exists()       # nothing written
 
 
+def _checkpoint(folder):
+    """A real checkpoint of BASE in ``folder``/A (10 steps)."""
+    import os
+    from contextlib import redirect_stdout
+    from io import StringIO
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        with redirect_stdout(StringIO()):
+            assert main(["run", "case.toml", "--out", "A", "--steps", "10", "--quiet"]) == 0
+    finally:
+        os.chdir(cwd)
+
+
+# (what is wrong, files made first (name: bytes, or None for a folder), the command line,
+#  the start of the message); every one is run in a folder holding BASE as case.toml
+COMMANDS = [
+    ("a case file that is not UTF-8", {"bad.toml": b"\xff\xfe\x00name"}, ["run", "bad.toml"],
+     "case 'bad.toml' is not a text file (byte 0 is not UTF-8); allowed: a case file in TOML (UTF-8)"),
+    ("a binary case file", {"bad.toml": bytes(range(256))}, ["run", "bad.toml"],
+     "case 'bad.toml' is not a text file (byte 128 is not UTF-8)"),
+    ("a case file that is a directory", {"cases.toml": None}, ["run", "cases.toml"],
+     "case 'cases.toml' is a directory; allowed: a case file (TOML) or a built-in case:"),
+    ("--out naming an existing file", {"taken": b"x"}, ["run", "case.toml", "--out", "taken"],
+     "--out 'taken' is a file; choose a new or empty folder (nothing was overwritten)"),
+    ("--out below a file", {"taken": b"x"}, ["run", "case.toml", "--out", "taken/run"],
+     "--out 'taken/run' lies below 'taken', which is a file; choose a new or empty folder"),
+    ("--restart on a file that is not a checkpoint", {"ck.npz": b"not a checkpoint"}, ["run", "--restart", "ck.npz"],
+     "--restart: 'ck.npz' is not a checkpoint (not an .npz archive); allowed: a checkpoint.npz written by bfcdem run"),
+    ("--restart on a folder", {"ck": None}, ["run", "--restart", "ck"],
+     "--restart: 'ck' is a directory; allowed: a checkpoint.npz written by bfcdem run"),
+    ("--restart with another case file", {"other.toml": BASE.replace("N3 = 40", "N3 = 41").encode(), "A": _checkpoint},
+     ["run", "other.toml", "--restart", "A/checkpoint.npz"],
+     "--restart: A/checkpoint.npz continues case 'tiny', and the case given, 'other.toml', differs from it at "
+     "fill.counts.N3; allowed: the checkpoint's own case, or --restart alone"),
+    ("--restart with a built-in case", {"A": _checkpoint}, ["run", "drum-default", "--restart", "A/checkpoint.npz"],
+     "--restart: A/checkpoint.npz continues case 'tiny', and the case given, 'drum-default', differs from it at"),
+]
+
+
+def _tree(folder):
+    """Every path below ``folder`` with a digest of its bytes (None for a folder)."""
+    import hashlib
+    from pathlib import Path
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+            for p in sorted(Path(folder).rglob("*"))}
+
+
+def _make(folder, files):
+    (folder / "case.toml").write_text(BASE)
+    for name, content in files.items():
+        if callable(content):
+            content(folder)
+        elif content is None:
+            (folder / name).mkdir()
+        else:
+            (folder / name).write_bytes(content)
+
+
+@pytest.mark.parametrize("what, files, argv, message", COMMANDS, ids=[c[0] for c in COMMANDS])
+def test_bad_command_line_is_one_clear_line(what, files, argv, message, tmp_path, monkeypatch, capsys):
+    _make(tmp_path, files)
+    before = _tree(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    code = main([*argv, "--quiet"])
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("bfcdem: warning:")]
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("bfcdem: error: " + message), err
+    assert _tree(tmp_path) == before            # nothing written, nothing changed
+
+
 def test_there_are_at_least_25_and_the_docs_list_them():
     from pathlib import Path
     assert len(CASES) >= 25
     table = (Path(__file__).resolve().parent.parent / "docs" / "bad_inputs.md").read_text()
     for what, _, message in CASES:
+        assert f"| {what} |" in table and message.split(";")[0] in table, what
+    for what, _, _, message in COMMANDS:
         assert f"| {what} |" in table and message.split(";")[0] in table, what
 
 
@@ -204,4 +317,23 @@ if __name__ == "__main__":
         line = [l for l in buf.getvalue().splitlines() if l.startswith("bfcdem: error:")][0]
         edit = f"`{old.strip()}` → `{new.strip()}`".replace("\n", " ").replace("|", "\\|")
         print(f"| {what} | {edit} | {line.replace('|', chr(92) + '|')} |")
+    print("\nCommand lines and the files they name: each is run in a folder holding the base case")
+    print("as `case.toml`, beside the files named; it exits with code 2, prints this one line and")
+    print("leaves every file and folder there as it was.\n")
+    print("| what is wrong | the command | the message |")
+    print("|---|---|---|")
+    from pathlib import Path
+    for what, files, argv, _ in COMMANDS:
+        with tempfile.TemporaryDirectory() as d:
+            cwd = os.getcwd()
+            _make(Path(d), files)
+            os.chdir(d)
+            buf = StringIO()
+            try:
+                with redirect_stderr(buf):
+                    main([*argv, "--quiet"])
+            finally:
+                os.chdir(cwd)
+        line = [l for l in buf.getvalue().splitlines() if l.startswith("bfcdem: error:")][0]
+        print(f"| {what} | `bfcdem {' '.join(argv)}` | {line.replace('|', chr(92) + '|')} |")
     sys.exit(0)

@@ -115,8 +115,9 @@ def _typed(where, value, kind):
         return tuple(_typed(where, v, "number") for v in value)
     if kind == "direction":
         v = _typed(where, value, "vec3")
-        if not any(v):
-            raise CaseError(f"{where} = {value!r} is invalid; allowed: a list of 3 numbers, not all zero (a direction)")
+        if not 0.0 < sum(c * c for c in v) < math.inf:      # (its length is sqrt of that)
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a direction, 3 numbers whose squares add up "
+                            f"to a finite number > 0")
         return v
     if kind == "seed":
         v = _typed(where, value, "int")
@@ -216,6 +217,8 @@ def parse_case(data: dict, where: str = "case") -> Case:
             raise _unknown(where, key, SCHEMA)
     name = _typed("name", top.get("name", "case"), "str")
     t = _table(top.get("time", {}), "time", TIME, required=("step",))
+    if not math.isfinite(math.hypot(*t.get("gravity", (0.0, 0.0, 0.0)))):
+        raise CaseError(f"time.gravity = {list(t['gravity'])} is invalid; allowed: a vector of finite length")
     species = []
     raw_species = _typed("species", top.get("species", []), "list")
     if not raw_species:
@@ -320,7 +323,12 @@ def parse_case(data: dict, where: str = "case") -> Case:
     if "average_to" in analysis and analysis["average_to"] <= analysis.get("average_from", 20.0):
         raise CaseError(f"analysis.average_to = {analysis['average_to']:g} is invalid; allowed: a time after "
                         f"analysis.average_from = {analysis.get('average_from', 20.0):g} s")
+    _check_analysis_sizes(analysis, drum)
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
+    d_max = max(s.diameter for s in species)
+    if nb.get("skin", 0.0) > MAX_SKIN_DIAMETERS * d_max:
+        raise CaseError(f"neighbours.skin = {nb['skin']!r} is invalid; allowed: a number > 0 and at most "
+                        f"{MAX_SKIN_DIAMETERS} of the largest diameters ({MAX_SKIN_DIAMETERS * d_max:g} m)")
     par = _table(top.get("parallel", {}), "parallel", PARALLEL)
     sub_blocks = par.get("sub_blocks", 1)
     if sub_blocks < 1:
@@ -342,6 +350,25 @@ def parse_case(data: dict, where: str = "case") -> Case:
 MAX_STEPS = 10**10
 #: the most cells a grid may ask for, as the product of its integer options (an upper estimate)
 MAX_GRID_CELLS = 10**7
+
+
+#: the largest Verlet skin, in largest diameters (a skin is a margin, not a domain)
+MAX_SKIN_DIAMETERS = 10
+#: the most cells or bins any figure of the drum analysis may have
+MAX_ANALYSIS_CELLS = 10**7
+
+
+def _check_analysis_sizes(analysis: dict, drum) -> None:
+    """The analysis's cells, bins and slices over the drum, counted before any is made."""
+    if drum is None:
+        return
+    D, L = drum.diameter, drum.length
+    counts = {"map_cell": lambda c: (L / c) * (D / c), "lacey_cell": lambda c: (L / c) * (D / c) * (D / c) * 8.0,
+              "axial_bin": lambda c: L / c}         # (Lacey bins go down to half the cell)
+    for key, count in counts.items():
+        if key in analysis and not count(analysis[key]) <= MAX_ANALYSIS_CELLS:
+            raise CaseError(f"analysis.{key} = {analysis[key]:g} is invalid: {count(analysis[key]):.3g} cells over the "
+                            f"drum; allowed: at most {MAX_ANALYSIS_CELLS:.0e}")
 
 
 def _step_count(duration: float, dt: float, key: str, value: float) -> int:

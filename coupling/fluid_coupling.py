@@ -49,27 +49,33 @@ def default_interval(species, fluid, dt: float) -> int:
     return int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dt))))
 
 
+def settling_scale(case, model) -> float:
+    """The fastest terminal speed of the case's species in its fluid [m/s]."""
+    from particles.timestep import settling_speed
+    g = math.hypot(*case.gravity)
+    medium = model.fluid
+    return max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
+               for s in case.species)
+
+
 def check_coupling_step(case, coupling: "FluidCoupling", dem, slip_scales: dict) -> float:
     """Check the case's time step and coupling interval against the response times of
     the fluid forces (``particles.timestep.check_fluid_time_step``) at the fastest slip
     the case can reach: its fluid, walls and release speeds plus a fall (the terminal
     speed, or a free fall across the domain if that is slower).  Returns the fluid speed."""
-    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes, settling_speed
+    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes
 
     from .case import CaseError
     model, medium = coupling.model, coupling.model.fluid
-    g = float(np.linalg.norm(case.gravity))
-    terminal = max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
-                   for s in case.species)
     slip = (slip_scales["fluid"] + slip_scales["walls"] + slip_scales["release"]
-            + min(terminal, slip_scales["free fall"]))
+            + min(settling_scale(case, model), slip_scales["free fall"]))
     modes = fluid_modes(case.species, medium.density, medium.viscosity, model.drag, model.torque, slip,
                         0.5 * slip_scales["vorticity"])
     interval = coupling.interval or default_interval(case.species, medium, dem.dt)
     try:
         check_fluid_time_step(modes, dem.dt, interval)
     except FluidTimeStepError as exc:
-        raise CaseError(f"{'time.step' if exc.key == 'step' else 'fluid.interval'}: {exc}") from None
+        raise CaseError(f"{exc.key}: {exc}") from None
     return slip_scales["fluid"]
 
 

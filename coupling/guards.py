@@ -123,20 +123,48 @@ def domain_extent(case, grid=None) -> float:
     return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
 
-def speed_scales(case, dem, grid=None, fluid_speed: float = 0.0) -> dict[str, float]:
+def speed_scales(case, dem, grid=None, fluid_speed: float = 0.0, settling: float = math.inf) -> dict[str, float]:
     """The speeds [m/s] that the case can give a particle: its walls, a free fall across
-    the domain, the fluid, the release and the recoil from the overlaps allowed at the
-    start (1 % of a diameter, released at the stiffest contact's frequency)."""
+    the domain (no faster than ``settling``, the terminal speed in the case's fluid), the
+    fluid, the release and the recoil from the overlaps allowed at the start (1 % of a
+    diameter, released at the stiffest contact's frequency)."""
     from .runner import START_OVERLAP_TOLERANCE
-    g = float(np.linalg.norm(case.gravity))
+    g = float(math.hypot(*case.gravity))
     release = float(np.linalg.norm(case.release["velocity"])) if case.release is not None else 0.0
     modes = getattr(dem, "contact_modes", None) or []
     omega = max((m.omega for m in modes), default=0.0)
     d_max = max(s.diameter for s in case.species)
     return {"walls": wall_speed(case.walls, grid if (case.grid or {}).get("walls", True) else None),
-            "free fall": math.sqrt(2.0 * g * domain_extent(case, grid)),
+            "free fall": min(settling, math.sqrt(2.0 * g * domain_extent(case, grid))),
             "fluid": fluid_speed, "release": release,
             "start overlaps": START_OVERLAP_TOLERANCE * d_max * omega}
+
+
+#: at the case's fastest speed a particle may travel at most this fraction of the
+#: smallest diameter in a step (else it can pass through a particle or a wall unseen)
+MAX_TRAVEL_PER_STEP = 0.1
+
+
+def check_travel(case, scales: dict[str, float]) -> None:
+    """A CaseError naming time.step when the case's fastest speed (its walls, a free
+    fall across it, its fluid and release: the scales without the start-up recoil, which
+    the contact check covers) carries a particle further than
+    :data:`MAX_TRAVEL_PER_STEP` of the smallest diameter in one step."""
+    from .case import CaseError
+    moving = {k: v for k, v in scales.items() if k != "start overlaps"}
+    speed = sum(moving.values())
+    d_min = min(s.diameter for s in case.species)
+    if not math.isfinite(speed):
+        scale = next(k for k, v in moving.items() if not math.isfinite(v))
+        key = {"walls": "the walls' speeds", "free fall": "time.gravity", "fluid": "fluid", "release": "release.velocity"}
+        raise CaseError(f"{key[scale]}: the {scale} speed of this case is not finite ({moving[scale]}); allowed: "
+                        f"values for which it is")
+    if not speed * case.dt <= MAX_TRAVEL_PER_STEP * d_min:
+        parts = ", ".join(f"{k} {v:.3g}" for k, v in moving.items() if v > 0)
+        raise CaseError(f"time.step: at the fastest speed this case can give a particle, {speed:.3g} m/s ({parts}), "
+                        f"it travels {speed * case.dt:.3g} m in a step of {case.dt:g} s, more than "
+                        f"{MAX_TRAVEL_PER_STEP:.0%} of the smallest diameter ({d_min:g} m), and can pass through a "
+                        f"particle or a wall unseen; largest allowed step: {MAX_TRAVEL_PER_STEP * d_min / speed:.3g} s")
 
 
 def speed_bound(scales: dict[str, float]) -> tuple[float, str]:

@@ -2,12 +2,13 @@
 the examples' one way in): walls, particles, grid, fluid coupling, outlets."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .case import Case, CaseError
-from .guards import EscapeGuard, SpeedGuard, speed_bound, speed_scales  # noqa: F401 (EscapeGuard: API)
+from .guards import EscapeGuard, SpeedGuard, check_travel, speed_bound, speed_scales  # noqa: F401 (EscapeGuard: API)
 from .simulation import Simulation
 
 
@@ -127,22 +128,27 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     try:
         sim._start()
     except TimeStepError as exc:
-        raise CaseError(f"time.step: {exc}") from None
+        raise CaseError(f"{exc.key}: {exc}") from None
     run = Run(case=case, sim=sim, grid=grid)
     if case.drum is not None:
         sim.every(exit_check_every, EscapeGuard(case.drum))
-    fluid_speed = 0.0
+    fluid_speed, settling = 0.0, math.inf
     if case.fluid is not None:
-        from .fluid_coupling import FluidCoupling, check_coupling_step
+        from .fluid_coupling import FluidCoupling, check_coupling_step, settling_scale
         medium = fluid_of(case.fluid)
         model = FluidForceModel(medium, drag=case.fluid["drag"], lift=case.fluid["lift"],
                                 torque=case.fluid["torque"], buoyancy=case.fluid["buoyancy"])
         velocity = flow_of(case.fluid, grid, medium)
         coupling = FluidCoupling(grid, velocity, model, interval=case.fluid.get("interval"),
                                  method=case.fluid["method"])
-        fluid_speed = check_coupling_step(case, coupling, sim.dem, _slip_scales(case, grid, coupling))
+        slip = _slip_scales(case, grid, coupling)
+        settling = settling_scale(case, model)
+        check_travel(case, speed_scales(case, sim.dem, grid, slip["fluid"], settling))
+        fluid_speed = check_coupling_step(case, coupling, sim.dem, slip)
         run.coupling = coupling.attach(sim.dem)
-    bound, why = speed_bound(speed_scales(case, sim.dem, grid, fluid_speed))
+    scales = speed_scales(case, sim.dem, grid, fluid_speed, settling)
+    check_travel(case, scales)
+    bound, why = speed_bound(scales)
     sim.every(exit_check_every, SpeedGuard(bound, why))     # before the outlets take anyone out
     if grid is not None:
         import grids
@@ -164,7 +170,7 @@ def _slip_scales(case: Case, grid, coupling) -> dict:
     vorticity = max(float(np.linalg.norm(w, axis=-1).max()) for w in fields.vorticity)
     release = float(np.linalg.norm(case.release["velocity"])) if case.release is not None else 0.0
     walls = wall_speed(case.walls, grid if case.grid.get("walls", True) else None)
-    g = float(np.linalg.norm(case.gravity))
+    g = float(math.hypot(*case.gravity))
     return {"fluid": fluid_speed, "vorticity": vorticity, "walls": walls, "release": release,
             "free fall": float(np.sqrt(2.0 * g * domain_extent(case, grid)))}
 

@@ -28,6 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: the masses a species may have [kg] (far beyond any grain; pairs of them still multiply finitely)
+MASS_RANGE = (1e-150, 1e150)
+#: the smallest restitution the clipped contact's damping ratio is solved for
+MIN_RESTITUTION = 1e-6
 #: k_t / k_n when a species does not set ``tangential_stiffness``.
 DEFAULT_TANGENTIAL_RATIO = 2.0 / 7.0
 
@@ -76,6 +80,8 @@ class Species:
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 < v <= 1.0
             _check(n, key, v, ok, "0 < e <= 1")
+            # below that the clipped contact needs a damping ratio beyond 500 (damping_ratio)
+            _check(n, key, v, v >= MIN_RESTITUTION, f"e >= {MIN_RESTITUTION:g} (a damping ratio of at most 500)")
         for key in ("friction", "wall_friction", "rolling_friction", "wall_rolling_friction"):
             v = getattr(self, key)
             if v is None and key not in ("friction", "rolling_friction"):
@@ -87,6 +93,12 @@ class Species:
         if self.tangential_stiffness is not None:
             _check(n, "tangential_stiffness", self.tangential_stiffness,
                    _positive_finite(self.tangential_stiffness), "a finite number > 0 (N/m)")
+        # the contact tables multiply masses: their products must stay finite and non-zero
+        if not (MASS_RANGE[0] < self.mass < MASS_RANGE[1] and _positive_finite(self.moment_of_inertia)):
+            raise ValueError(f"species {n!r}: diameter = {self.diameter!r} m and density = {self.density!r} kg/m^3 "
+                             f"give a mass of {self.mass:.3g} kg and a moment of inertia of "
+                             f"{self.moment_of_inertia:.3g} kg m^2; allowed: a mass between {MASS_RANGE[0]:g} and "
+                             f"{MASS_RANGE[1]:g} kg and a finite moment of inertia > 0")
 
     @property
     def radius(self) -> float:

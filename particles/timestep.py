@@ -26,7 +26,11 @@ MIN_STEPS_PER_CONTACT = 10.0
 
 
 class TimeStepError(ValueError):
-    pass
+    """A step the scheme cannot take; ``key`` is the case key to change."""
+
+    def __init__(self, message: str, key: str = "time.step"):
+        super().__init__(message)
+        self.key = key
 
 
 class ContactResolutionWarning(UserWarning):
@@ -105,6 +109,12 @@ def check_time_step(species: list[Species], tables: ContactTables, dt: float, wa
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise TimeStepError(f"time step = {dt!r} is invalid; allowed: a finite number > 0 (seconds)")
     modes = contact_modes(species, tables, walls)
+    for m in modes:
+        if not 0.0 < m.critical_step < math.inf:
+            raise TimeStepError(
+                f"the {m.label} contact has no finite period (stiffness {m.stiffness:.3g} N/m, effective mass "
+                f"{m.effective_mass:.3g} kg); allowed: stiffnesses and masses whose ratio is a finite number > 0",
+                "species")
     worst = min(modes, key=lambda m: m.critical_step)
     if dt >= worst.critical_step:
         raise TimeStepError(
@@ -152,11 +162,7 @@ MIN_INTERVALS_PER_RESPONSE = 10.0
 
 
 class FluidTimeStepError(TimeStepError):
-    """The coupling is unstable; ``key`` is "step" or "interval" (what to reduce)."""
-
-    def __init__(self, message: str, key: str):
-        super().__init__(message)
-        self.key = key
+    """The coupling is unstable; ``key``: time.step, fluid.interval or fluid (what to change)."""
 
 
 class CouplingAccuracyWarning(UserWarning):
@@ -236,19 +242,22 @@ def check_fluid_time_step(modes: list[FluidMode], dt: float, interval: int) -> F
     :data:`MIN_INTERVALS_PER_RESPONSE` holds fit in a response time.  Returns the
     fastest mode."""
     worst = min(modes, key=lambda m: m.response_time)
+    if not 0.0 < worst.response_time < math.inf:
+        raise FluidTimeStepError(f"the {worst.label} has no finite response time ({worst.response_time:.3g} s at "
+                                 f"Re = {worst.reynolds:.3g}); allowed: a fluid and species for which it is a finite "
+                                 f"number > 0", "fluid")
     hold = interval * dt
     where = f"the {worst.label} (response time {worst.response_time:.3g} s at Re = {worst.reynolds:.3g})"
     if dt >= worst.critical_hold:
         raise FluidTimeStepError(
             f"time step {dt:.3g} s is at or beyond the stability limit of {where}: the fluid force held over a "
-            f"step must be shorter than twice the response time; largest allowed step: {worst.critical_hold:.3g} s",
-            "step")
+            f"step must be shorter than twice the response time; largest allowed step: {worst.critical_hold:.3g} s")
     if hold >= worst.critical_hold:
         largest = math.ceil(worst.critical_hold / dt) - 1
         raise FluidTimeStepError(
             f"{interval} steps of {dt:.3g} s ({hold:.3g} s) are at or beyond the stability limit of {where}: "
             f"the fluid force must be held for less than twice the response time; largest allowed interval: "
-            f"{largest} steps", "interval")
+            f"{largest} steps", "fluid.interval")
     if hold * MIN_INTERVALS_PER_RESPONSE > worst.response_time:
         warnings.warn(_accuracy_note(worst, hold), CouplingAccuracyWarning, stacklevel=3)
     return worst

@@ -107,9 +107,21 @@ CASES = [
      "analysis.snapshot_times = 5.0 is invalid; allowed: a non-empty list of numbers"),
     ("not TOML at all", ("name = \"tiny\"", "name = tiny"), "case.toml: not valid TOML:"),
     ("a zero vector for the drum axis", ("length = 0.03", "length = 0.03\naxis = [0, 0, 0]"),
-     "drum.axis = [0, 0, 0] is invalid; allowed: a list of 3 numbers, not all zero (a direction)"),
+     "drum.axis = [0, 0, 0] is invalid; allowed: a direction, 3 numbers whose squares add up to a finite number > 0"),
     ("a zero vector for a plane normal", ("[fill]", '[[walls]]\ntype = "plane"\npoint = [0, 0, -0.02]\nnormal = [0, 0, 0]\n[fill]'),
-     "walls[0].normal = [0, 0, 0] is invalid; allowed: a list of 3 numbers, not all zero (a direction)"),
+     "walls[0].normal = [0, 0, 0] is invalid; allowed: a direction, 3 numbers whose squares add up to a finite "
+     "number > 0"),
+    ("analysis bins too small for memory", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nlacey_cell = 1e-6\n[fill]"),
+     "analysis.lacey_cell = 1e-06 is invalid: 6e+14 cells over the drum; allowed: at most 1e+07"),
+    ("a Verlet skin of many diameters", ("[fill]", "[neighbours]\nskin = 1.0\n[fill]"),
+     "neighbours.skin = 1.0 is invalid; allowed: a number > 0 and at most 10 of the largest diameters (0.033 m)"),
+    ("a restitution too small to solve the damping for", ("restitution = 0.77", "restitution = 1e-9"),
+     "species 'N3': restitution = 1e-09 is invalid; allowed: e >= 1e-06 (a damping ratio of at most 500)"),
+    ("a stiffness that gives no finite contact period", ("normal_stiffness = 5.0e4", "normal_stiffness = 1e-320"),
+     "species: the N3-N3 normal contact has no finite period"),
+    ("a fluid in which the drag has no finite response time", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\n'
+                                                               'density = 1e300\nviscosity = 1e-300\n[fill]'),
+     "fluid: the drag on N3 has no finite response time"),
     ("a negative seed", ("[fill]", "[fill]\nseed = -1"), "fill.seed = -1 is invalid; allowed: an integer >= 0"),
     ("a negative lattice gap", ("[fill]", "[fill]\ngap = -0.5"), "fill.gap = -0.5 is invalid; allowed: a number >= 0"),
     ("a drum given in millimetres", ("diameter = 0.05", "diameter = 50"),
@@ -136,6 +148,18 @@ CASES = [
     ("a coupling interval beyond the stability limit of the fluid forces",
      ("[fill]", '[grid]\nbuilder = "drum"\noptions = { length = 0.03, axial_blocks = 1, cells_around = 8, cells_radial = 2, cells_axial = 4 }\nwalls = false\n[fluid]\nmedium = "water"\n' 'interval = 100000\n[fill]'),
      "fluid.interval: 100000 steps of 1e-05 s (1 s) are at or beyond the stability limit of the drag on N3"),
+    ("a gravity of 1e300", ("duration = 0.001", "duration = 0.001\ngravity = [1e300, 0.0, -9.81]"),
+     "time.step: at the fastest speed this case can give a particle, 6.13e+149 m/s (walls 0.146, free fall "
+     "6.13e+149), it travels 6.13e+144 m in a step of 1e-05 s, more than 10% of the smallest diameter"),
+    ("a gravity of infinite length", ("duration = 0.001", "duration = 0.001\ngravity = [1e308, 1e308, 0.0]"),
+     "time.gravity: the free fall speed of this case is not finite (inf); allowed: values for which it is"),
+    ("particles released faster than a tenth of a diameter per step",
+     ("[fill]\ncounts = { N3 = 40 }", '[release]\ncounts = { N3 = 4 }\nlower = [-0.01, -0.01, -0.01]\n'
+      'upper = [0.01, 0.01, 0.01]\nvelocity = [0.0, 0.0, -50.0]'),
+     "time.step: at the fastest speed this case can give a particle, 52.1 m/s (walls 0.146, free fall 1.92, "
+     "release 50), it travels 0.000521 m in a step of 1e-05 s, more than 10% of the smallest diameter (0.0033 m)"),
+    ("a density that gives a mass beyond any grain", ("density = 1140.0", "density = 1e300"),
+     "species 'N3': diameter = 0.0033 m and density = 1e+300 kg/m^3 give a mass of 1.88e+292 kg"),
     ("a time step beyond the stability limit of the fluid forces (5 um grains in still water)",
      ("diameter = 3.3e-3\ndensity = 1140.0\nrestitution = 0.77\nfriction = 0.4\nnormal_stiffness = 5.0e4\n[drum]\n"
       "diameter = 0.05\nlength = 0.03\nrevolutions_per_second = 0.93\n[fill]\ncounts = { N3 = 40 }",

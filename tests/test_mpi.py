@@ -191,27 +191,28 @@ normal_stiffness = 1.0e3
 [grid]
 builder = "pipe"
 options = { radius = 0.01, length = 0.1, cells_around = 8, cells_radial = 2, cells_axial = 8, axial_blocks = 2 }
+walls = false
 [release]
 counts = { s = 2 }
 lower = [0.045, -0.002, 0.0]
 upper = [0.055, 0.002, 0.001]
-velocity = [0.0, 0.0, -230.0]
+velocity = [0.0, 0.0, -2.0]
 """
 
 
 def test_a_guard_stops_every_rank_with_one_message_and_a_failed_checkpoint(tmp_path):
-    """Two beads shot through the pipe's wall (2.3 mm a step, more than a diameter): on
-    2 ranks the run stops at the same step everywhere, prints one line, gathers the
-    failed state and exits 1, without an abort."""
+    """Two beads thrown at 2 m/s through a pipe that only carries the fluid (walls =
+    false): on 2 ranks the run stops at the same step everywhere, prints one line,
+    gathers the failed state and exits 1, without an abort."""
     from coupling.checkpoint import read_checkpoint
     (tmp_path / "pipe.toml").write_text(PIPE_ESCAPE)
     r = cli("run", "pipe.toml", "--np", "2", "--out", "out", "--quiet", cwd=tmp_path)
     assert r.returncode == 1
     lines = [l for l in r.stderr.splitlines() if not l.startswith("bfcdem: warning:")]
-    assert len(lines) == 1 and lines[0].startswith("bfcdem: error: step 100: particle id 0 at ["), r.stderr
+    assert len(lines) == 1 and lines[0].startswith("bfcdem: error: step 600: particle id 0 at ["), r.stderr
     assert "has left the grid, not through an inlet or outlet" in lines[0]
     failed = read_checkpoint(tmp_path / "out" / "checkpoint-failed.npz")
-    assert failed["meta"]["step"] == 100 and len(failed["particle_ids"]) == 2
+    assert failed["meta"]["step"] == 600 and len(failed["particle_ids"]) == 2
 
 
 def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):

@@ -194,26 +194,36 @@ normal_stiffness = 1.0e3
 [grid]
 builder = "box"
 options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [2, 2, 2] }
+walls = false
 [release]
 counts = { s = 1 }
 lower = [-0.001, -0.001, 0.0]
 upper = [0.001, 0.001, 0.001]
-velocity = [0.0, 0.0, -230.0]
+velocity = [0.0, 0.0, -2.0]
 """
 
 
 def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(tmp_path, monkeypatch, capsys):
-    """At 230 m/s the bead crosses the floor's triangles within one step (2.3 mm, more
-    than its diameter), so no contact holds it: the run stops at the next check."""
+    """The grid only carries the fluid (walls = false) and nothing else holds the bead
+    thrown down at 2 m/s: it leaves through the box's floor within 600 steps."""
     from coupling.checkpoint import read_checkpoint
     (tmp_path / "case.toml").write_text(ESCAPE)
     code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--out", "out", "--quiet")
     assert code == 1
-    assert len(err) == 1 and err[0].startswith("bfcdem: error: step 100: particle id 0 at ["), err
+    assert len(err) == 1 and err[0].startswith("bfcdem: error: step 600: particle id 0 at ["), err
     assert "has left the grid, not through an inlet or outlet" in err[0]
     failed = read_checkpoint(tmp_path / "out" / "checkpoint-failed.npz")
-    assert failed["meta"]["step"] == 100
-    assert failed["particle_position"][0, 2] < -0.2
+    assert failed["meta"]["step"] == 600
+    assert failed["particle_position"][0, 2] < -0.01
+
+
+def test_a_case_whose_particles_would_cross_a_diameter_in_a_step_is_refused(tmp_path, monkeypatch, capsys):
+    (tmp_path / "case.toml").write_text(ESCAPE.replace("velocity = [0.0, 0.0, -2.0]", "velocity = [0.0, 0.0, -230.0]"))
+    code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--quiet")
+    assert code == 2
+    assert err == ["bfcdem: error: time.step: at the fastest speed this case can give a particle, 230 m/s (release "
+                   "230), it travels 0.0023 m in a step of 1e-05 s, more than 10% of the smallest diameter (0.001 m), "
+                   "and can pass through a particle or a wall unseen; largest allowed step: 4.35e-07 s"]
 
 
 def test_an_exit_through_an_outlet_is_not_an_escape():

@@ -583,11 +583,15 @@ def main(argv=None) -> int:
             else:
                 rest = [a for a in rest if not a.startswith("--np=")]
             return launch(rest, args.np)
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         return run_case(args.case, args.out, args.quiet, args.steps, args.output_rank, args.restart)
     except (CaseError, FileExistsError) as exc:
         error_line(exc)
         return 2
+    finally:            # the run's own handlers end with it (main may be called in-process)
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
 
 
 def warn_if_oversubscribed(n_ranks: int) -> None:

@@ -17,7 +17,7 @@ microseconds.  A time-dependent flow (``velocity`` a callable of (x, t)) has its
 fields re-evaluated every ``field_interval`` steps.
 
 A particle outside the grid feels no fluid force (``outside="still"``) or stops the run
-(``outside="error"``).
+(``outside="error"``, on every rank at once: ``guards.RunStopped``).
 """
 from __future__ import annotations
 
@@ -28,7 +28,6 @@ import numpy as np
 
 from grids import NodeFields, ParticleSampler
 from grids.sampling import LocationCache
-from particles.dem import SimulationError
 from particles.fluid_forces import FluidForceModel
 from particles.neighbours import index_of_ids
 
@@ -176,9 +175,8 @@ class FluidCoupling:
         u, w, inside = self.sampler.sample(st.position[:n], cache, self.method)
         if not np.all(inside):
             if self.outside == "error":
-                p = int(np.flatnonzero(~inside)[0])
-                raise SimulationError(f"step {step}: particle id {int(st.ids[p])} at {st.position[p].tolist()} "
-                                      f"is outside the fluid grid")
+                from .guards import stop_on_first
+                stop_on_first(dem, ~inside, lambda row: "has left the grid, not through an inlet or outlet")
             u = np.where(inside[:, None], u, 0.0)
             w = np.where(inside[:, None], w, 0.0)
         force = np.zeros((n, 3))

@@ -151,14 +151,27 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     bound, why = speed_bound(scales)
     sim.every(exit_check_every, SpeedGuard(bound, why))     # before the outlets take anyone out
     if grid is not None:
-        import grids
-        from .transport import ExitRecorder
-        sampler = run.coupling.sampler if run.coupling is not None else grids.ParticleSampler(grid)
-        recorder = ExitRecorder(sampler, check_time=exit_check_every * case.dt)
-        sim.every(exit_check_every, recorder)
-        if any(f.kind in ("inlet", "outlet") for b in grid.blocks for f in b.faces.values()):
-            run.exits = recorder
+        _guard_the_grid(run, exit_check_every)
     return run
+
+
+def _guard_the_grid(run: Run, every: int) -> None:
+    """Nobody leaves the grid but through an inlet or outlet: in a closed grid with a
+    fluid the coupling's own location finds them (no extra cost); otherwise an
+    ExitRecorder looks every ``every`` steps and takes out those that left through an
+    opening."""
+    import grids
+    from .transport import ExitRecorder
+    grid = run.grid
+    openings = any(f.kind in ("inlet", "outlet") for b in grid.blocks for f in b.faces.values())
+    if run.coupling is not None and not openings:
+        run.coupling.outside = "error"
+        return
+    sampler = run.coupling.sampler if run.coupling is not None else grids.ParticleSampler(grid)
+    recorder = ExitRecorder(sampler, check_time=every * run.case.dt)
+    run.sim.every(every, recorder)
+    if openings:
+        run.exits = recorder
 
 
 def _slip_scales(case: Case, grid, coupling) -> dict:

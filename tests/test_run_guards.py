@@ -203,17 +203,21 @@ velocity = [0.0, 0.0, -2.0]
 """
 
 
-def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(tmp_path, monkeypatch, capsys):
-    """The grid only carries the fluid (walls = false) and nothing else holds the bead
-    thrown down at 2 m/s: it leaves through the box's floor within 600 steps."""
+@pytest.mark.parametrize("fluid, step", [("", 600), ('[fluid]\nmedium = "air"\n', 550)])
+def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(fluid, step, tmp_path, monkeypatch,
+                                                                               capsys):
+    """The grid does not bound the particles (walls = false) and nothing else holds the
+    bead thrown down at 2 m/s: it leaves through the box's floor after about 560 steps.
+    Without a fluid the check runs every 100 steps; with one, the coupling finds it at
+    its next evaluation (every 50 steps here)."""
     from coupling.checkpoint import read_checkpoint
-    (tmp_path / "case.toml").write_text(ESCAPE)
+    (tmp_path / "case.toml").write_text(ESCAPE.replace("[release]", fluid + "[release]"))
     code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--out", "out", "--quiet")
     assert code == 1
-    assert len(err) == 1 and err[0].startswith("bfcdem: error: step 600: particle id 0 at ["), err
+    assert len(err) == 1 and err[0].startswith(f"bfcdem: error: step {step}: particle id 0 at ["), err
     assert "has left the grid, not through an inlet or outlet" in err[0]
     failed = read_checkpoint(tmp_path / "out" / "checkpoint-failed.npz")
-    assert failed["meta"]["step"] == 600
+    assert failed["meta"]["step"] == step
     assert failed["particle_position"][0, 2] < -0.01
 
 

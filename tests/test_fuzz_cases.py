@@ -2,9 +2,10 @@
 
 Cases are the built-in ones and three small seeds (a grid box in water, planes, a pipe)
 mutated — a key dropped, renamed or retyped; a number made negative, zero, NaN,
-infinite, huge, tiny or a string; a table emptied; a key added with a generated
-value — or generated from the case schema's keys with values of any type, or their
-text cut short or made non-UTF-8.  Every one is run by ``bfcdem run CASE --steps 2``
+infinite, huge, tiny, a string or scaled; a table emptied; a key added with a generated
+value — or rescaled (a few numbers times 0.1 to 10: mostly accepted cases), or
+generated from the case schema's keys with values of any type; their text is
+sometimes cut short or made non-UTF-8.  Every one is run by ``bfcdem run CASE --steps 2``
 in-process (``coupling.cli.main``) in a temporary folder, and must
 
 * end with exit code 0 or 2, never with an exception (a traceback);
@@ -217,6 +218,19 @@ def mutated(draw):
 
 
 @st.composite
+def rescaled(draw):
+    """A built-in case or seed with one to three of its numbers scaled by 0.1 to 10:
+    mostly accepted, so that the runs themselves are exercised."""
+    name = draw(st.sampled_from(sorted(SEEDS)))
+    data = json.loads(json.dumps(SEEDS[name]))
+    numbers = [p for p in paths(data) if isinstance(parent_of(data, p)[p[-1]], float)]
+    for path in draw(st.lists(st.sampled_from(numbers), min_size=1, max_size=3)):
+        parent = parent_of(data, path)
+        parent[path[-1]] *= draw(st.sampled_from([0.1, 0.3, 0.5, 2.0, 3.0, 10.0]))
+    return f"rescaled {name}", data
+
+
+@st.composite
 def generated(draw):
     """A case made of the schema's tables and keys (and some others) with values of any type."""
     tables = {"time": case_module.TIME, "drum": case_module.DRUM, "fill": case_module.FILL,
@@ -256,7 +270,7 @@ def toml_text(data: dict) -> str:
 @st.composite
 def case_files(draw):
     """(what, bytes of the case file)."""
-    what, data = draw(st.one_of(mutated(), mutated(), generated()))
+    what, data = draw(st.one_of(mutated(), mutated(), rescaled(), generated()))
     text = toml_text(data).encode()
     damage = draw(st.sampled_from(["none"] * 8 + ["cut", "bytes"]))
     if damage == "cut":
@@ -334,7 +348,7 @@ def test_fuzzed_case_files_exit_0_or_2_with_one_line(tmp_path_factory):
     tally = Counter()
     fuzz(tmp_path_factory, tally, SUITE_EXAMPLES, derandomize=True)
     assert tally["examples"] == SUITE_EXAMPLES
-    assert tally[("mutated", 0)] > 0 and tally[("mutated", 2)] > 0     # both outcomes are exercised
+    assert tally[("rescaled", 0)] > 0 and tally[("mutated", 2)] > 0     # both outcomes are exercised
     assert repository_digest() == before
 
 

@@ -323,7 +323,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
     if "average_to" in analysis and analysis["average_to"] <= analysis.get("average_from", 20.0):
         raise CaseError(f"analysis.average_to = {analysis['average_to']:g} is invalid; allowed: a time after "
                         f"analysis.average_from = {analysis.get('average_from', 20.0):g} s")
-    _check_analysis_sizes(analysis, drum)
+    _check_analysis_sizes(analysis, drum, min(s.diameter for s in species))
     nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
     d_max = max(s.diameter for s in species)
     if nb.get("skin", 0.0) > MAX_SKIN_DIAMETERS * d_max:
@@ -358,10 +358,16 @@ MAX_SKIN_DIAMETERS = 10
 MAX_ANALYSIS_CELLS = 10**7
 
 
-def _check_analysis_sizes(analysis: dict, drum) -> None:
-    """The analysis's cells, bins and slices over the drum, counted before any is made."""
+def _check_analysis_sizes(analysis: dict, drum, d_min: float) -> None:
+    """The analysis's cells, bins and slices over the drum, counted before any is made;
+    Lacey bins that can hold two particles (a smaller cube holds one centre at most, and
+    the index, 0/0, is undefined)."""
     if drum is None:
         return
+    if analysis.get("lacey_cell", math.inf) < d_min / math.sqrt(3.0):
+        raise CaseError(f"analysis.lacey_cell = {analysis['lacey_cell']:g} is invalid; allowed: at least "
+                        f"{d_min / math.sqrt(3.0):.3g} m (the smallest diameter / sqrt 3: a smaller bin holds one "
+                        f"particle at most, and the mixing index is undefined)")
     D, L = drum.diameter, drum.length
     counts = {"map_cell": lambda c: (L / c) * (D / c), "lacey_cell": lambda c: (L / c) * (D / c) * (D / c) * 8.0,
               "axial_bin": lambda c: L / c}         # (Lacey bins go down to half the cell)

@@ -111,8 +111,10 @@ CASES = [
     ("a zero vector for a plane normal", ("[fill]", '[[walls]]\ntype = "plane"\npoint = [0, 0, -0.02]\nnormal = [0, 0, 0]\n[fill]'),
      "walls[0].normal = [0, 0, 0] is invalid; allowed: a direction, 3 numbers whose squares add up to a finite "
      "number > 0"),
-    ("analysis bins too small for memory", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nlacey_cell = 1e-6\n[fill]"),
-     "analysis.lacey_cell = 1e-06 is invalid: 6e+14 cells over the drum; allowed: at most 1e+07"),
+    ("analysis cells too small for memory", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nmap_cell = 1e-6\n[fill]"),
+     "analysis.map_cell = 1e-06 is invalid: 1.5e+09 cells over the drum; allowed: at most 1e+07"),
+    ("Lacey bins smaller than a particle", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nlacey_cell = 1e-3\n[fill]"),
+     "analysis.lacey_cell = 0.001 is invalid; allowed: at least 0.00191 m (the smallest diameter / sqrt 3"),
     ("a Verlet skin of many diameters", ("[fill]", "[neighbours]\nskin = 1.0\n[fill]"),
      "neighbours.skin = 1.0 is invalid; allowed: a number > 0 and at most 10 of the largest diameters (0.033 m)"),
     ("a restitution too small to solve the damping for", ("restitution = 0.77", "restitution = 1e-9"),

@@ -67,9 +67,7 @@ def read_checkpoint(path) -> dict:
     """The checkpoint's arrays and its ``meta`` (time, step, dt, case)."""
     path = Path(path)
     if not zipfile.is_zipfile(path):
-        what = "does not exist" if not path.exists() else "is a directory" if path.is_dir() else \
-            "is not a checkpoint (not an .npz archive)"
-        raise ValueError(f"{str(path)!r} {what}; allowed: a checkpoint.npz written by bfcdem run")
+        raise ValueError(f"{str(path)!r} {_not_an_archive(path)}; allowed: a checkpoint.npz written by bfcdem run")
     try:
         with np.load(path) as data:
             out = {k: data[k] for k in data.files}
@@ -86,6 +84,20 @@ def read_checkpoint(path) -> dict:
         raise ValueError(f"checkpoint {str(path)!r} has format {out['meta'].get('format')!r}; "
                          f"this version reads {FORMAT!r}")
     return out
+
+
+def _not_an_archive(path: Path) -> str:
+    """What a path that is not a readable .npz archive is."""
+    if not path.exists():
+        return "does not exist"
+    if path.is_dir():
+        return "is a directory"
+    try:
+        with open(path, "rb") as f:
+            torn = f.read(4) == b"PK\x03\x04"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    return "cannot be read: an incomplete or damaged .npz archive" if torn else "is not a checkpoint (not an .npz archive)"
 
 
 def restore(dem: DEM, checkpoint: dict) -> DEM:

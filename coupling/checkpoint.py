@@ -66,18 +66,38 @@ def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path | 
 def read_checkpoint(path) -> dict:
     """The checkpoint's arrays and its ``meta`` (time, step, dt, case)."""
     path = Path(path)
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{str(path)!r} {_not_an_archive(path)}; allowed: a checkpoint.npz written by bfcdem run")
     try:
         with np.load(path) as data:
             out = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"checkpoint {str(path)!r} cannot be read: {exc}") from None
-    if "meta" not in out:
-        raise ValueError(f"checkpoint {str(path)!r} is not a bfcdem checkpoint")
-    out["meta"] = json.loads(out["meta"].tobytes().decode())
+    try:
+        out["meta"] = json.loads(out["meta"].tobytes().decode())
+    except (KeyError, ValueError):
+        raise ValueError(f"{str(path)!r} is not a bfcdem checkpoint (an .npz archive without its meta record); "
+                         f"allowed: a checkpoint.npz written by bfcdem run") from None
+    if not isinstance(out["meta"], dict):
+        raise ValueError(f"{str(path)!r} is not a bfcdem checkpoint; allowed: a checkpoint.npz written by bfcdem run")
     if out["meta"].get("format") != FORMAT:
         raise ValueError(f"checkpoint {str(path)!r} has format {out['meta'].get('format')!r}; "
                          f"this version reads {FORMAT!r}")
     return out
+
+
+def _not_an_archive(path: Path) -> str:
+    """What a path that is not a readable .npz archive is."""
+    if not path.exists():
+        return "does not exist"
+    if path.is_dir():
+        return "is a directory"
+    try:
+        with open(path, "rb") as f:
+            torn = f.read(4) == b"PK\x03\x04"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    return "cannot be read: an incomplete or damaged .npz archive" if torn else "is not a checkpoint (not an .npz archive)"
 
 
 def restore(dem: DEM, checkpoint: dict) -> DEM:

@@ -17,7 +17,7 @@ microseconds.  A time-dependent flow (``velocity`` a callable of (x, t)) has its
 fields re-evaluated every ``field_interval`` steps.
 
 A particle outside the grid feels no fluid force (``outside="still"``) or stops the run
-(``outside="error"``).
+(``outside="error"``, on every rank at once: ``guards.RunStopped``).
 """
 from __future__ import annotations
 
@@ -28,7 +28,6 @@ import numpy as np
 
 from grids import NodeFields, ParticleSampler
 from grids.sampling import LocationCache
-from particles.dem import SimulationError
 from particles.fluid_forces import FluidForceModel
 from particles.neighbours import index_of_ids
 
@@ -41,6 +40,42 @@ def response_times(species, fluid) -> float:
     mu = fluid.viscosity
     return min(min(s.density * s.diameter**2 / (18 * mu), s.density * s.diameter**2 / (60 * mu))
                for s in species)
+
+
+def default_interval(species, fluid, dt: float) -> int:
+    """The coupling interval used when none is given: the largest with interval·Δt ≤ τ/1000."""
+    tau = response_times(species, fluid)
+    return int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dt))))
+
+
+def settling_scale(case, model) -> float:
+    """The fastest terminal speed of the case's species in its fluid [m/s]."""
+    from particles.timestep import settling_speed
+    g = math.hypot(*case.gravity)
+    medium = model.fluid
+    return max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
+               for s in case.species)
+
+
+def check_coupling_step(case, coupling: "FluidCoupling", dem, slip_scales: dict) -> float:
+    """Check the case's time step and coupling interval against the response times of
+    the fluid forces (``particles.timestep.check_fluid_time_step``) at the fastest slip
+    the case can reach: its fluid, walls and release speeds plus a fall (the terminal
+    speed, or a free fall across the domain if that is slower).  Returns the fluid speed."""
+    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes
+
+    from .case import CaseError
+    model, medium = coupling.model, coupling.model.fluid
+    slip = (slip_scales["fluid"] + slip_scales["walls"] + slip_scales["release"]
+            + min(settling_scale(case, model), slip_scales["free fall"]))
+    modes = fluid_modes(case.species, medium.density, medium.viscosity, model.drag, model.torque, slip,
+                        0.5 * slip_scales["vorticity"])
+    interval = coupling.interval or default_interval(case.species, medium, dem.dt)
+    try:
+        check_fluid_time_step(modes, dem.dt, interval)
+    except FluidTimeStepError as exc:
+        raise CaseError(f"{exc.key}: {exc}") from None
+    return slip_scales["fluid"]
 
 
 class FluidCoupling:
@@ -103,8 +138,7 @@ class FluidCoupling:
     def attach(self, dem) -> "FluidCoupling":
         """Add this coupling's forces to ``dem`` from the next step on."""
         if self.interval is None:
-            tau = response_times(dem.species, self.model.fluid)
-            self.interval = int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dem.dt))))
+            self.interval = default_interval(dem.species, self.model.fluid, dem.dt)
         dem.enable_external_forces()
         dem.external_forces.append(self)
         dem.external_interval = self.interval if len(dem.external_forces) == 1 \
@@ -141,9 +175,8 @@ class FluidCoupling:
         u, w, inside = self.sampler.sample(st.position[:n], cache, self.method)
         if not np.all(inside):
             if self.outside == "error":
-                p = int(np.flatnonzero(~inside)[0])
-                raise SimulationError(f"step {step}: particle id {int(st.ids[p])} at {st.position[p].tolist()} "
-                                      f"is outside the fluid grid")
+                from .guards import stop_on_first
+                stop_on_first(dem, ~inside, lambda row: "has left the grid, not through an inlet or outlet")
             u = np.where(inside[:, None], u, 0.0)
             w = np.where(inside[:, None], w, 0.0)
         force = np.zeros((n, 3))

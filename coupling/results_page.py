@@ -156,6 +156,11 @@ def _conclusion(pooled: dict, folders: dict, img: Path) -> list[str]:
     circulating = [p for p, s in rows if calibration.circulates(s)]
     best, best_s = max(rows, key=lambda r: _mean(r[1], "regime", "rotation_ratio"))
     paper = [s for p, s in rows if p.paper_values_only]
+
+    def most(key_path):
+        values = [v for v in (_mean(s, *key_path) for s in paper) if v is not None]
+        return f"{max(values):.3f}" if values else "—"
+
     lines = ["## In short", ""]
     if circulating:
         lines.append(f"{len(circulating)} of the {len(rows)} screened sets circulate: "
@@ -165,8 +170,8 @@ def _conclusion(pooled: dict, folders: dict, img: Path) -> list[str]:
             f"**No screened set reaches the circulating regime** of the paper's experiment ({len(rows)} sets, "
             f"{calibration.SCREEN_SEEDS} seeds each).  At the paper's wall friction 0.4, whatever k_t and rolling "
             "resistance, the wall slides under a bed that hardly moves (riding fraction at most "
-            f"{max(_mean(s, 'regime', 'wall_layer', 'riding_fraction') for s in paper):.3f}, rotation ratio at most "
-            f"{max(_mean(s, 'regime', 'rotation_ratio') for s in paper):.3f}).  More grip lifts the bed as a sheet "
+            f"{most(('regime', 'wall_layer', 'riding_fraction'))}, rotation ratio at most "
+            f"{most(('regime', 'rotation_ratio'))}).  More grip lifts the bed as a sheet "
             "along the rising wall, but the sheet still slides: the strongest, "
             f"`{best.name}`, gives a riding fraction of {_ci(_get(best_s, 'regime', 'wall_layer', 'riding_fraction'), '.3f', fraction=True)} "
             f"and a rotation ratio of {_ci(_get(best_s, 'regime', 'rotation_ratio'), '.3f')} (1 would be turning with "

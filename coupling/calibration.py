@@ -84,3 +84,19 @@ def circulates(pooled: dict) -> bool | None:
 def point_of(name: str) -> Point | None:
     return next((p for p in POINTS if p.name == name), None)
 
+
+def block_angle(wall_friction: float, froude: float) -> float:
+    """The highest angle from the bottom [degrees] at which a turning wall of friction
+    ``wall_friction`` holds a particle, or a bed that moves as one block, before it slides
+    back: m g sin θ = μ_w m (g cos θ + Ω² R), with ``froude`` = Ω² R / g.  (A sheet of
+    particles pressed together along the curved wall presses on it harder and can sit
+    higher, so this bounds a block, not a sheet.)"""
+    import math
+    lo, hi = 0.0, math.pi / 2
+    for _ in range(100):            # sin θ − μ (cos θ + Fr) rises monotonically on [0, π/2]
+        mid = 0.5 * (lo + hi)
+        if math.sin(mid) - wall_friction * (math.cos(mid) + froude) > 0:
+            hi = mid
+        else:
+            lo = mid
+    return math.degrees(0.5 * (lo + hi))

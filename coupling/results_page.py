@@ -266,16 +266,21 @@ def _case1(pooled: dict, folders: dict, img: Path) -> list[str]:
         *[_case1_row(n, pooled[n]) for n in names],
         "",
     ]
+    return lines + _figures(folders, img, names, (
+        ("ensemble", "lacey.png", "Lacey index of {} over the seeds"),
+        ("ensemble", "circulation.png", "end view of {}"),
+        ("ensemble", "regime.png", "wall-layer speeds of {}"),
+        ("ensemble", "maps.png", "time-averaged maps of {} (the paper's Figs. 8, 9)"),
+        ("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Figs. 6, 7)")))
+
+
+def _figures(folders: dict, img: Path, names: list[str], shown) -> list[str]:
+    """Each study's heading and figures: (subfolder, file, alt text with {} for the study)."""
+    lines = []
     for name in names:
-        folder = folders[name]
         lines += [f"### {name}", ""]
-        lines += _figure(folder / "ensemble", "lacey.png", img, name, f"Lacey index of {name} over the seeds")
-        lines += _figure(folder / "ensemble", "circulation.png", img, name, f"end view of {name}")
-        lines += _figure(folder / "ensemble", "regime.png", img, name, f"wall-layer speeds of {name}")
-        lines += _figure(folder / "ensemble", "maps.png", img, name,
-                         f"time-averaged maps of {name} (the paper's Figs. 8, 9)")
-        lines += _figure(folder / "seed-1" / "analysis", "top_views.png", img, name,
-                         f"top views of {name}, seed 1 (the paper's Figs. 6, 7)")
+        for sub, file, alt in shown:
+            lines += _figure(folders[name] / sub, file, img, name, alt.format(name))
     return lines
 
 
@@ -311,15 +316,11 @@ def _case2(pooled: dict, folders: dict, img: Path) -> list[str]:
         *[_case2_row(n, pooled[n]) for n in names],
         "",
     ]
-    for name in names:
-        folder = folders[name]
-        lines += [f"### {name}", ""]
-        lines += _figure(folder / "seed-1" / "analysis", "top_views.png", img, name,
-                         f"top views of {name}, seed 1 (the paper's Fig. 10)")
-        lines += _figure(folder / "ensemble", "maps.png", img, name, f"maps of {name} (the paper's Figs. 11, 12)")
-        lines += _figure(folder / "ensemble", "circulation.png", img, name, f"end view of {name}")
-        lines += _figure(folder / "seed-1" / "analysis", "end_slices.png", img, name, f"N6 near the end walls, {name}")
-    return lines
+    return lines + _figures(folders, img, names, (
+        ("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Fig. 10)"),
+        ("ensemble", "maps.png", "maps of {} (the paper's Figs. 11, 12)"),
+        ("ensemble", "circulation.png", "end view of {}"),
+        ("seed-1/analysis", "end_slices.png", "N6 near the end walls, {}")))
 
 
 def _walls(pooled: dict, folders: dict, img: Path) -> list[str]:
@@ -353,11 +354,16 @@ def _axial_and_uniform(pooled: dict, folders: dict, img: Path) -> list[str]:
                   "the axis.", ""]
     if "uniform" in pooled:
         s = pooled["uniform"]
-        lines += ["## The uniform bed (10,000 spheres of 1 mm, one run on 2 ranks)", "",
+        bound = calibration.block_angle(0.4, 0.0870155)
+        lines += ["## The uniform bed (10,000 spheres of 1 mm, one run)", "",
                   f"Dynamic angle of repose {_ci(_get(s, 'angle_of_repose', 'mean_deg'), '.1f')}° "
                   f"(10–90 %: {_ci(_get(s, 'angle_of_repose', 'p10_deg'), '.1f')}–"
                   f"{_ci(_get(s, 'angle_of_repose', 'p90_deg'), '.1f')}°) over the window after the start-up "
                   "avalanche.  A bed deeper than the mixtures' one-layer beds, at the paper's wall friction 0.4:",
-                  "", *_regime_rows(pooled, ["uniform"])]
+                  "", *_regime_rows(pooled, ["uniform"]),
+                  f"The deep bed, too, slides on the wall: its centroid sits at "
+                  f"{_ci(_get(s, 'regime', 'bed_angle_deg'), '.1f')}°, against {bound:.1f}°, the highest angle at "
+                  "which a wall of friction 0.4 in this drum holds a block (sin θ = μ_w (cos θ + Ω²R/g), "
+                  "`calibration.block_angle`): the wall friction, not the contact law, sets where the bed stops.", ""]
         lines += _figure(folders["uniform"] / "ensemble", "circulation.png", img, "uniform", "end view of the uniform bed")
     return lines

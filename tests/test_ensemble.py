@@ -93,3 +93,10 @@ def test_bad_ensemble_options_are_one_line(tmp_path, capsys, args, message):
     assert len(err) == 1 and message in err[0]
     assert not out.exists()
 
+
+def test_block_angle_solves_the_wall_balance():
+    from coupling.calibration import block_angle
+    assert block_angle(0.4, 0.0) == pytest.approx(math.degrees(math.atan(0.4)), abs=1e-9)
+    theta = math.radians(block_angle(0.4, 0.087))
+    assert math.sin(theta) == pytest.approx(0.4 * (math.cos(theta) + 0.087), abs=1e-12)
+    assert block_angle(0.8, 0.087) > block_angle(0.6, 0.087) > block_angle(0.4, 0.087)

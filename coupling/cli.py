@@ -5,7 +5,8 @@
     bfcdem run drum-default --out results/run1 --quiet
     bfcdem cases                  # list the built-in cases
     bfcdem analyse RUN [RUN ...]  # the drum analysis of a run (and its restarts)
-    bfcdem results --np 2         # the paper's drum studies, written up in docs/results.md
+    bfcdem run CASE --seeds 3     # an ensemble over fill seeds, pooled with 95 % intervals
+    bfcdem results                # the paper's drum studies, written up in docs/results.md
 """
 from __future__ import annotations
 

@@ -68,6 +68,16 @@ def test_members_differ_by_their_seed_and_are_pooled(case2_ensemble):
         assert (out / "ensemble" / name).stat().st_size > 0, name
 
 
+def test_analyse_pools_an_ensemble_folder_again(case2_ensemble, tmp_path, capsys):
+    again = tmp_path / "again"
+    assert main(["analyse", str(case2_ensemble), "--out", str(again)]) == 0
+    pooled = json.loads((again / "summary.json").read_text())
+    first = json.loads((case2_ensemble / "ensemble" / "summary.json").read_text())
+    assert pooled["lacey"]["first"] == first["lacey"]["first"]
+    assert "members; mean [95 % interval over the seeds]" in capsys.readouterr().out
+    assert main(["analyse", str(case2_ensemble), str(case2_ensemble / "seed-1")]) == 2
+
+
 def test_a_finished_member_is_not_run_again_and_another_case_is_refused(case2_ensemble, capsys):
     out = case2_ensemble
     stamps = {r.name: (r / "run.json").stat().st_mtime_ns for r in ensemble.members(out)}

@@ -186,11 +186,6 @@ class Simulation:
             return sum(s.n for s in self._pending)
         return self.dem.global_count() if self.layout is not None else self.dem.state.n
 
-    @property
-    def is_root(self) -> bool:
-        """True on the rank that writes output (always in a serial run)."""
-        return self.layout is None or self.dem.rank == 0
-
     def state(self) -> dict[str, np.ndarray] | None:
         """ids, species, radius, position, velocity, angular_velocity, sorted by id.
 

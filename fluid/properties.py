@@ -51,11 +51,6 @@ class Fluid:
                 raise ValueError(f"fluid {self.name!r}: {field_name} = {value!r} is invalid; "
                                  f"allowed: a finite number > 0 ({unit})")
 
-    @property
-    def kinematic_viscosity(self) -> float:
-        """ν = μ / ρ_f [m²/s]."""
-        return self.viscosity / self.density
-
 
 def air_at(temperature: float = 293.15, pressure: float = STANDARD_PRESSURE) -> Fluid:
     """Dry air at ``temperature`` [K] and ``pressure`` [Pa]: ideal gas + Sutherland's law.

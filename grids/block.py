@@ -70,10 +70,6 @@ class Face:
                 raise ValueError(f"unknown face name {face_name!r}; valid: {', '.join(FACE_NAMES)}")
             object.__setattr__(self, "neighbour", (str(block_name), str(face_name)))
 
-    @property
-    def is_moving(self) -> bool:
-        return bool(np.any(self.velocity) or np.any(self.angular_velocity))
-
     def wall_velocity(self, points: np.ndarray) -> np.ndarray:
         """Rigid wall velocity at points (N, 3): v + Ω × (x − x₀)."""
         points = np.asarray(points, dtype=np.float64)

@@ -388,27 +388,6 @@ class DEM:
         local.velocity, local.angular_velocity = v[:m], w[:m]
         return local
 
-    def set_velocities(self, velocity=None, angular_velocity=None):
-        """Overwrite the current (synchronized) velocities, in the state's row order."""
-        v, w = self.synchronized_velocities()
-        if velocity is not None:
-            v = np.asarray(velocity, dtype=np.float64).reshape(self.state.n, 3)
-        if angular_velocity is not None:
-            w = np.asarray(angular_velocity, dtype=np.float64).reshape(self.state.n, 3)
-        self.state.velocity = np.ascontiguousarray(v)
-        self.state.angular_velocity = np.ascontiguousarray(w)
-        self._synchronized = True
-        self.force_acc[:] = 0
-        self.torque_acc[:] = 0
-        if self.external_force.shape[0]:
-            self.external_force[:] = 0.0
-            self.external_torque[:] = 0.0
-        # dashpots and tangential springs see the new velocities from the next step on;
-        # the history is kept as it is, only this step's forces are recomputed
-        saved = [a.copy() for a in (self._history, self._touching, self._wall_history, self._wall_touching)]
-        self.compute_forces()
-        self._history, self._touching, self._wall_history, self._wall_touching = saved
-
     def contacts(self) -> Contacts:
         """The contacts in force now (overlap > 0), with the forces last applied."""
         st, t = self.state, self.tables

@@ -173,14 +173,6 @@ def damping_ratio(restitution: float) -> float:
     return brentq(lambda z: clipped_collision(z)[0] - restitution, 0.0, 1e3, xtol=1e-15, rtol=1e-15)
 
 
-def textbook_damping_ratio(restitution: float) -> float:
-    """ζ = −ln e / √(π² + ln² e), exact for the linear contact without clipping."""
-    if restitution >= 1.0:
-        return 0.0
-    ln_e = math.log(restitution)
-    return -ln_e / math.sqrt(math.pi**2 + ln_e**2)
-
-
 def _harmonic(a: float, b: float) -> float:
     return 2.0 * a * b / (a + b)
 

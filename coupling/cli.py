@@ -476,7 +476,9 @@ def summary_lines(summary: dict) -> list[str]:
     if "lacey" in summary:
         la = summary["lacey"]
         first = la["first_time_at_0.8"]
-        lines.append(f"Lacey index of {la['species']}: {la['first']:.3f} at the start, mean {la['window_mean']:.3f} "
+        def num(x):
+            return "n/a" if x is None else f"{x:.3f}"
+        lines.append(f"Lacey index of {la['species']}: {num(la['first'])} at the start, mean {num(la['window_mean'])} "
                      f"over the window, first >= 0.8 at " + (f"t = {first:.3g} s" if first is not None else "no time"))
     e = summary["end_slices"]
     ratio = f"{e['ratio']:.2f}x" if e["ratio"] is not None else "n/a"

@@ -86,6 +86,14 @@ def _large_species(samples: Samples) -> int:
     return int(np.argmax(sizes))
 
 
+def _finite(reduce, x: np.ndarray) -> float | None:
+    """``reduce`` over the finite values of x; None when there are none (an index that
+    is undefined in every frame: bins that hold one particle each)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(reduce(x)) if x.size else None
+
+
 def running_mean(x: np.ndarray, width: int) -> np.ndarray:
     """The centred running mean of ``width`` frames (NaN where the window is not full)."""
     out = np.full(len(x), np.nan)
@@ -143,18 +151,18 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
         series["lacey"] = {factor: analysis.lacey_index(samples, factor * options.lacey_cell, species=which)
                            for factor in LACEY_BIN_FACTORS}
         t, m, n_bar = series["lacey"][1.0]
-        out["lacey"] = {"species": present[0], "first": float(m[0]), "mean_particles_per_bin": float(np.mean(n_bar)),
-                        "window_mean": float(np.nanmean(m[in_window])),
-                        "window_min": float(np.nanmin(m[in_window]))}
+        out["lacey"] = {"species": present[0], "first": _finite(lambda x: x[0], m[:1]),
+                        "mean_particles_per_bin": float(np.mean(n_bar)),
+                        "window_mean": _finite(np.mean, m[in_window]), "window_min": _finite(np.min, m[in_window])}
         out["lacey"]["window_mean_by_bin"] = {
-            f"{factor * options.lacey_cell * 1e3:g} mm": float(np.nanmean(series["lacey"][factor][1][in_window]))
+            f"{factor * options.lacey_cell * 1e3:g} mm": _finite(np.mean, series["lacey"][factor][1][in_window])
             for factor in LACEY_BIN_FACTORS}
-        out["lacey"]["max"] = float(np.nanmax(m))
-        out["lacey"]["time_of_max"] = float(t[int(np.nanargmax(m))])
+        out["lacey"]["max"] = _finite(np.max, m)
+        out["lacey"]["time_of_max"] = float(t[int(np.nanargmax(m))]) if np.isfinite(m).any() else None
         reached = np.flatnonzero(m >= 0.8)
         out["lacey"]["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
         later = t >= 20.0 - 1e-9
-        out["lacey"]["min_from_20s"] = float(np.nanmin(m[later])) if later.any() else None
+        out["lacey"]["min_from_20s"] = _finite(np.min, m[later])
         # a single frame's index of a few hundred particles jumps by about 0.1: the lowest
         # one-second mean is the index's low point without that noise
         smooth = running_mean(m, max(1, int(round(1.0 / samples.interval))) if samples.interval > 0 else 1)

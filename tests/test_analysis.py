@@ -223,3 +223,15 @@ def test_end_view_counts_a_particle_in_its_cell_with_its_velocity():
     assert density[i, j] == 1.0 and density.sum() == 1.0       # one particle per frame
     assert mean_h[i, j] == pytest.approx(0.2) and mean_v[i, j] == pytest.approx(-0.1)
     assert np.isnan(mean_h[0, 0])
+
+
+def test_report_of_a_bed_whose_mixing_index_is_undefined_in_every_frame(tmp_path):
+    """Two particles of two species, each alone in its bin: sigma_0 = sigma_r, so the
+    Lacey index is undefined; the report says None instead of failing."""
+    from coupling.drum_report import ReportOptions, write_report
+    t = np.arange(5) * 0.01
+    pos = np.tile(np.array([[[-0.03, 0.0, -0.02], [0.03, 0.0, -0.02]]]), (5, 1, 1))
+    summary = write_report(samples_of(pos, [0, 1], times=t), tmp_path, ReportOptions(average_from=0.0))
+    assert summary["lacey"]["max"] is None and summary["lacey"]["time_of_max"] is None
+    assert summary["lacey"]["window_mean"] is None
+    assert (tmp_path / "summary.json").exists()

@@ -270,7 +270,6 @@ class Polar:
     v: np.ndarray
     vh: np.ndarray
     vv: np.ndarray
-    speed: np.ndarray
     present: np.ndarray
 
 
@@ -287,7 +286,7 @@ def polar(samples: Samples) -> Polar:
     around = (h * vv - v * vh) / np.maximum(rho, 1e-12) * frame.rising_side
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = around / (omega * rho) if omega > 0 else np.full_like(rho, np.nan)
-    return Polar(rho, angle, ratio, h, v, vh, vv, np.linalg.norm(vel, axis=-1), _present(samples))
+    return Polar(rho, angle, ratio, h, v, vh, vv, _present(samples))
 
 
 #: bins of the speed ratio centred on multiples of 0.05 (so 0, 0.5 and 1 are bin centres)

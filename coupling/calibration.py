@@ -92,11 +92,6 @@ def block_angle(wall_friction: float, froude: float) -> float:
     particles pressed together along the curved wall presses on it harder and can sit
     higher, so this bounds a block, not a sheet.)"""
     import math
-    lo, hi = 0.0, math.pi / 2
-    for _ in range(100):            # sin θ − μ (cos θ + Fr) rises monotonically on [0, π/2]
-        mid = 0.5 * (lo + hi)
-        if math.sin(mid) - wall_friction * (math.cos(mid) + froude) > 0:
-            hi = mid
-        else:
-            lo = mid
-    return math.degrees(0.5 * (lo + hi))
+    # sin θ − μ cos θ = √(1 + μ²) sin(θ − atan μ) = μ Fr
+    mu = wall_friction
+    return math.degrees(math.atan(mu) + math.asin(mu * froude / math.sqrt(1.0 + mu * mu)))

@@ -28,15 +28,19 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(f"bfcdem: warning: {message}", file=sys.stderr, flush=True)
 
 
+def _mpi_env(names: tuple, default: int) -> int:
+    """The first of the launcher's integer variables ``names`` that is set, else ``default``."""
+    for var in names:
+        try:
+            return int(os.environ[var])
+        except (KeyError, ValueError):
+            pass
+    return default
+
+
 def mpi_world_rank() -> int:
     """This process's rank in the MPI job it was started in (0 outside mpiexec)."""
-    for var in ("PMI_RANK", "OMPI_COMM_WORLD_RANK"):
-        if var in os.environ:
-            try:
-                return int(os.environ[var])
-            except ValueError:
-                pass
-    return 0
+    return _mpi_env(("PMI_RANK", "OMPI_COMM_WORLD_RANK"), 0)
 
 
 def error_line(message) -> None:
@@ -47,13 +51,7 @@ def error_line(message) -> None:
 
 def mpi_world_size() -> int:
     """The size of the MPI job this process was started in (1 outside mpiexec)."""
-    for var in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS"):
-        if var in os.environ:
-            try:
-                return int(os.environ[var])
-            except ValueError:
-                pass
-    return 1
+    return _mpi_env(("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS"), 1)
 
 
 def launch(argv: list[str], n_ranks: int) -> int:

@@ -293,7 +293,8 @@ def draw_report(samples: Samples, folder, options: ReportOptions, summary: dict,
     _savefig(fig, folder / "repose.png"); plt.close(fig)
     _csv(folder / "repose.csv", ["time_s", "angle_deg"], [t, angle])
 
-    draw_speed_ratios(plt, folder, summary["regime"], title, span)
+    draw_speed_ratios(plt, folder, summary["regime"]["wall_layer"]["histogram"],
+                      summary["regime"]["wall_layer"]["riding_fraction"], f"{title} wall layer ({span})")
     draw_circulation(plt, folder, series["end_view"], frame, title)
 
     # top views (Figs. 6, 7, 10)
@@ -335,22 +336,31 @@ def draw_maps(plt, folder: Path, s_edges, h_edges, maps: dict, frame, options: R
     _savefig(fig, folder / "maps.png"); plt.close(fig)
 
 
-def draw_speed_ratios(plt, folder: Path, regime: dict, title: str, span: str):
-    """regime.png and regime.csv: the wall layer's speed around the axis over the wall's."""
+def draw_speed_ratios(plt, folder: Path, shares, riding: float | None, title: str):
+    """regime.png and regime.csv: the wall layer's share per bin of its speed around the
+    axis over the wall's; ``shares`` one row per run (several: their mean and range)."""
     edges = analysis.SPEED_RATIO_EDGES
-    share = np.asarray(regime["wall_layer"]["histogram"])
+    shares = np.atleast_2d(np.asarray(shares, float))
+    centres, mean = 0.5 * (edges[1:] + edges[:-1]), shares.mean(axis=0)
+    several = len(shares) > 1
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.bar(0.5 * (edges[1:] + edges[:-1]), share, width=np.diff(edges), color="C0", edgecolor="k", lw=0.3)
-    ax.axvline(regime["riding_ratio"], color="r", lw=0.8, ls="--", label="riding with the wall")
+    ax.bar(centres, mean, width=np.diff(edges), color="C0", edgecolor="k", lw=0.3,
+           label=f"mean of {len(shares)} seeds" if several else None)
+    if several:
+        ax.errorbar(centres, mean, yerr=[mean - shares.min(axis=0), shares.max(axis=0) - mean],
+                    fmt="none", ecolor="k", lw=0.6, label="members' range")
+    ax.axvline(analysis.RIDING_RATIO, color="r", lw=0.8, ls="--", label="riding with the wall")
     ax.axvline(0.0, color="k", lw=0.6, ls=":")
     ax.set_xlabel(r"wall layer: $v_\theta / (\Omega\, r)$  (0 still, 1 with the wall)"); ax.set_ylabel("share")
-    riding = regime["wall_layer"]["riding_fraction"]
-    ax.set_title(f"{title} wall layer ({span}): riding fraction "
-                 + ("—" if riding is None else f"{riding:.2f}"), fontsize=10)
+    ax.set_title(f"{title}: riding fraction " + ("—" if riding is None else f"{riding:.2f}"), fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     _savefig(fig, folder / "regime.png"); plt.close(fig)
-    _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "share"], [edges[:-1], edges[1:], share])
+    if several:
+        _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "mean_share", "min_share", "max_share"],
+             [edges[:-1], edges[1:], mean, shares.min(axis=0), shares.max(axis=0)])
+    else:
+        _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "share"], [edges[:-1], edges[1:], mean])
 
 
 def draw_circulation(plt, folder: Path, end_view, frame, title: str):

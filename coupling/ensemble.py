@@ -59,24 +59,17 @@ def override(data: dict, changes: dict) -> dict:
 
 def _set(node, path: list[str], value):
     head, rest = path[0], path[1:]
-    if isinstance(node, list) and head != "*":
-        head = int(head)
-        if not rest:
-            node[head] = value
-            return
-        _set(node[head], rest, value)
-        return
     if head == "*":
-        for item in node:
-            _set(item, rest, value)
-        return
-    if not rest:
-        if value is None:
-            node.pop(head, None)
+        keys = range(len(node))
+    else:
+        keys = [int(head) if isinstance(node, list) else head]
+    for key in keys:
+        if rest:
+            _set(node.setdefault(key, {}) if isinstance(node, dict) else node[key], rest, value)
+        elif value is None and isinstance(node, dict):
+            node.pop(key, None)
         else:
-            node[head] = value
-        return
-    _set(node.setdefault(head, {}), rest, value)
+            node[key] = value
 
 
 def member_case(data: dict, seed: int, changes: dict | None = None) -> dict:

@@ -79,10 +79,7 @@ def _lacey_figure(plt, folder: Path, members, title: str) -> dict | None:
     n = min(len(m[1]["lacey"][1.0][0]) for m in members)
     t = members[0][1]["lacey"][1.0][0][:n]
     curves = np.array([m[1]["lacey"][1.0][1][:n] for m in members])
-    stats = [interval(curves[:, k]) for k in range(n)]
-    mean = np.array([s["mean"] if s["mean"] is not None else np.nan for s in stats])
-    low = np.array([s["low"] if s["low"] is not None else np.nan for s in stats])
-    high = np.array([s["high"] if s["high"] is not None else np.nan for s in stats])
+    mean, low, high = band(curves)
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for c in curves:
         ax.plot(t, c, lw=0.4, color="0.6")
@@ -107,37 +104,34 @@ def _lacey_figure(plt, folder: Path, members, title: str) -> dict | None:
             "lowest_1s_low95": lowest(low) if len(curves) > 1 else None}
 
 
+def band(curves: np.ndarray):
+    """Mean and 95 % interval of each column of ``curves`` (members × frames), as
+    :func:`coupling.ensemble.interval` gives them one by one; NaN where undefined."""
+    from scipy.stats import t as student
+    finite = np.isfinite(curves)
+    k = finite.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(k > 0, np.nansum(curves, axis=0) / k, np.nan)
+        sd = np.sqrt(np.nansum((curves - mean) ** 2, axis=0) / (k - 1))
+        half = np.where(k > 1, student.ppf(0.975, np.maximum(k - 1, 1)) * sd / np.sqrt(k), np.nan)
+    return mean, mean - half, mean + half
+
+
 def _regime_figure(plt, folder: Path, summaries: list[dict], title: str):
-    edges = analysis.SPEED_RATIO_EDGES
-    shares = np.array([s["regime"]["wall_layer"]["histogram"] for s in summaries])
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.bar(centres, shares.mean(axis=0), width=np.diff(edges), color="C0", edgecolor="k", lw=0.3,
-           label=f"mean of {len(shares)} seeds")
-    ax.errorbar(centres, shares.mean(axis=0), yerr=[shares.mean(axis=0) - shares.min(axis=0),
-                                                    shares.max(axis=0) - shares.mean(axis=0)],
-                fmt="none", ecolor="k", lw=0.6, label="members' range")
-    ax.axvline(analysis.RIDING_RATIO, color="r", lw=0.8, ls="--", label="riding with the wall")
-    ax.set_xlabel(r"wall layer: $v_\theta / (\Omega\, r)$  (0 still, 1 with the wall)"); ax.set_ylabel("share")
-    riding = interval([s["regime"]["wall_layer"]["riding_fraction"] for s in summaries])
-    ax.set_title(f"{title} wall layer: riding fraction "
-                 + ("—" if riding["mean"] is None else f"{riding['mean']:.2f}"), fontsize=10)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    _savefig(fig, folder / "regime.png"); plt.close(fig)
-    _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "mean_share", "min_share", "max_share"],
-         [edges[:-1], edges[1:], shares.mean(axis=0), shares.min(axis=0), shares.max(axis=0)])
+    riding = interval([s["regime"]["wall_layer"]["riding_fraction"] for s in summaries])["mean"]
+    drum_report.draw_speed_ratios(plt, folder, [s["regime"]["wall_layer"]["histogram"] for s in summaries],
+                                  riding, f"{title} wall layer")
 
 
 def _circulation_figure(plt, folder: Path, members, frame, title: str):
     views = [m[1]["end_view"] for m in members]
     h_edges, v_edges = views[0][0], views[0][1]
-    density = np.mean([v[2] for v in views], axis=0)
+    counts = np.array([v[2] for v in views])
+    density = counts.mean(axis=0)
     # velocities weighted by each member's counts, so that empty cells do not dilute them
-    weight = np.array([v[2] for v in views])
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean_h = np.nansum([np.nan_to_num(v[3]) * w for v, w in zip(views, weight)], axis=0) / weight.sum(axis=0)
-        mean_v = np.nansum([np.nan_to_num(v[4]) * w for v, w in zip(views, weight)], axis=0) / weight.sum(axis=0)
+        mean_h, mean_v = (np.sum([np.nan_to_num(v[k]) * c for v, c in zip(views, counts)], axis=0) / counts.sum(axis=0)
+                          for k in (3, 4))
     drum_report.draw_circulation(plt, folder, (h_edges, v_edges, density, mean_h, mean_v), frame,
                                  f"{title} {len(views)} seeds:".strip())
 

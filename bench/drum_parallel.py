@@ -46,7 +46,8 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
     from mpi4py import MPI
 
     import drum_uniform as du
-    from particles.parallel import ParallelDEM, SlabLayout, install_abort_hook
+    from particles.comm import install_abort_hook
+    from particles.parallel import ParallelDEM, SlabLayout
     install_abort_hook()
     comm = MPI.COMM_WORLD
     cache = RESULTS / "cache" / f"uni_{n}_{soft_steps}.npz"

@@ -119,7 +119,7 @@ def run_case(case_spec: str | None, out: str | None, quiet: bool, steps: int | N
         case = load_case(case_spec or DEFAULT_CASE)
     rank = 0
     if size > 1:
-        from particles.parallel import install_abort_hook, pin_threads
+        from particles.comm import install_abort_hook, pin_threads
         pin_threads()
         install_abort_hook()
         from mpi4py import MPI

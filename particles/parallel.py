@@ -1,5 +1,5 @@
-"""The one MPI module: start-up, abort on error, the rank layout, exchange regions and
-migration (SPEC §1, §5).
+"""Domain decomposition: the rank layouts, exchange regions, migration and the parallel
+DEM (SPEC §1, §5); the MPI calls themselves are in ``particles.comm``.
 
 Each rank owns the particles whose centres lie in its sub-block and integrates them.
 Particles within an *exchange band* (the largest diameter plus the Verlet skin) of a
@@ -21,15 +21,14 @@ objects; rank 0 only takes part in reductions and gathers output.
 """
 from __future__ import annotations
 
-import os
-import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
+from . import comm as mpi_comm
 from . import contact, neighbours
+from .comm import EntryPoints, Exchanger, Tag
 from . import walls as walls_mod
 from .dem import DEM
 from .integrate import kick_drift
@@ -38,34 +37,6 @@ from .state import PARTICLE_FIELDS, ParticleState
 FLOAT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.float64]
 INT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.int64]
 KINEMATIC_FIELDS = ("position", "velocity", "angular_velocity")
-
-
-def pin_threads():
-    """One numba/BLAS thread per rank (set before numpy/numba start their pools)."""
-    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-
-
-ABORT_GRACE_SECONDS = 1.0
-
-
-def install_abort_hook():
-    """An uncaught exception on any rank aborts the whole job instead of hanging the others."""
-    from mpi4py import MPI
-
-    if MPI.COMM_WORLD.Get_size() == 1:
-        return
-    previous = sys.excepthook
-
-    def hook(kind, value, tb):
-        previous(kind, value, tb)
-        sys.stderr.flush()
-        # MPICH's launcher discards output it has not yet read from a rank's pipe
-        # once an abort reaches it; a short pause lets the traceback through.
-        time.sleep(ABORT_GRACE_SECONDS)
-        MPI.COMM_WORLD.Abort(1)
-
-    sys.excepthook = hook
 
 
 #: bins of the particle-count histogram along the axis that balanced cuts are set from
@@ -135,20 +106,14 @@ class SlabLayout:
         side of it, so that no particle has to move further than a neighbouring rank,
         and the layout stays as it was when a slab would come out thinner than the
         exchange band."""
-        from mpi4py import MPI
-
         if self.n_ranks == 1:
             return self
         x = position[:, self.axis]
-        local = np.array([np.min(x, initial=np.inf), -np.max(x, initial=-np.inf)])
-        extent = np.empty(2)
-        comm.Allreduce(local, extent, op=MPI.MIN)
-        lo, hi = float(extent[0]), float(-extent[1])
+        lo, hi = mpi_comm.extent_over_ranks(comm, x)
         if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
             return self
         counts = np.histogram(x, bins=BALANCE_BINS, range=(lo, hi))[0].astype(np.int64)
-        total = np.empty_like(counts)
-        comm.Allreduce(counts, total, op=MPI.SUM)
+        total = mpi_comm.sum_array_over_ranks(comm, counts)
         cumulative = np.concatenate([[0], np.cumsum(total)]).astype(np.float64)
         edges = np.linspace(lo, hi, BALANCE_BINS + 1)
         targets = cumulative[-1] * np.arange(1, self.n_ranks) / self.n_ranks
@@ -306,67 +271,6 @@ def _ghost_pairs_last(row_start, neighbour, n_owned, split):
         neighbour[a:b] = row[: b - a]
 
 
-class MPIEntryPoints:
-    """The MPI library's C functions, for the compiled step loop.
-
-    The parallel step exchanges ghosts and reduces the largest displacement every step;
-    from Python that is a round trip through the interpreter per step.  Calling MPI from
-    compiled code keeps stretches of steps inside one numba call, as the serial DEM does.
-    The functions are passed to the kernel as ctypes arguments (not globals) so that it
-    can still be cached.  Needs an MPI whose handles are C ints (MPICH and its
-    derivatives, as the ``mpich`` wheel); ``available()`` is None elsewhere and the
-    step loop stays in Python."""
-
-    def __init__(self, library: str, comm):
-        import ctypes
-
-        from mpi4py import MPI
-
-        lib = ctypes.CDLL(library)
-        c_int, c_void_p = ctypes.c_int, ctypes.c_void_p
-        self.allreduce = ctypes.CFUNCTYPE(c_int, c_void_p, c_void_p, c_int, c_int, c_int, c_int)(
-            ("MPI_Allreduce", lib))
-        point_to_point = ctypes.CFUNCTYPE(c_int, c_void_p, c_int, c_int, c_int, c_int, c_int, c_void_p)
-        self.isend = point_to_point(("MPI_Isend", lib))
-        self.irecv = point_to_point(("MPI_Irecv", lib))
-        self.waitall = ctypes.CFUNCTYPE(c_int, c_int, c_void_p, c_void_p)(("MPI_Waitall", lib))
-        self.comm = int(MPI._handleof(comm))
-        self.double = int(MPI._handleof(MPI.DOUBLE))
-        self.max = int(MPI._handleof(MPI.MAX))
-        self.status_bytes = int(MPI._sizeof(MPI.Status))
-
-    @classmethod
-    def available(cls, comm):
-        from mpi4py import MPI
-
-        if os.environ.get("BFCDEM_COMPILED_MPI", "1") == "0":
-            return None
-        handles = (MPI.Comm, MPI.Datatype, MPI.Op, MPI.Request)
-        if any(MPI._sizeof(h) != 4 for h in handles):
-            return None
-        library = _loaded_mpi_library()
-        if library is None:
-            return None
-        try:
-            return cls(library, comm)
-        except (OSError, AttributeError):
-            return None
-
-
-def _loaded_mpi_library() -> str | None:
-    """Path of the MPI library mpi4py has loaded (from the process's memory map)."""
-    try:
-        with open("/proc/self/maps") as maps:
-            for line in maps:
-                path = line.split()[-1]
-                name = os.path.basename(path)
-                if name.startswith("libmpi.so") or name.startswith("libmpich.so"):
-                    return path
-    except OSError:
-        pass
-    return None
-
-
 @njit(cache=True)
 def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_velocity, radius, mass,
                       inertia, species, ids, force_acc, torque_acc, force_quantum, torque_quantum,
@@ -452,41 +356,6 @@ def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_
     return n_steps, True, nc, nw, 0, 0
 
 
-class Exchanger:
-    """Counts-then-data exchange of numpy blocks with the peer ranks."""
-
-    def __init__(self, comm, peers):
-        self.comm = comm
-        self.peers = list(peers)
-
-    def exchange(self, blocks: dict, dtypes: tuple, tag: int) -> dict:
-        """``blocks[peer]``: tuple of 2-D arrays (rows, width) per dtype; returns the same
-        per peer, received."""
-        from mpi4py import MPI
-
-        comm = self.comm
-        nblk = len(dtypes)
-        counts_out = {p: np.array([b.shape[0] for b in blocks[p]] + [b.shape[1] for b in blocks[p]], np.int64)
-                      for p in self.peers}
-        counts_in = {p: np.empty(2 * nblk, np.int64) for p in self.peers}
-        reqs = []
-        for p in self.peers:
-            reqs.append(comm.Irecv(counts_in[p], source=p, tag=tag))
-            reqs.append(comm.Isend(counts_out[p], dest=p, tag=tag))
-        MPI.Request.Waitall(reqs)
-        received = {p: tuple(np.empty((counts_in[p][k], counts_in[p][nblk + k]), dtypes[k])
-                             for k in range(nblk)) for p in self.peers}
-        reqs = []
-        for p in self.peers:
-            for k in range(nblk):
-                if received[p][k].size:
-                    reqs.append(comm.Irecv(received[p][k], source=p, tag=tag + 1 + k))
-                if blocks[p][k].size:
-                    reqs.append(comm.Isend(np.ascontiguousarray(blocks[p][k]), dest=p, tag=tag + 1 + k))
-        MPI.Request.Waitall(reqs)
-        return received
-
-
 class ParallelDEM(DEM):
     """The DEM on one rank of a domain-decomposed run.
 
@@ -495,9 +364,7 @@ class ParallelDEM(DEM):
 
     def __init__(self, species, state: ParticleState, layout: SlabLayout, walls=(), dt: float = 1e-5,
                  gravity=(0.0, 0.0, -9.81), skin: float | None = None, comm=None, check_dt: bool = True):
-        from mpi4py import MPI
-
-        self.comm = MPI.COMM_WORLD if comm is None else comm
+        self.comm = mpi_comm.world() if comm is None else comm
         self.rank = self.comm.Get_rank()
         if layout.n_ranks != self.comm.Get_size():
             raise ValueError(f"the layout has {layout.n_ranks} sub-blocks for {self.comm.Get_size()} ranks; "
@@ -511,7 +378,7 @@ class ParallelDEM(DEM):
         self._ghost_rows: dict[int, np.ndarray] = {}
         self._ghost_slots: dict[int, slice] = {}
         self._max_radius = float(max(s.radius for s in species))
-        self._mpi = MPIEntryPoints.available(self.comm)
+        self._mpi = EntryPoints.available(self.comm)
         self._peer_ranks = np.asarray(self.peers, np.int64)
         if self._mpi is not None:       # one send and one receive per peer and step
             self._requests = np.zeros(2 * len(self.peers), np.int32)
@@ -559,7 +426,7 @@ class ParallelDEM(DEM):
             blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel], held[rows],
                             sums[rows])
         dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64, np.float64, np.int64)
-        got = self.exchanger.exchange(blocks, dtypes, tag=100)
+        got = self.exchanger.exchange(blocks, dtypes, tag=Tag.MIGRATION)
         parts = [owned.take(np.flatnonzero(~leaving))]
         held_parts = [held[~leaving]]
         sum_parts = [sums[~leaving]]
@@ -583,7 +450,7 @@ class ParallelDEM(DEM):
         self._ghost_rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band)
                             for p in self.peers}
         got = self.exchanger.exchange({p: _pack(owned, self._ghost_rows[p]) for p in self.peers},
-                                      (np.float64, np.int64), tag=200)
+                                      (np.float64, np.int64), tag=Tag.GHOSTS)
         parts, start = [owned], owned.n
         for p in self.peers:
             g = _unpack(*got[p])
@@ -626,17 +493,11 @@ class ParallelDEM(DEM):
 
         The sizes are fixed between rebuilds, so this is one Isend/Irecv pair per peer
         into buffers allocated at the rebuild."""
-        from mpi4py import MPI
-
         st = self.state
-        reqs = []
         for p in self.peers:
-            reqs.append(self.comm.Irecv(self._recv_buffers[p], source=p, tag=300))
-        for p in self.peers:
-            buf = self._send_buffers[p]
-            _gather_kinematics(st.position, st.velocity, st.angular_velocity, self._ghost_rows[p], buf)
-            reqs.append(self.comm.Isend(buf, dest=p, tag=300))
-        MPI.Request.Waitall(reqs)
+            _gather_kinematics(st.position, st.velocity, st.angular_velocity, self._ghost_rows[p],
+                               self._send_buffers[p])
+        self.exchanger.swap(self._send_buffers, self._recv_buffers, Tag.GHOST_REFRESH)
         for p in self.peers:
             _scatter_kinematics(self._recv_buffers[p], self._ghost_slots[p].start,
                                 st.position, st.velocity, st.angular_velocity)
@@ -648,8 +509,6 @@ class ParallelDEM(DEM):
     def _python_step(self):
         """One step, each phase called from Python (the external forces evaluated at its
         end when the step is a multiple of ``external_interval``)."""
-        from mpi4py import MPI
-
         st = self.state
         m = self.n_owned
         kick = 0.5 * self.dt if self._synchronized else self.dt
@@ -660,9 +519,7 @@ class ParallelDEM(DEM):
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        worst = np.zeros(1)
-        self.comm.Allreduce(np.array([local if local == local else np.inf]), worst, op=MPI.MAX)
-        if not worst[0] < (0.5 * self.skin) ** 2:
+        if not mpi_comm.max_over_ranks(self.comm, local) < (0.5 * self.skin) ** 2:
             if not np.all(np.isfinite(self.state.position[:m])):
                 self._raise_non_finite()
             self.rebuild()
@@ -674,7 +531,7 @@ class ParallelDEM(DEM):
 
     def _advance(self, n: int) -> int:
         """Up to ``n`` steps with the external forces held, in one compiled call where
-        the MPI library allows (``MPIEntryPoints``); returns the steps taken."""
+        the MPI library allows (``comm.EntryPoints``); returns the steps taken."""
         mpi = self._mpi
         if mpi is None:
             for _ in range(n):
@@ -693,7 +550,7 @@ class ParallelDEM(DEM):
             w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
             t.wall_mu_roll, self._ghost_split, self._peer_ranks, self._send_rows, self._send_start,
             self._recv_start, self._send_buffer, self._recv_buffer, self._requests, self._statuses,
-            mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall, mpi.comm, mpi.double, mpi.max, 300)
+            mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall, mpi.comm, mpi.double, mpi.max, int(Tag.GHOST_REFRESH))
         if err:
             raise RuntimeError(f"step {self.step_count + taken}: an MPI call of the step loop failed "
                                f"with error code {err}")

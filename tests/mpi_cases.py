@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from particles.parallel import install_abort_hook, pin_threads
+from particles.comm import install_abort_hook, pin_threads
 
 pin_threads()
 install_abort_hook()

@@ -97,7 +97,7 @@ def test_contact_history_survives_migration(tmp_path):
 def test_error_on_one_rank_aborts_the_job(tmp_path):
     script = tmp_path / "fail.py"
     script.write_text(
-        "from particles.parallel import install_abort_hook\n"
+        "from particles.comm import install_abort_hook\n"
         "install_abort_hook()\n"
         "from mpi4py import MPI\n"
         "import time\n"

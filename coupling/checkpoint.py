@@ -19,22 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
+from particles.comm import gather_objects
 from particles.dem import DEM
-from particles.state import PARTICLE_FIELDS, ParticleState
 
 FORMAT = "bfcdem-checkpoint-1"
 
 
-def _local_arrays(dem: DEM) -> dict:
-    st = dem.state
-    m = dem.n_owned
-    pairs, hist, wkeys, whist = dem.contact_records()
-    arrays = {f"particle_{k}": getattr(st, k)[:m] for k in PARTICLE_FIELDS}
-    arrays.update(force_acc=dem.force_acc[:m], torque_acc=dem.torque_acc[:m],
-                  pair_keys=pairs, pair_history=hist, wall_keys=wkeys, wall_history=whist)
-    if dem.has_external:
-        arrays.update(external_force=dem.external_force[:m], external_torque=dem.external_torque[:m])
-    return arrays
+#: the clock entries of ``DEM.state_dict``, kept in the checkpoint's meta record
+CLOCK = ("time", "step", "dt", "synchronized")
 
 
 def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path | None:
@@ -44,15 +36,12 @@ def write_checkpoint(path, dem: DEM, case_source: dict | None = None) -> Path | 
     gathered to rank 0, which writes one file (restartable on any number of ranks);
     the other ranks return None."""
     path = Path(path)
-    arrays = _local_arrays(dem)
-    comm = getattr(dem, "comm", None)
-    if comm is not None and comm.Get_size() > 1:
-        parts = comm.gather(arrays, root=0)          # rare: pickling is fine here
-        if comm.Get_rank() != 0:
-            return None
-        arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    meta = {"format": FORMAT, "time": dem.time, "step": dem.step_count, "dt": dem.dt,
-            "synchronized": bool(dem._synchronized), "case": case_source}
+    arrays = dem.state_dict()
+    meta = {"format": FORMAT, "case": case_source, **{k: arrays.pop(k) for k in CLOCK}}
+    parts = gather_objects(getattr(dem, "comm", None), arrays)      # rare: pickling is fine here
+    if parts is None:
+        return None
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
@@ -106,26 +95,6 @@ def restore(dem: DEM, checkpoint: dict) -> DEM:
     it and keeps the particles of its own sub-blocks, whatever number of ranks wrote
     the checkpoint."""
     meta = checkpoint["meta"]
-    if meta["dt"] != dem.dt:
-        raise ValueError(f"checkpoint time step {meta['dt']!r} s differs from the run's {dem.dt!r} s")
-    st = ParticleState(**{k: checkpoint[f"particle_{k}"] for k in PARTICLE_FIELDS})
-    rows = np.arange(st.n)
-    layout = getattr(dem, "layout", None)
-    if layout is not None:
-        owner = layout.owner(st.position)
-        rows = np.flatnonzero(np.where(owner < 0, 0, owner) == dem.rank)
-    dem.state = st.take(rows)
-    dem.n_owned = len(rows)
-    dem.force_acc = np.ascontiguousarray(checkpoint["force_acc"][rows])
-    dem.torque_acc = np.ascontiguousarray(checkpoint["torque_acc"][rows])
-    if "external_force" in checkpoint:
-        dem.enable_external_forces()
-        dem.external_force = np.ascontiguousarray(checkpoint["external_force"][rows])
-        dem.external_torque = np.ascontiguousarray(checkpoint["external_torque"][rows])
-    dem.time = meta["time"]
-    dem.step_count = meta["step"]
-    dem._synchronized = meta["synchronized"]
-    dem._row_start = np.zeros(0, np.int64)      # no lists yet: the records are all there is
-    dem.rebuild(records=(checkpoint["pair_keys"], checkpoint["pair_history"],
-                         checkpoint["wall_keys"], checkpoint["wall_history"]))
-    return dem
+    state = {k: v for k, v in checkpoint.items() if k != "meta"}
+    state.update({k: meta[k] for k in CLOCK})
+    return dem.load_state(state)

@@ -1,6 +1,6 @@
-"""Cundall–Strack contact law and the particle–particle force kernel.
+"""The contact laws' kernels and the particle–particle force kernel.
 
-The law (:func:`linear_contact`), for a contact of body A with body B along the unit
+The linear law (:func:`linear_contact`, registered as ``"linear"`` in ``particles.laws``), for a contact of body A with body B along the unit
 normal n (from A towards B), overlap δ > 0 and the velocity of A's contact point
 relative to B's, v_rel:
 
@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .laws import LINEAR
+
 #: a force above this many times k_n·d_max (half a diameter of overlap) is a blow-up
 FORCE_LIMIT_OVERLAPS = 0.5
 #: headroom: contacts that may sum on one particle before an int64 could overflow
@@ -46,13 +48,18 @@ def fixed_point_quanta(max_stiffness: float, max_radius: float) -> tuple[float, 
 
 
 @njit(cache=True)
-def linear_contact(nx, ny, nz, overlap, vx, vy, vz, hist, h, kn, kt, cn, ct, mu, dt, update):
-    """Force on A and the tangential force F_t of one contact; updates ``hist[h]``
-    when ``update`` (else reports the force of the last update at the same state).
+def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
+    """Force on A and the tangential force F_t of one contact, ((fx, fy, fz), (ftx, fty,
+    ftz), f_n); updates ``hist[h]`` when ``update`` (else reports the force of the last
+    update at the same state).
 
-    n (nx, ny, nz): unit normal from A to B; v (vx, vy, vz): velocity of A's contact
-    point relative to B's; ``hist[h]``: tangential displacement ξ of A relative to B.
+    n: unit normal from A to B; v: velocity of A's contact point relative to B's;
+    ``hist[h]``: tangential displacement ξ of A relative to B; ``coefficients``:
+    (k_n, k_t, c_n, c_t, μ) of the contact.
     """
+    nx, ny, nz = n
+    vx, vy, vz = v
+    kn, kt, cn, ct, mu = coefficients
     vn = vx * nx + vy * ny + vz * nz
     fn = kn * overlap + cn * vn
     if fn < 0.0:
@@ -103,20 +110,31 @@ def linear_contact(nx, ny, nz, overlap, vx, vy, vz, hist, h, kn, kt, cn, ct, mu,
         hist[h, 0] = sx
         hist[h, 1] = sy
         hist[h, 2] = sz
-    return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, fn)
+    return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz), (ftx, fty, ftz), fn
 
 
 @njit(cache=True)
-def rolling_torque(nx, ny, nz, wx, wy, wz, fn, mu_roll, r_eff, i_eff, dt):
+def contact_force(law, coefficients, n, overlap, v, hist, h, dt, update):
+    """The force of one contact under the law with registry code ``law``
+    (``particles.laws``): the one branch per contact that the choice of law costs."""
+    if law != LINEAR:
+        raise ValueError("unknown contact law code")
+    return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+
+
+@njit(cache=True)
+def rolling_torque(n, w, fn, mu_roll, r_eff, i_eff, dt):
     """Rolling resistance on A: the torque (mx, my, mz) of the constant directional
     torque model (type A of Ai et al., Powder Technol. 206, 2011), −μ_r R* F_n ω_r/|ω_r|.
 
-    ω_r is the relative rolling velocity, ω_A − ω_B without its component along the
+    ω_r is the relative rolling velocity, w = ω_A − ω_B without its component along the
     normal n (twisting is left free); R* = r_A r_B/(r_A + r_B) (r_A for a wall).  The
     torque is limited to I* |ω_r|/Δt (I* the effective moment of inertia) so that in one
     step it can at most stop the relative rolling, never reverse it: without the limit
     the constant torque rocks a resting contact to and fro.
     """
+    nx, ny, nz = n
+    wx, wy, wz = w
     wn = wx * nx + wy * ny + wz * nz
     wx -= wn * nx
     wy -= wn * ny
@@ -137,11 +155,19 @@ def _to_fixed(x, inv_quantum):
 
 
 @njit(cache=True)
-def _add_opposite(acc, a, b, x, y, z, inv_quantum):
-    """+(x, y, z) on a and −(x, y, z) on b, quantised once, so the pair's sum is exactly zero."""
-    qx = _to_fixed(x, inv_quantum)
-    qy = _to_fixed(y, inv_quantum)
-    qz = _to_fixed(z, inv_quantum)
+def add_fixed(acc, i, x, inv_quantum):
+    """+x (a 3-vector) on row i of a fixed-point sum."""
+    acc[i, 0] += _to_fixed(x[0], inv_quantum)
+    acc[i, 1] += _to_fixed(x[1], inv_quantum)
+    acc[i, 2] += _to_fixed(x[2], inv_quantum)
+
+
+@njit(cache=True)
+def _add_opposite(acc, a, b, x, inv_quantum):
+    """+x on a and −x on b, quantised once, so the pair's sum is exactly zero."""
+    qx = _to_fixed(x[0], inv_quantum)
+    qy = _to_fixed(x[1], inv_quantum)
+    qz = _to_fixed(x[2], inv_quantum)
     acc[a, 0] += qx
     acc[a, 1] += qy
     acc[a, 2] += qz
@@ -151,122 +177,143 @@ def _add_opposite(acc, a, b, x, y, z, inv_quantum):
 
 
 @njit(cache=True)
-def pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
-                row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
-                force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
-                report, report_force, report_overlap):
-    """Add every particle–particle contact of the half neighbour list to the sums
-    (:func:`pair_forces_in_ranges` over whole rows)."""
-    return pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
-                                 row_start[:-1], row_start[1:], neighbour, reach, history, touching, kn, kt, cn,
-                                 ct, mu, mu_roll, dt, force_acc, torque_acc, inv_force_quantum,
-                                 inv_torque_quantum, force_limit, report, report_force, report_overlap)
+def pair_coefficients(table, sa, sb):
+    """(k_n, k_t, c_n, c_t, μ) of a pair of species."""
+    return table.kn[sa, sb], table.kt[sa, sb], table.cn[sa, sb], table.ct[sa, sb], table.mu[sa, sb]
 
 
 @njit(cache=True)
-def pair_forces_in_ranges(position, velocity, angular_velocity, radius, inertia, species, ids,
-                          first, last, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt,
-                          force_acc, torque_acc, inv_force_quantum, inv_torque_quantum, force_limit,
-                          report, report_force, report_overlap):
+def _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2, reach, update):
+    """The contact of candidate k = (i, j), with d = x_j − x_i, d2 = |d|² and
+    d2 < reach², reach = r_i + r_j:
+    (a, b, n, ℓ_a, ℓ_b, force on a, F_t, f_n), a the particle of the lower global id."""
+    dx, dy, dz = d
+    # canonical orientation: A has the lower global id
+    if bodies.ids[i] < bodies.ids[j]:
+        a = i
+        b = j
+    else:
+        a = j
+        b = i
+        dx = -dx
+        dy = -dy
+        dz = -dz
+    w = bodies.angular_velocity
+    vel = bodies.velocity
+    dist = math.sqrt(d2)
+    inv = 1.0 / dist
+    nx = dx * inv
+    ny = dy * inv
+    nz = dz * inv
+    overlap = reach - dist
+    la = bodies.radius[a] - 0.5 * overlap
+    lb = bodies.radius[b] - 0.5 * overlap
+    # v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n
+    wx = la * w[a, 0] + lb * w[b, 0]
+    wy = la * w[a, 1] + lb * w[b, 1]
+    wz = la * w[a, 2] + lb * w[b, 2]
+    vx = vel[a, 0] - vel[b, 0] + (wy * nz - wz * ny)
+    vy = vel[a, 1] - vel[b, 1] + (wz * nx - wx * nz)
+    vz = vel[a, 2] - vel[b, 2] + (wx * ny - wy * nx)
+    c = pair_coefficients(table, bodies.species[a], bodies.species[b])
+    f, ft, fn = contact_force(table.law, c, (nx, ny, nz), overlap, (vx, vy, vz), history, k, dt, update)
+    return a, b, (nx, ny, nz), overlap, la, lb, f, ft, fn
+
+
+@njit(cache=True)
+def _add_pair(bodies, sums, table, dt, a, b, n, la, lb, f, ft, fn):
+    """A pair's force, the torques of its tangential force and its rolling resistance
+    into the fixed-point sums."""
+    nx, ny, nz = n
+    ftx, fty, ftz = ft
+    # n × F_t, the torque direction shared by both bodies
+    tx = ny * ftz - nz * fty
+    ty = nz * ftx - nx * ftz
+    tz = nx * fty - ny * ftx
+    _add_opposite(sums.force, a, b, f, sums.inv_force_quantum)
+    add_fixed(sums.torque, a, (la * tx, la * ty, la * tz), sums.inv_torque_quantum)
+    add_fixed(sums.torque, b, (lb * tx, lb * ty, lb * tz), sums.inv_torque_quantum)
+    roll = table.mu_roll[bodies.species[a], bodies.species[b]]
+    if roll > 0.0 and fn > 0.0:
+        w = bodies.angular_velocity
+        ra = bodies.radius[a]
+        rb = bodies.radius[b]
+        ia = bodies.inertia[a]
+        ib = bodies.inertia[b]
+        m = rolling_torque(n, (w[a, 0] - w[b, 0], w[a, 1] - w[b, 1], w[a, 2] - w[b, 2]),
+                           fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+        _add_opposite(sums.torque, a, b, m, sums.inv_torque_quantum)
+
+
+@njit(cache=True)
+def _separation(position, i, j):
+    dx = position[j, 0] - position[i, 0]
+    dy = position[j, 1] - position[i, 1]
+    dz = position[j, 2] - position[i, 2]
+    return (dx, dy, dz), dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def pair_forces(bodies, sums, pairs, table, dt, first, last):
     """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
     every row i to the sums.  (A parallel step splits each row in two, the pairs with
     ghosts last, and evaluates the first part while the ghosts are on their way; the
     fixed-point sums make the split invisible in the result.)
 
-    ``row_start``/``neighbour``: CSR half list (row i holds the j of each candidate
-    pair once).  ``history[k]``: ξ of entry k, in the lower-id particle's frame, valid
-    while ``touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
-    byte of memory traffic, not 24).
-    ``reach[k]``: r_i + r_j of entry k (:func:`particles.neighbours.pair_reach`), kept with
-    the list so that the many entries not in contact need not look up the radius of j.
-    Returns (number of contacts, number of forces beyond ``force_limit``).
-    With ``report`` the history is left untouched and each entry's force on the
-    lower-id particle and its overlap are written to ``report_force``/``report_overlap``.
-    """
+    ``pairs.history[k]``: ξ of entry k, in the lower-id particle's frame, valid while
+    ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
+    byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
+    so that the many entries not in contact need not look up the radius of j.
+    Returns (number of contacts, number of forces beyond ``sums.force_limit``)."""
     n_contacts = 0
     n_bad = 0
-    n = first.shape[0]
-    for i in range(n):
+    touching = pairs.touching
+    history = pairs.history
+    for i in range(first.shape[0]):
         for k in range(first[i], last[i]):
-            j = neighbour[k]
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
-            dz = position[j, 2] - position[i, 2]
-            rsum = reach[k]
-            d2 = dx * dx + dy * dy + dz * dz
+            j = pairs.neighbour[k]
+            d, d2 = _separation(bodies.position, i, j)
+            rsum = pairs.reach[k]
             if d2 >= rsum * rsum:
-                if touching[k] and not report:
+                if touching[k]:
                     touching[k] = 0
-                if report:
-                    report_overlap[k] = 0.0
-                    report_force[k, 0] = 0.0
-                    report_force[k, 1] = 0.0
-                    report_force[k, 2] = 0.0
                 continue
-            # canonical orientation: A has the lower global id
-            if ids[i] < ids[j]:
-                a = i
-                b = j
-            else:
-                a = j
-                b = i
-                dx = -dx
-                dy = -dy
-                dz = -dz
-            ra = radius[a]
-            rb = radius[b]
             if not touching[k]:
                 history[k, 0] = 0.0
                 history[k, 1] = 0.0
                 history[k, 2] = 0.0
-                if not report:
-                    touching[k] = 1
-            dist = math.sqrt(d2)
-            inv = 1.0 / dist
-            nx = dx * inv
-            ny = dy * inv
-            nz = dz * inv
-            overlap = rsum - dist
-            la = ra - 0.5 * overlap
-            lb = rb - 0.5 * overlap
-            # v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n
-            wx = la * angular_velocity[a, 0] + lb * angular_velocity[b, 0]
-            wy = la * angular_velocity[a, 1] + lb * angular_velocity[b, 1]
-            wz = la * angular_velocity[a, 2] + lb * angular_velocity[b, 2]
-            vx = velocity[a, 0] - velocity[b, 0] + (wy * nz - wz * ny)
-            vy = velocity[a, 1] - velocity[b, 1] + (wz * nx - wx * nz)
-            vz = velocity[a, 2] - velocity[b, 2] + (wx * ny - wy * nx)
-            sa = species[a]
-            sb = species[b]
-            fx, fy, fz, ftx, fty, ftz, fn = linear_contact(
-                nx, ny, nz, overlap, vx, vy, vz, history, k,
-                kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb], dt, not report)
+                touching[k] = 1
+            a, b, n, overlap, la, lb, f, ft, fn = _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2,
+                                                                 rsum, True)
             n_contacts += 1
-            if report:
-                report_overlap[k] = overlap
-                report_force[k, 0] = fx
-                report_force[k, 1] = fy
-                report_force[k, 2] = fz
-                continue
-            if fn > force_limit:
+            if fn > sums.force_limit:
                 n_bad += 1
                 continue
-            # n × F_t, the torque direction shared by both bodies
-            tx = ny * ftz - nz * fty
-            ty = nz * ftx - nx * ftz
-            tz = nx * fty - ny * ftx
-            _add_opposite(force_acc, a, b, fx, fy, fz, inv_force_quantum)
-            torque_acc[a, 0] += _to_fixed(la * tx, inv_torque_quantum)
-            torque_acc[a, 1] += _to_fixed(la * ty, inv_torque_quantum)
-            torque_acc[a, 2] += _to_fixed(la * tz, inv_torque_quantum)
-            torque_acc[b, 0] += _to_fixed(lb * tx, inv_torque_quantum)
-            torque_acc[b, 1] += _to_fixed(lb * ty, inv_torque_quantum)
-            torque_acc[b, 2] += _to_fixed(lb * tz, inv_torque_quantum)
-            roll = mu_roll[sa, sb]
-            if roll > 0.0 and fn > 0.0:
-                mx, my, mz = rolling_torque(
-                    nx, ny, nz, angular_velocity[a, 0] - angular_velocity[b, 0],
-                    angular_velocity[a, 1] - angular_velocity[b, 1], angular_velocity[a, 2] - angular_velocity[b, 2],
-                    fn, roll, ra * rb / (ra + rb), inertia[a] * inertia[b] / (inertia[a] + inertia[b]), dt)
-                _add_opposite(torque_acc, a, b, mx, my, mz, inv_torque_quantum)
+            _add_pair(bodies, sums, table, dt, a, b, n, la, lb, f, ft, fn)
     return n_contacts, n_bad
+
+
+@njit(cache=True)
+def pair_report(bodies, pairs, table, dt, force, overlap):
+    """Each list entry's force on its lower-id particle and its overlap (zero where not
+    in contact), as the last force evaluation applied them; the springs are left as
+    they are."""
+    history = pairs.history
+    row_start = pairs.row_start
+    for i in range(row_start.shape[0] - 1):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = pairs.neighbour[k]
+            d, d2 = _separation(bodies.position, i, j)
+            rsum = pairs.reach[k]
+            if d2 >= rsum * rsum:
+                overlap[k] = 0.0
+                force[k, :] = 0.0
+                continue
+            if not pairs.touching[k]:     # a contact not yet evaluated has no spring yet
+                history[k, :] = 0.0
+            _, _, _, depth, _, _, f, _, _ = _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2, rsum,
+                                                       False)
+            overlap[k] = depth
+            force[k, 0] = f[0]
+            force[k, 1] = f[1]
+            force[k, 2] = f[2]

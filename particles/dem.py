@@ -1,7 +1,11 @@
-"""The serial DEM engine: state, neighbour lists, contact forces, walls, time stepping.
+"""The DEM engine of one rank: state, neighbour lists, contact forces, walls, time stepping.
 
-Python only orchestrates here; every loop over particles or contacts is a numba
-kernel (``contact``, ``walls``, ``neighbours``, ``integrate``).
+A serial run is a rank without peers; ``particles.parallel.ParallelDEM`` adds the
+peers (migration, exchange regions, ghost refresh) and nothing else, so both take the
+same compiled step (``particles.step.advance``).  Python only orchestrates here; every
+loop over particles or contacts is a numba kernel (``contact``, ``walls``,
+``neighbours``, ``integrate``, ``step``), which takes the named bundles of
+``particles.bundles``.
 """
 from __future__ import annotations
 
@@ -9,57 +13,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from . import contact, neighbours, walls as walls_mod
+from .bundles import Bodies, Motion, MPIHandles, MPIFunctions, PairList, Sums, WallList, no_peers
+from .comm import EntryPoints, Tag
 from .integrate import kick_drift, synchronized
+from .laws import DEFAULT_LAW, law_named
 from .species import Species, contact_tables
-from .state import ParticleState
+from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
+from .step import advance
 from .timestep import check_time_step
 
 #: default Verlet skin, as a fraction of the smallest diameter
 DEFAULT_SKIN_FRACTION = 0.3
-
-
-@njit(cache=True)
-def _advance(n_steps, half_skin2, position, velocity, angular_velocity, radius, mass, inertia,
-             species, ids, force_acc, torque_acc, force_quantum, torque_quantum, force_limit, gravity,
-             external_force, external_torque, first_kick, dt, reference,
-             row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
-             wall_row_start, wall_element, wall_history, wall_touching, element_type, element_params,
-             wkn, wkt, wcn, wct, wmu, wmu_roll):
-    """Up to ``n_steps`` whole steps without leaving compiled code.
-
-    Stops early, before computing forces, when a particle has moved more than half the
-    skin (the lists must be rebuilt) or the state is not finite.  Returns (steps taken,
-    forces computed for the last step, contacts, wall contacts, forces beyond the limit).
-    """
-    empty_f = np.zeros((0, 3))
-    empty_o = np.zeros(0)
-    kick = first_kick
-    nc = 0
-    nw = 0
-    for step in range(n_steps):
-        worst = kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
-                           force_quantum, torque_quantum, gravity, external_force, external_torque,
-                           kick, dt, reference)
-        kick = dt
-        if not worst < half_skin2:
-            return step + 1, False, nc, nw, 0
-        nc, bad = contact.pair_forces(position, velocity, angular_velocity, radius, inertia, species, ids,
-                                      row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
-                                      dt,
-                                      force_acc, torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
-                                      force_limit, False, empty_f, empty_o)
-        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
-                                          wall_row_start, wall_element, wall_history, wall_touching,
-                                          element_type,
-                                          element_params, wkn, wkt, wcn, wct, wmu, wmu_roll, dt, force_acc,
-                                          torque_acc, 1.0 / force_quantum, 1.0 / torque_quantum,
-                                          force_limit, False, empty_f, empty_o)
-        if bad + bad_w:
-            return step + 1, True, nc, nw, bad + bad_w
-    return n_steps, True, nc, nw, 0
 
 
 class SimulationError(RuntimeError):
@@ -97,12 +63,16 @@ class DEM:
     dt : time step Δt [s], checked against the stability limit
     gravity : g [m/s²]
     skin : Verlet skin [m] (default 0.3 × the smallest diameter)
+    law : the contact law's name in ``particles.laws.LAWS`` (default ``"linear"``)
     """
 
     def __init__(self, species: list[Species], state: ParticleState, walls=(), dt: float = 1e-5,
-                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, check_dt: bool = True):
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, check_dt: bool = True,
+                 law: str = DEFAULT_LAW):
         self.species = list(species)
+        self.law = law_named(law).name
         self.tables = contact_tables(self.species)
+        self.pair_law, self.wall_law = self.tables.law_tables(self.law)
         if check_dt:
             self.contact_modes = check_time_step(self.species, self.tables, dt, walls=bool(walls))
         self.dt = float(dt)
@@ -119,9 +89,8 @@ class DEM:
         k_max = max(float(self.tables.kn.max()), float(self.tables.wall_kn.max()))
         r_max = max(s.radius for s in self.species)
         self.force_quantum, self.torque_quantum, self.force_limit = contact.fixed_point_quanta(k_max, r_max)
-        n = state.n
-        self.force_acc = np.zeros((n, 3), np.int64)
-        self.torque_acc = np.zeros((n, 3), np.int64)
+        self.force_acc = np.zeros((state.n, 3), np.int64)
+        self.torque_acc = np.zeros((state.n, 3), np.int64)
         self.external_force = np.zeros((0, 3))
         self.external_torque = np.zeros((0, 3))
         self.has_external = False   # external_force/torque allocated (one row per particle)
@@ -132,18 +101,33 @@ class DEM:
         self.rebuilds = 0
         self.n_contacts = 0
         self.n_wall_contacts = 0
-        self._row_start = np.zeros(n + 1, np.int64)
-        self._neighbour = np.zeros(0, np.int32)
-        self._reach = np.zeros(0)
-        self._history = np.zeros((0, 3))
-        self._touching = np.zeros(0, np.uint8)
-        self._wall_row_start = np.zeros(n + 1, np.int64)
-        self._wall_element = np.zeros(0, np.int64)
-        self._wall_history = np.zeros((0, 3))
-        self._wall_touching = np.zeros(0, np.uint8)
+        self.pairs: PairList | None = None      # no lists yet
+        self.wall_list: WallList | None = None
+        self._reference = np.zeros((0, 3))
         self._synchronized = True
         self.rebuild()
         self.compute_forces()
+
+    # -- the kernels' bundles --------------------------------------------------------
+    @property
+    def bodies(self) -> Bodies:
+        st = self.state
+        return Bodies(st.position, st.velocity, st.angular_velocity, st.radius, st.mass, st.inertia,
+                      st.species, st.ids)
+
+    @property
+    def sums(self) -> Sums:
+        return Sums(self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
+                    1.0 / self.force_quantum, 1.0 / self.torque_quantum, self.force_limit)
+
+    @property
+    def motion(self) -> Motion:
+        return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self.dt,
+                      (0.5 * self.skin) ** 2)
+
+    def _exchange(self):
+        """The peers' exchange bundle, handles and functions (none for a serial run)."""
+        return no_peers(self.n_owned), MPIHandles(0, 0, 0, int(Tag.GHOST_REFRESH)), _serial_functions()
 
     # -- external (fluid) forces -------------------------------------------------
     def enable_external_forces(self):
@@ -153,26 +137,64 @@ class DEM:
             self.external_force = np.zeros((self.state.n, 3))
             self.external_torque = np.zeros((self.state.n, 3))
 
-    # -- neighbour lists -----------------------------------------------------------
-    def contact_records(self):
-        """(pairs, history, wall keys, wall history): every contact's tangential spring,
-        keyed by global ids (and wall element)."""
-        st = self.state
-        pairs, hist = neighbours.touching_records(self._row_start, self._neighbour, self._history,
-                                                  self._touching, st.ids)
-        wkeys, whist = walls_mod.wall_touching_records(self._wall_row_start, self._wall_element,
-                                                       self._wall_history, self._wall_touching, st.ids)
-        return pairs, hist, wkeys, whist
+    # -- state in and out --------------------------------------------------------
+    def contact_records(self) -> ContactRecords:
+        """Every contact's tangential spring, keyed by global ids (and wall element)."""
+        if self.pairs is None:
+            return ContactRecords.empty()
+        ids = self.state.ids
+        pairs, hist = neighbours.touching_records(self.pairs, ids)
+        wkeys, whist = walls_mod.wall_touching_records(self.wall_list, ids)
+        return ContactRecords(pairs, hist, wkeys, whist)
 
-    def _records(self, extra=None):
+    def state_dict(self) -> dict:
+        """This rank's own particles with everything a run needs to go on bitwise as if
+        never stopped: every particle field (velocities as the integrator keeps them,
+        half a step behind), the force sums of the current step, the held external
+        forces, the contact springs as records, and the clock."""
+        st = self.state
+        m = self.n_owned
+        records = self.contact_records()
+        out = {f"particle_{k}": getattr(st, k)[:m].copy() for k in PARTICLE_FIELDS}
+        out.update(force_acc=self.force_acc[:m].copy(), torque_acc=self.torque_acc[:m].copy(),
+                   pair_keys=records.pair_keys, pair_history=records.pair_history,
+                   wall_keys=records.wall_keys, wall_history=records.wall_history,
+                   time=self.time, step=self.step_count, dt=self.dt, synchronized=bool(self._synchronized))
+        if self.has_external:
+            out.update(external_force=self.external_force[:m].copy(), external_torque=self.external_torque[:m].copy())
+        return out
+
+    def load_state(self, state: dict) -> "DEM":
+        """Take the state of ``state_dict()`` (of one rank or the rows of all ranks put
+        together); this rank keeps the particles of its own sub-blocks."""
+        if state["dt"] != self.dt:
+            raise ValueError(f"checkpoint time step {state['dt']!r} s differs from the run's {self.dt!r} s")
+        st = ParticleState(**{k: state[f"particle_{k}"] for k in PARTICLE_FIELDS})
+        rows = self._own_rows(st.position)
+        self.state = st.take(rows)
+        self.n_owned = len(rows)
+        self.force_acc = np.ascontiguousarray(state["force_acc"][rows])
+        self.torque_acc = np.ascontiguousarray(state["torque_acc"][rows])
+        if "external_force" in state:
+            self.enable_external_forces()
+            self.external_force = np.ascontiguousarray(state["external_force"][rows])
+            self.external_torque = np.ascontiguousarray(state["external_torque"][rows])
+        self.time = float(state["time"])
+        self.step_count = int(state["step"])
+        self._synchronized = bool(state["synchronized"])
+        self.pairs = self.wall_list = None      # no lists yet: the records are all there is
+        self.rebuild(records=ContactRecords(state["pair_keys"], state["pair_history"], state["wall_keys"],
+                                            state["wall_history"]))
+        return self
+
+    def _own_rows(self, position: np.ndarray) -> np.ndarray:
+        """The rows of a global set of particles that this rank owns (all of them)."""
+        return np.arange(len(position))
+
+    def _records(self, extra: ContactRecords | None = None) -> ContactRecords:
         """This rank's contact records, merged with ``extra`` (migrated, checkpointed)."""
-        if len(self._row_start) == self.state.n + 1:
-            recs = self.contact_records()
-        else:
-            recs = (np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
-        if extra is not None:
-            recs = tuple(np.concatenate([a, b]) for a, b in zip(recs, extra))
-        return recs
+        recs = self.contact_records()
+        return recs if extra is None else ContactRecords.concatenate([recs, extra])
 
     def remove_particles(self, ids) -> int:
         """Take the owned particles with these global ids out of the run (an outlet);
@@ -189,10 +211,11 @@ class DEM:
             self.external_force = np.ascontiguousarray(self.external_force[keep])
             self.external_torque = np.ascontiguousarray(self.external_torque[keep])
         self.n_owned = n_own - int(gone.sum())
-        self._row_start = np.zeros(0, np.int64)      # the old lists no longer match
+        self.pairs = self.wall_list = None      # the old lists no longer match
         self.rebuild(records=records)
         return int(gone.sum())
 
+    # -- neighbour lists -----------------------------------------------------------
     def _apply_order(self, order: np.ndarray):
         """Permute the particles (and their per-particle arrays) by ``order``."""
         st = self.state
@@ -207,7 +230,7 @@ class DEM:
             self.force_acc = np.zeros((st.n, 3), np.int64)
             self.torque_acc = np.zeros((st.n, 3), np.int64)
 
-    def rebuild(self, records=None):
+    def rebuild(self, records: ContactRecords | None = None):
         """Renumber particles in space-filling-curve order, rebuild the pair and wall lists and put every
         contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
         records = self._records(records)
@@ -217,68 +240,59 @@ class DEM:
         self._apply_order(order)
         self._build_lists(records)
 
-    def _build_lists(self, records, grids=None):
-        """Pair list over all local particles (no ghost–ghost pairs), wall list over the
-        owned ones, histories restored from ``records``."""
+    def _build_lists(self, records: ContactRecords):
+        """Pair list over all local particles (no ghost–ghost pairs, pairs with ghosts
+        last in each row), wall list over the owned ones, histories restored from
+        ``records``."""
         st = self.state
         n_own = self.n_owned
-        if grids is None:
-            grids = neighbours.CellGrids(st.position, st.radius, self.skin)
+        grids = neighbours.CellGrids(st.position, st.radius, self.skin)
+        old_pairs = 0 if self.pairs is None else len(self.pairs.neighbour)
         row_start, neighbour, _ = neighbours.build_half_list(
-            st.position, st.radius, self.skin, capacity_hint=int(1.2 * len(self._neighbour)), grids=grids,
-            n_owned=n_own)
-        capacity = max(int(1.2 * len(self._wall_element)), 64)
+            st.position, st.radius, self.skin, capacity_hint=int(1.2 * old_pairs), grids=grids, n_owned=n_own)
+        ghost_split = np.empty(len(row_start) - 1, np.int64)
+        neighbours.ghost_pairs_last(row_start, neighbour, n_own, ghost_split)
+        reach = np.empty(len(neighbour))
+        neighbours.pair_reach(row_start, neighbour, st.radius, reach)
+        self.pairs = PairList(row_start, neighbour, reach, np.zeros((len(neighbour), 3)),
+                              np.zeros(len(neighbour), np.uint8), ghost_split)
+        wrs, wel = self._build_wall_candidates()
+        self.wall_list = WallList(wrs, wel, np.zeros((len(wel), 3)), np.zeros(len(wel), np.uint8),
+                                  self.walls.element_type, self.walls.element_params)
+        if len(records):
+            index = neighbours.index_of_ids(st.ids)
+            p, w = self.pairs, self.wall_list
+            neighbours.restore_records(records.pair_keys, records.pair_history, index, p.row_start, p.neighbour,
+                                       p.history, p.touching)
+            walls_mod.restore_wall_records(records.wall_keys, records.wall_history, index, w.row_start,
+                                           w.element, w.history, w.touching)
+        self._reference = st.position[:n_own].copy()
+        self.rebuilds += 1
+
+    def _build_wall_candidates(self):
+        """(row_start, element) of the owned particles' wall candidates."""
+        st = self.state
+        n_own = self.n_owned
+        old = 0 if self.wall_list is None else len(self.wall_list.element)
+        capacity = max(int(1.2 * old), 64)
         while True:
             wrs, wel, overflow = walls_mod.build_wall_list(
                 st.position[:n_own], st.radius[:n_own], self.walls.element_type, self.walls.element_params,
                 self.skin, capacity)
             if not overflow:
-                break
+                return wrs, wel[: wrs[-1]].copy()
             capacity *= 2
-        self._arrange_pairs(row_start, neighbour)
-        self._row_start, self._neighbour = row_start, neighbour
-        self._reach = np.empty(len(neighbour))
-        neighbours.pair_reach(row_start, neighbour, st.radius, self._reach)
-        self._history = np.zeros((len(neighbour), 3))
-        self._touching = np.zeros(len(neighbour), np.uint8)
-        self._wall_row_start, self._wall_element = wrs, wel[: wrs[-1]].copy()
-        self._wall_history = np.zeros((len(self._wall_element), 3))
-        self._wall_touching = np.zeros(len(self._wall_element), np.uint8)
-        pairs, hist, wkeys, whist = records
-        if len(pairs) or len(wkeys):
-            index = neighbours.index_of_ids(st.ids)
-            neighbours.restore_records(pairs, hist, index, self._row_start, self._neighbour,
-                                       self._history, self._touching)
-            walls_mod.restore_wall_records(wkeys, whist, index, self._wall_row_start, self._wall_element,
-                                           self._wall_history, self._wall_touching)
-        self._reference = st.position[:n_own].copy()
-        self.rebuilds += 1
-
-    def _arrange_pairs(self, row_start, neighbour):
-        """Reorder the entries within the rows of a freshly built list (before any
-        history is put on it); the serial DEM keeps them as built."""
 
     # -- forces --------------------------------------------------------------------
     def compute_forces(self, external: bool = True):
         """Contact forces of the current state; with ``external`` the external (fluid)
         forces are evaluated anew, else the held ones stay."""
-        st, t = self.state, self.tables
-        if self.n_owned < st.n:          # forces on ghosts are their owners' business
+        if self.n_owned < self.state.n:          # forces on ghosts are their owners' business
             self.force_acc[self.n_owned:] = 0
             self.torque_acc[self.n_owned:] = 0
-        empty = np.zeros((0, 3))
-        nc, bad = contact.pair_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, st.ids,
-            self._row_start, self._neighbour, self._reach, self._history, self._touching,
-            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
-            self.force_limit, False, empty, np.zeros(0))
-        nw, bad_w = walls_mod.wall_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
-            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
-            self.walls.element_type, self.walls.element_params,
-            t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, t.wall_mu_roll, self.dt,
-            self.force_acc, self.torque_acc, 1.0 / self.force_quantum, 1.0 / self.torque_quantum,
-            self.force_limit, False, empty, np.zeros(0))
+        bodies, sums, p = self.bodies, self.sums, self.pairs
+        nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, p.row_start[:-1], p.row_start[1:])
+        nw, bad_w = walls_mod.wall_forces(bodies, sums, self.wall_list, self.wall_law, self.dt)
         if external and self.external_forces:
             self.external_force[:] = 0.0
             self.external_torque[:] = 0.0
@@ -311,37 +325,40 @@ class DEM:
             else:
                 n -= self._advance(n)
 
+    def _kick(self) -> float:
+        return 0.5 * self.dt if self._synchronized else self.dt
+
     def _python_step(self):
-        """One step with the external forces evaluated at its end."""
-        st = self.state
-        kick = 0.5 * self.dt if self._synchronized else self.dt
-        worst = kick_drift(st.position, st.velocity, st.angular_velocity, st.mass, st.inertia,
-                           self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
-                           self.gravity, self.external_force, self.external_torque,
-                           kick, self.dt, self._reference)
+        """One step, each phase called from Python; the external forces are evaluated
+        at its end when the step is a multiple of ``external_interval``."""
+        local = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        if not worst < (0.5 * self.skin) ** 2:
-            if not np.all(np.isfinite(st.position)):
+        if not self._largest_displacement(local) < (0.5 * self.skin) ** 2:
+            if not np.all(np.isfinite(self.state.position[: self.n_owned])):
                 self._raise_non_finite()
             self.rebuild()
-        self.compute_forces()
+        else:
+            self._refresh_ghosts()
+        self.compute_forces(external=self.step_count % self.external_interval == 0)
+
+    def _largest_displacement(self, local: float) -> float:
+        """The largest squared displacement since the lists were built, over the ranks."""
+        return local
+
+    def _refresh_ghosts(self):
+        """Bring the ghosts up to date (a rank without peers has none)."""
 
     def _advance(self, n: int) -> int:
         """Up to ``n`` compiled steps (external forces held); returns the steps taken."""
-        st, t, w = self.state, self.tables, self.walls
-        kick = 0.5 * self.dt if self._synchronized else self.dt
-        taken, forced, nc, nw, bad = _advance(
-            n, (0.5 * self.skin) ** 2, st.position, st.velocity, st.angular_velocity, st.radius,
-            st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
-            self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
-            self.external_force, self.external_torque, kick, self.dt, self._reference,
-            self._row_start, self._neighbour, self._reach, self._history, self._touching,
-            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
-            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
-            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
-            t.wall_mu_roll)
+        exchange, handles, functions = self._exchange()
+        taken, forced, nc, nw, bad, err = advance(
+            n, self._kick(), self.bodies, self.sums, self.motion, self.pairs, self.pair_law, self.wall_list,
+            self.wall_law, exchange, handles, functions)
+        if err:
+            raise RuntimeError(f"step {self.step_count + taken}: an MPI call of the step loop failed "
+                               f"with error code {err}")
         return self._after_advance(taken, forced, nc, nw, bad)
 
     def _after_advance(self, taken: int, forced: bool, nc: int, nw: int, bad: int) -> int:
@@ -376,9 +393,7 @@ class DEM:
         st = self.state
         if self._synchronized:
             return st.velocity.copy(), st.angular_velocity.copy()
-        return synchronized(st.velocity, st.angular_velocity, st.mass, st.inertia, self.force_acc,
-                            self.torque_acc, self.force_quantum, self.torque_quantum, self.gravity,
-                            self.external_force, self.external_torque, 0.5 * self.dt)
+        return synchronized(self.bodies, self.sums, self.motion, 0.5 * self.dt)
 
     def owned_snapshot(self) -> ParticleState:
         """A copy of this rank's own particles with the velocities of the current time."""
@@ -390,39 +405,32 @@ class DEM:
 
     def contacts(self) -> Contacts:
         """The contacts in force now (overlap > 0), with the forces last applied."""
-        st, t = self.state, self.tables
-        K = len(self._neighbour)
-        pf = np.zeros((K, 3)); po = np.zeros(K)
-        contact.pair_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
-                            st.ids, self._row_start, self._neighbour, self._reach, self._history, self._touching,
-                            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll, self.dt, self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit,
-                            True, pf, po)
-        W = len(self._wall_element)
-        wf = np.zeros((W, 3)); wo = np.zeros(W)
-        walls_mod.wall_forces(st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species,
-                              self._wall_row_start, self._wall_element, self._wall_history,
-                              self._wall_touching, self.walls.element_type, self.walls.element_params,
-                              t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu, t.wall_mu_roll, self.dt,
-                              self.force_acc, self.torque_acc, 1.0, 1.0, self.force_limit, True, wf, wo)
-        rows = np.repeat(np.arange(st.n), np.diff(self._row_start))
-        pairs_local = np.stack([rows, self._neighbour.astype(np.int64)], axis=1)
+        st, p, wl = self.state, self.pairs, self.wall_list
+        pf = np.zeros((len(p.neighbour), 3))
+        po = np.zeros(len(p.neighbour))
+        contact.pair_report(self.bodies, p, self.pair_law, self.dt, pf, po)
+        wf = np.zeros((len(wl.element), 3))
+        wo = np.zeros(len(wl.element))
+        walls_mod.wall_report(self.bodies, wl, self.wall_law, self.dt, wf, wo)
+        rows = np.repeat(np.arange(st.n), np.diff(p.row_start))
         live = po > 0
-        ids = st.ids[pairs_local[live]]
+        ids = st.ids[np.stack([rows, p.neighbour.astype(np.int64)], axis=1)[live]]
         swap = ids[:, 0] > ids[:, 1]
         ids[swap] = ids[swap][:, ::-1]
-        wrows = np.repeat(np.arange(st.n), np.diff(self._wall_row_start))
+        wrows = np.repeat(np.arange(len(wl.row_start) - 1), np.diff(wl.row_start))
         wlive = wo > 0
         names = np.array([getattr(self.walls.walls[w], "name", type(self.walls.walls[w]).__name__)
-                          for w in self.walls.element_wall[self._wall_element[wlive]]], dtype=object)
+                          for w in self.walls.element_wall[wl.element[wlive]]], dtype=object)
         return Contacts(pairs=ids, overlap=po[live], force=pf[live],
-                        wall_particles=st.ids[wrows[wlive]], wall_elements=self._wall_element[wlive],
+                        wall_particles=st.ids[wrows[wlive]], wall_elements=wl.element[wlive],
                         wall_names=names, wall_overlap=wo[wlive], wall_force=wf[wlive])
 
     def contact_count(self) -> int:
         """Contacts in force at the last force evaluation: particle pairs (one across a
         sub-block boundary counted on one rank only) plus this rank's wall contacts."""
-        n = neighbours.count_touching(self._row_start, self._neighbour, self._touching, self.state.ids,
-                                      self.n_owned) if len(self._row_start) == self.state.n + 1 else 0
+        p = self.pairs
+        n = 0 if p is None else neighbours.count_touching(p.row_start, p.neighbour, p.touching, self.state.ids,
+                                                          self.n_owned)
         return int(n) + int(self.n_wall_contacts)
 
     def spring_energy(self) -> float:
@@ -447,8 +455,12 @@ class DEM:
                      + 0.5 * np.sum(st.inertia[:m] * np.einsum("ij,ij->i", w[:m], w[:m])))
 
     def memory_bytes(self) -> int:
-        arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque,
-                  self._row_start, self._neighbour, self._reach, self._history, self._touching,
-                  self._wall_row_start,
-                  self._wall_element, self._wall_history, self._wall_touching, self._reference]
+        arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque, self._reference]
+        arrays += [a for a in self.pairs if isinstance(a, np.ndarray)]
+        arrays += [a for a in self.wall_list[:4]]
         return self.state.nbytes() + sum(a.nbytes for a in arrays)
+
+
+def _serial_functions() -> MPIFunctions:
+    entry = EntryPoints.serial()
+    return MPIFunctions(entry.allreduce, entry.isend, entry.irecv, entry.waitall)

@@ -22,17 +22,21 @@ from numba import njit
 
 
 @njit(cache=True)
-def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
-               force_quantum, torque_quantum, gravity, external_force, external_torque,
-               kick, dt, reference):
-    """v += kick·a, ω += kick·α, x += Δt·v, then clear the contact sums.
+def kick_drift(bodies, sums, motion, kick, n):
+    """v += kick·a, ω += kick·α, x += Δt·v for the first ``n`` particles (the owned
+    ones), then clear their contact sums.
 
-    a = F/m + g with F the fixed-point contact sum plus ``external_force`` (an (N, 3)
-    array, or (0, 3) for none; it is held, not cleared: fluid forces are re-evaluated
-    only every coupling interval).  Returns the largest squared displacement from
-    ``reference`` (the positions at the last neighbour-list build)."""
-    n = position.shape[0]
-    has_external = external_force.shape[0] == n and n > 0
+    a = F/m + g with F the fixed-point contact sum plus ``motion.external_force`` (an
+    (N, 3) array, or (0, 3) for none; it is held, not cleared: fluid forces are
+    re-evaluated only every coupling interval).  Returns the largest squared
+    displacement from ``motion.reference`` (the positions at the last list build)."""
+    position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
+    force_acc, torque_acc = sums.force, sums.torque
+    force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
+    external_force, external_torque = motion.external_force, motion.external_torque
+    reference, dt = motion.reference, motion.dt
+    has_external = external_force.shape[0] >= n and n > 0
+    gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
     worst = 0.0
     for p in range(n):
@@ -55,14 +59,14 @@ def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, t
         torque_acc[p, 0] = 0
         torque_acc[p, 1] = 0
         torque_acc[p, 2] = 0
-        km = kick / mass[p]
+        km = kick / bodies.mass[p]
         vx = velocity[p, 0] + km * fx + kick * gx
         vy = velocity[p, 1] + km * fy + kick * gy
         vz = velocity[p, 2] + km * fz + kick * gz
         velocity[p, 0] = vx
         velocity[p, 1] = vy
         velocity[p, 2] = vz
-        ki = kick / inertia[p]
+        ki = kick / bodies.inertia[p]
         angular_velocity[p, 0] += ki * tx
         angular_velocity[p, 1] += ki * ty
         angular_velocity[p, 2] += ki * tz
@@ -82,20 +86,20 @@ def kick_drift(position, velocity, angular_velocity, mass, inertia, force_acc, t
 
 
 @njit(cache=True)
-def synchronized(velocity, angular_velocity, mass, inertia, force_acc, torque_acc,
-                 force_quantum, torque_quantum, gravity, external_force, external_torque, half_dt):
+def synchronized(bodies, sums, motion, half_dt):
     """(v_n, ω_n) from the stored half-step values and the current force sums."""
+    velocity, angular_velocity = bodies.velocity, bodies.angular_velocity
     n = velocity.shape[0]
-    has_external = external_force.shape[0] == n and n > 0
+    has_external = motion.external_force.shape[0] == n and n > 0
     v = np.empty_like(velocity)
     w = np.empty_like(angular_velocity)
     for p in range(n):
         for c in range(3):
-            f = force_acc[p, c] * force_quantum
-            t = torque_acc[p, c] * torque_quantum
+            f = sums.force[p, c] * sums.force_quantum
+            t = sums.torque[p, c] * sums.torque_quantum
             if has_external:
-                f += external_force[p, c]
-                t += external_torque[p, c]
-            v[p, c] = velocity[p, c] + half_dt * (f / mass[p] + gravity[c])
-            w[p, c] = angular_velocity[p, c] + half_dt * t / inertia[p]
+                f += motion.external_force[p, c]
+                t += motion.external_torque[p, c]
+            v[p, c] = velocity[p, c] + half_dt * (f / bodies.mass[p] + motion.gravity[c])
+            w[p, c] = angular_velocity[p, c] + half_dt * t / bodies.inertia[p]
     return v, w

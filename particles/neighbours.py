@@ -165,30 +165,61 @@ def count_touching(row_start, neighbour, touching, ids, n_owned):
 
 
 @njit(cache=True)
-def touching_records(row_start, neighbour, history, touching, ids):
-    """The pairs in contact as records keyed by global ids: (pairs (T, 2) with the lower
-    id first, history (T, 3) in the lower id's frame).  Records survive renumbering,
-    migration between ranks and checkpoints."""
+def touching_entries(row_start, touching):
+    """(row, entry) of every entry of a CSR list that is in contact, in list order."""
     n = row_start.shape[0] - 1
     count = 0
     for k in range(row_start[n]):
         if touching[k]:
             count += 1
-    pairs = np.empty((count, 2), np.int64)
-    hist = np.empty((count, 3))
+    rows = np.empty(count, np.int64)
+    entries = np.empty(count, np.int64)
     t = 0
     for i in range(n):
         for k in range(row_start[i], row_start[i + 1]):
             if touching[k]:
-                a = ids[i]
-                b = ids[neighbour[k]]
-                pairs[t, 0] = min(a, b)
-                pairs[t, 1] = max(a, b)
-                hist[t, 0] = history[k, 0]
-                hist[t, 1] = history[k, 1]
-                hist[t, 2] = history[k, 2]
+                rows[t] = i
+                entries[t] = k
                 t += 1
-    return pairs, hist
+    return rows, entries
+
+
+def touching_records(pairs, ids):
+    """The pairs in contact as records keyed by global ids: (pairs (T, 2) with the lower
+    id first, history (T, 3) in the lower id's frame).  Records survive renumbering,
+    migration between ranks and checkpoints."""
+    rows, entries = touching_entries(pairs.row_start, pairs.touching)
+    a = ids[rows]
+    b = ids[pairs.neighbour[entries]]
+    keys = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1).astype(np.int64).reshape(-1, 2)
+    return keys, pairs.history[entries].reshape(-1, 3)
+
+
+@njit(cache=True)
+def ghost_pairs_last(row_start, neighbour, n_owned, split):
+    """Reorder each row of a fresh half list so that its pairs with ghosts come last;
+    split[i] is where they start (row_start[i + 1] in a row without ghosts: with no
+    ghosts at all the list is left as it was).  Rows of ghosts hold only pairs with
+    ghosts (split[i] = row_start[i])."""
+    n = row_start.shape[0] - 1
+    width = 0
+    for i in range(n):
+        width = max(width, row_start[i + 1] - row_start[i])
+    row = np.empty(width, neighbour.dtype)
+    for i in range(n):
+        a, b = row_start[i], row_start[i + 1]
+        if i >= n_owned:
+            split[i] = a
+            continue
+        m = 0
+        for ghosts in range(2):             # owned neighbours first, then the ghosts
+            if ghosts:
+                split[i] = a + m
+            for k in range(a, b):
+                if (neighbour[k] >= n_owned) == (ghosts == 1):
+                    row[m] = neighbour[k]
+                    m += 1
+        neighbour[a:b] = row[: b - a]
 
 
 @njit(cache=True)

@@ -22,21 +22,42 @@ objects; rank 0 only takes part in reductions and gathers output.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
-from numba import njit
 
 from . import comm as mpi_comm
-from . import contact, neighbours
+from . import neighbours
+from .bundles import Exchange, MPIFunctions, MPIHandles
 from .comm import EntryPoints, Exchanger, Tag
-from . import walls as walls_mod
+from .laws import DEFAULT_LAW
 from .dem import DEM
-from .integrate import kick_drift
-from .state import PARTICLE_FIELDS, ParticleState
+from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
+from .step import gather_kinematics, scatter_kinematics
 
 FLOAT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.float64]
 INT_FIELDS = [k for k, (t, _) in PARTICLE_FIELDS.items() if t is np.int64]
-KINEMATIC_FIELDS = ("position", "velocity", "angular_velocity")
+
+
+class Layout(Protocol):
+    """How sub-blocks are laid out over the ranks (``SlabLayout``, ``GridLayout``)."""
+
+    balance: bool       # whether the layout follows the particles at each rebuild
+
+    @property
+    def n_ranks(self) -> int: ...
+
+    def owner(self, position: np.ndarray) -> np.ndarray:
+        """The rank owning each position (−1 outside every sub-block)."""
+
+    def peers(self, rank: int) -> list[int]:
+        """The ranks that share a boundary with ``rank``."""
+
+    def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
+        """Rows within ``band`` of the boundary ``rank`` shares with ``peer``."""
+
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> "Layout":
+        """The layout for the particles now (collective); ``self`` when it stays."""
 
 
 #: bins of the particle-count histogram along the axis that balanced cuts are set from
@@ -106,7 +127,7 @@ class SlabLayout:
         side of it, so that no particle has to move further than a neighbouring rank,
         and the layout stays as it was when a slab would come out thinner than the
         exchange band."""
-        if self.n_ranks == 1:
+        if self.n_ranks == 1 or not self.balance:
             return self
         x = position[:, self.axis]
         lo, hi = mpi_comm.extent_over_ranks(comm, x)
@@ -150,7 +171,10 @@ class GridLayout:
     rank of the block its centre lies in (found by the grid's point location); the
     exchange region with a peer is every particle within ``band`` of a face shared with
     one of the peer's blocks (measured to the face's nodes, widened by the face's
-    largest cell edge so that no particle near the face between nodes is missed)."""
+    largest cell edge so that no particle near the face between nodes is missed).
+    The blocks stay with their ranks (no rebalancing)."""
+
+    balance = False
 
     def __init__(self, grid, n_ranks: int):
         from scipy.spatial import cKDTree
@@ -199,6 +223,9 @@ class GridLayout:
     def peers(self, rank: int) -> list[int]:
         return sorted({p for (r, p) in self._trees if r == rank})
 
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> "GridLayout":
+        return self
+
     def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
         tree, edge = self._trees[(rank, peer)]
         if len(position) == 0:
@@ -225,135 +252,27 @@ def _unpack(f: np.ndarray, i: np.ndarray) -> ParticleState:
     return ParticleState(**kw)
 
 
-@njit(cache=True)
-def _gather_kinematics(position, velocity, angular_velocity, rows, out):
-    for m in range(rows.shape[0]):
-        r = rows[m]
-        for c in range(3):
-            out[m, c] = position[r, c]
-            out[m, 3 + c] = velocity[r, c]
-            out[m, 6 + c] = angular_velocity[r, c]
+@dataclass(frozen=True)
+class ExchangeRegion:
+    """What this rank shares with one peer between two rebuilds: the rows of its own
+    particles within the exchange band of their common boundary (sent every step) and
+    the rows where the peer's copies of its own sit here (the ghosts)."""
+
+    peer: int
+    rows: np.ndarray
+    ghosts: slice
 
 
-@njit(cache=True)
-def _scatter_kinematics(data, start, position, velocity, angular_velocity):
-    for m in range(data.shape[0]):
-        r = start + m
-        for c in range(3):
-            position[r, c] = data[m, c]
-            velocity[r, c] = data[m, 3 + c]
-            angular_velocity[r, c] = data[m, 6 + c]
-
-
-@njit(cache=True)
-def _ghost_pairs_last(row_start, neighbour, n_owned, split):
-    """Reorder each row of a fresh half list so that its pairs with ghosts come last;
-    split[i] is where they start.  Rows of ghosts hold only pairs with ghosts
-    (split[i] = row_start[i])."""
-    n = row_start.shape[0] - 1
-    width = 0
-    for i in range(n):
-        width = max(width, row_start[i + 1] - row_start[i])
-    row = np.empty(width, neighbour.dtype)
-    for i in range(n):
-        a, b = row_start[i], row_start[i + 1]
-        if i >= n_owned:
-            split[i] = a
-            continue
-        m = 0
-        for ghosts in range(2):             # owned neighbours first, then the ghosts
-            if ghosts:
-                split[i] = a + m
-            for k in range(a, b):
-                if (neighbour[k] >= n_owned) == (ghosts == 1):
-                    row[m] = neighbour[k]
-                    m += 1
-        neighbour[a:b] = row[: b - a]
-
-
-@njit(cache=True)
-def _advance_parallel(n_steps, half_skin2, n_owned, position, velocity, angular_velocity, radius, mass,
-                      inertia, species, ids, force_acc, torque_acc, force_quantum, torque_quantum,
-                      force_limit, gravity, external_force, external_torque, first_kick, dt, reference,
-                      row_start, neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll,
-                      wall_row_start, wall_element, wall_history, wall_touching, element_type,
-                      element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
-                      ghost_split, peers, send_rows, send_start, recv_start, send_buffer, recv_buffer,
-                      requests, statuses, mpi_allreduce, mpi_isend, mpi_irecv, mpi_waitall, comm,
-                      mpi_double, mpi_max, tag):
-    """Up to ``n_steps`` parallel steps without leaving compiled code: the same
-    arithmetic as ``ParallelDEM._python_step`` (kick-drift of the owned particles, the
-    largest displacement reduced over the ranks, the ghosts refreshed from the peers,
-    contact forces), so the answer is bitwise the same.  While the ghosts are on their
-    way the pairs of owned particles and the wall contacts are evaluated; the pairs with
-    ghosts (``ghost_split`` onwards in each row) once they have arrived.
-
-    Stops, as every rank does at the same step, when a particle anywhere has moved half
-    the skin (or is not finite): the lists must be rebuilt.  Returns (steps taken,
-    forces computed for the last step, contacts, wall contacts, forces beyond the limit,
-    MPI error code)."""
-    empty_f = np.zeros((0, 3))
-    empty_o = np.zeros(0)
-    local = np.zeros(1)
-    worst = np.zeros(1)
-    m = n_owned
-    kick = first_kick
-    nc = 0
-    nw = 0
-    n_peers = peers.shape[0]
-    for step in range(n_steps):
-        w = kick_drift(position[:m], velocity[:m], angular_velocity[:m], mass[:m], inertia[:m],
-                       force_acc[:m], torque_acc[:m], force_quantum, torque_quantum, gravity,
-                       external_force[:m], external_torque[:m], kick, dt, reference)
-        kick = dt
-        local[0] = w if w == w else np.inf
-        err = mpi_allreduce(local.ctypes.data, worst.ctypes.data, 1, mpi_double, mpi_max, comm)
-        if err != 0:
-            return step + 1, False, nc, nw, 0, err
-        if not worst[0] < half_skin2:
-            return step + 1, False, nc, nw, 0, 0
-        # ghost refresh: the exchange regions' kinematics, one message each way per peer
-        nreq = 0
-        for k in range(n_peers):
-            count = recv_start[k + 1] - recv_start[k]
-            if count > 0:
-                err |= mpi_irecv(recv_buffer[recv_start[k]:].ctypes.data, 9 * count, mpi_double,
-                                 peers[k], tag, comm, requests[nreq:].ctypes.data)
-                nreq += 1
-        for k in range(n_peers):
-            a, b = send_start[k], send_start[k + 1]
-            _gather_kinematics(position, velocity, angular_velocity, send_rows[a:b], send_buffer[a:b])
-            count = b - a
-            if count > 0:
-                err |= mpi_isend(send_buffer[send_start[k]:].ctypes.data, 9 * count, mpi_double,
-                                 peers[k], tag, comm, requests[nreq:].ctypes.data)
-                nreq += 1
-        # meanwhile: the pairs among owned particles and the wall contacts
-        force_acc[m:] = 0             # forces on ghosts are their owners' business
-        torque_acc[m:] = 0
-        nc, bad = contact.pair_forces_in_ranges(
-            position, velocity, angular_velocity, radius, inertia, species, ids, row_start[:-1], ghost_split,
-            neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
-            1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
-        nw, bad_w = walls_mod.wall_forces(position, velocity, angular_velocity, radius, inertia, species,
-                                          wall_row_start, wall_element, wall_history, wall_touching,
-                                          element_type, element_params, wkn, wkt, wcn, wct, wmu, wmu_roll,
-                                          dt, force_acc, torque_acc, 1.0 / force_quantum,
-                                          1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
-        if nreq > 0:
-            err |= mpi_waitall(nreq, requests.ctypes.data, statuses.ctypes.data)
-        if err != 0:
-            return step + 1, False, nc, nw, 0, err
-        _scatter_kinematics(recv_buffer, m, position, velocity, angular_velocity)
-        # then the pairs with ghosts
-        nc_ghost, bad_ghost = contact.pair_forces_in_ranges(
-            position, velocity, angular_velocity, radius, inertia, species, ids, ghost_split, row_start[1:],
-            neighbour, reach, history, touching, kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
-            1.0 / force_quantum, 1.0 / torque_quantum, force_limit, False, empty_f, empty_o)
-        nc += nc_ghost
-        if bad + bad_w + bad_ghost:
-            return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0
-    return n_steps, True, nc, nw, 0, 0
+def _exchange_bundle(n_owned: int, regions: list[ExchangeRegion], status_bytes: int) -> Exchange:
+    """The compiled step's view of the exchange regions: the ghost refresh's buffers,
+    peer after peer, in one array each way."""
+    sizes = [len(r.rows) for r in regions]
+    send_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    recv_start = np.array([0] + [r.ghosts.stop - n_owned for r in regions], np.int64)
+    send_rows = np.concatenate([r.rows for r in regions] + [np.zeros(0, np.int64)]).astype(np.int64)
+    return Exchange(n_owned, np.array([r.peer for r in regions], np.int64), send_rows, send_start, recv_start,
+                    np.empty((int(send_start[-1]), 9)), np.empty((int(recv_start[-1]), 9)),
+                    np.zeros(2 * len(regions), np.int32), np.zeros(2 * len(regions) * status_bytes, np.uint8))
 
 
 class ParallelDEM(DEM):
@@ -362,8 +281,9 @@ class ParallelDEM(DEM):
     Every rank is given the same global initial ``state`` and keeps the particles of its
     sub-block.  ``layout`` assigns sub-blocks to ranks (one per rank)."""
 
-    def __init__(self, species, state: ParticleState, layout: SlabLayout, walls=(), dt: float = 1e-5,
-                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, comm=None, check_dt: bool = True):
+    def __init__(self, species, state: ParticleState, layout: Layout, walls=(), dt: float = 1e-5,
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, comm=None, check_dt: bool = True,
+                 law: str = DEFAULT_LAW):
         self.comm = mpi_comm.world() if comm is None else comm
         self.rank = self.comm.Get_rank()
         if layout.n_ranks != self.comm.Get_size():
@@ -373,40 +293,66 @@ class ParallelDEM(DEM):
         self.peers = layout.peers(self.rank)
         self.exchanger = Exchanger(self.comm, self.peers)
         self.n_global = state.n
-        owner = layout.owner(state.position)
-        mine = np.flatnonzero(np.where(owner < 0, 0, owner) == self.rank)   # outside: rank 0
-        self._ghost_rows: dict[int, np.ndarray] = {}
-        self._ghost_slots: dict[int, slice] = {}
+        self.regions: list[ExchangeRegion] = []
         self._max_radius = float(max(s.radius for s in species))
         self._mpi = EntryPoints.available(self.comm)
-        self._peer_ranks = np.asarray(self.peers, np.int64)
-        if self._mpi is not None:       # one send and one receive per peer and step
-            self._requests = np.zeros(2 * len(self.peers), np.int32)
-            self._statuses = np.zeros(2 * len(self.peers) * self._mpi.status_bytes, np.uint8)
-        super().__init__(species, state.take(mine), walls=walls, dt=dt, gravity=gravity, skin=skin,
-                         check_dt=check_dt)
+        super().__init__(species, state.take(self._own_rows(state.position)), walls=walls, dt=dt,
+                         gravity=gravity, skin=skin, check_dt=check_dt, law=law)
 
     @property
     def band(self) -> float:
         """Width of the exchange region: the largest diameter plus the skin."""
         return 2.0 * self._max_radius + self.skin
 
+    def _own_rows(self, position: np.ndarray) -> np.ndarray:
+        owner = self.layout.owner(position)
+        return np.flatnonzero(np.where(owner < 0, 0, owner) == self.rank)   # outside: rank 0
+
+    def _exchange(self):
+        mpi = self._mpi
+        functions = MPIFunctions(mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall)
+        return self._exchange_now, MPIHandles(mpi.comm, mpi.double, mpi.max, int(Tag.GHOST_REFRESH)), functions
+
     # -- collective rebuild: migration, exchange regions, lists ----------------
-    def rebuild(self, records=None):
-        st = self.state
+    def rebuild(self, records: ContactRecords | None = None):
         recs = self._records(records)
-        # the ghosts go; the owned particles stay (their forces are summed: acc is zero here)
-        n_own = self.n_owned
-        owned = st.take(np.arange(n_own))
-        # the held external (fluid) forces travel with their particles
-        # so do the force sums (zero after a kick; a restored checkpoint's otherwise)
-        sums = np.concatenate([self.force_acc[:n_own], self.torque_acc[:n_own]], axis=1)
-        held = np.zeros((n_own, 6))
+        owned, (held, sums), recs = self._migrate(recs)
+        # owned particles in space-filling-curve order, for locality
+        order = neighbours.spatial_order(owned.position, 4.0 * self._max_radius + self.skin)
+        owned.reorder(order)
+        held, sums = held[order], sums[order]
+        self._add_ghosts(owned)
+        n = self.state.n
+        self.force_acc = np.zeros((n, 3), np.int64)
+        self.torque_acc = np.zeros((n, 3), np.int64)
+        self.force_acc[: owned.n] = sums[:, :3]
+        self.torque_acc[: owned.n] = sums[:, 3:]
         if self.has_external:
-            held = np.concatenate([self.external_force[:n_own], self.external_torque[:n_own]], axis=1)
-        # migration: particles that left this sub-block move to the rank they entered,
-        # with every contact record that involves them
-        if getattr(self.layout, "balance", False):
+            self.external_force = np.zeros((n, 3))
+            self.external_torque = np.zeros((n, 3))
+            self.external_force[: owned.n] = held[:, :3]
+            self.external_torque[: owned.n] = held[:, 3:]
+        self._exchange_now = _exchange_bundle(owned.n, self.regions, 0 if self._mpi is None else self._mpi.status_bytes)
+        self._build_lists(recs)
+
+    def _carried(self) -> tuple[np.ndarray, np.ndarray]:
+        """What travels with each owned particle besides its fields: the held external
+        (fluid) forces (n_owned, 6), and the force and torque sums (n_owned, 6) int64
+        (zero after a kick; a restored checkpoint's otherwise)."""
+        m = self.n_owned
+        held = np.zeros((m, 6))
+        if self.has_external:
+            held = np.concatenate([self.external_force[:m], self.external_torque[:m]], axis=1)
+        return held, np.concatenate([self.force_acc[:m], self.torque_acc[:m]], axis=1)
+
+    def _migrate(self, recs: ContactRecords):
+        """Particles that left this sub-block move to the rank they entered, with every
+        contact record that involves them.  Returns (owned particles, what they carry,
+        this rank's records)."""
+        st = self.state
+        owned = st.take(np.arange(self.n_owned))      # the ghosts go
+        held, sums = self._carried()
+        if self.layout.balance:
             self.layout = self.layout.rebalanced(self.comm, owned.position, self.band)
         dest = self.layout.owner(owned.position)
         dest = np.where(dest < 0, self.rank, dest)      # outside every block: stays (an outlet takes it)
@@ -420,160 +366,71 @@ class ParallelDEM(DEM):
         for peer in self.peers:
             rows = np.flatnonzero(dest == peer)
             f, i = _pack(owned, rows)
-            gone = owned.ids[rows]
-            sel = np.isin(recs[0][:, 0], gone) | np.isin(recs[0][:, 1], gone)
-            wsel = np.isin(recs[2][:, 0], gone)
-            blocks[peer] = (f, i, recs[1][sel], recs[0][sel], recs[3][wsel], recs[2][wsel], held[rows],
-                            sums[rows])
-        dtypes = (np.float64, np.int64, np.float64, np.int64, np.float64, np.int64, np.float64, np.int64)
-        got = self.exchanger.exchange(blocks, dtypes, tag=Tag.MIGRATION)
-        parts = [owned.take(np.flatnonzero(~leaving))]
-        held_parts = [held[~leaving]]
-        sum_parts = [sums[~leaving]]
-        extra = []
-        for peer in self.peers:
-            f, i, h, pr, wh, wk, hf, sf = got[peer]
-            parts.append(_unpack(f, i))
-            held_parts.append(hf.reshape(-1, 6))
-            sum_parts.append(sf.reshape(-1, 6))
-            extra.append((pr, h, wk, wh))
-        owned = ParticleState.concatenate(parts)
-        held = np.concatenate(held_parts)
-        sums = np.concatenate(sum_parts)
-        recs = tuple(np.concatenate([recs[k]] + [e[k] for e in extra]) for k in range(4))
-        # owned particles in space-filling-curve order, for locality
-        order = neighbours.spatial_order(owned.position, 4.0 * self._max_radius + self.skin)
-        owned.reorder(order)
-        held = held[order]
-        sums = sums[order]
-        # exchange regions: copies of the particles near each shared boundary
-        self._ghost_rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band)
-                            for p in self.peers}
-        got = self.exchanger.exchange({p: _pack(owned, self._ghost_rows[p]) for p in self.peers},
-                                      (np.float64, np.int64), tag=Tag.GHOSTS)
+            blocks[peer] = (f, i, held[rows], sums[rows], *recs.involving(owned.ids[rows]).arrays())
+        got = self.exchanger.exchange(blocks, (np.float64, np.int64, np.float64, np.int64) + ContactRecords.DTYPES,
+                                      tag=Tag.MIGRATION)
+        stay = np.flatnonzero(~leaving)
+        owned = ParticleState.concatenate([owned.take(stay)] + [_unpack(*got[p][:2]) for p in self.peers])
+        held = np.concatenate([held[stay]] + [got[p][2].reshape(-1, 6) for p in self.peers])
+        sums = np.concatenate([sums[stay]] + [got[p][3].reshape(-1, 6) for p in self.peers])
+        arrived = [ContactRecords(*(a.reshape(-1, w) for a, w in zip(got[p][4:], (2, 3, 2, 3))))
+                   for p in self.peers]
+        return owned, (held, sums), ContactRecords.concatenate([recs] + arrived)
+
+    def _add_ghosts(self, owned: ParticleState):
+        """The exchange regions: copies of the particles near each shared boundary, from
+        the peers, after this rank's own."""
+        rows = {p: self.layout.near_boundary(self.rank, p, owned.position, self.band) for p in self.peers}
+        got = self.exchanger.exchange({p: _pack(owned, rows[p]) for p in self.peers}, (np.float64, np.int64),
+                                      tag=Tag.GHOSTS)
         parts, start = [owned], owned.n
+        self.regions = []
         for p in self.peers:
-            g = _unpack(*got[p])
-            parts.append(g)
-            self._ghost_slots[p] = slice(start, start + g.n)
-            start += g.n
+            ghosts = _unpack(*got[p])
+            parts.append(ghosts)
+            self.regions.append(ExchangeRegion(p, rows[p], slice(start, start + ghosts.n)))
+            start += ghosts.n
         self.state = ParticleState.concatenate(parts)
         self.n_owned = owned.n
-        self.force_acc = np.zeros((self.state.n, 3), np.int64)
-        self.torque_acc = np.zeros((self.state.n, 3), np.int64)
-        self.force_acc[: owned.n] = sums[:, :3]
-        self.torque_acc[: owned.n] = sums[:, 3:]
-        if self.has_external:
-            self.external_force = np.zeros((self.state.n, 3))
-            self.external_torque = np.zeros((self.state.n, 3))
-            self.external_force[: owned.n] = held[:, :3]
-            self.external_torque[: owned.n] = held[:, 3:]
-        # the ghost refresh's buffers, peer after peer, in one array each way
-        sizes = [len(self._ghost_rows[p]) for p in self.peers]
-        self._send_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        self._recv_start = np.array([0] + [self._ghost_slots[p].stop - owned.n for p in self.peers], np.int64)
-        self._send_rows = np.concatenate([self._ghost_rows[p] for p in self.peers] + [np.zeros(0, np.int64)]
-                                         ).astype(np.int64)
-        self._send_buffer = np.empty((int(self._send_start[-1]), 9))
-        self._recv_buffer = np.empty((int(self._recv_start[-1]), 9))
-        self._send_buffers = {p: self._send_buffer[self._send_start[k]:self._send_start[k + 1]]
-                              for k, p in enumerate(self.peers)}
-        self._recv_buffers = {p: self._recv_buffer[self._recv_start[k]:self._recv_start[k + 1]]
-                              for k, p in enumerate(self.peers)}
-        self._build_lists(recs)
-
-    def _arrange_pairs(self, row_start, neighbour):
-        """Pairs with ghosts last in each row: the compiled step evaluates the others
-        while the ghosts are on their way."""
-        self._ghost_split = np.empty(len(row_start) - 1, np.int64)
-        _ghost_pairs_last(row_start, neighbour, self.n_owned, self._ghost_split)
-
-    def _refresh_ghosts(self):
-        """Send the exchange regions' new positions, velocities and spins (every step).
-
-        The sizes are fixed between rebuilds, so this is one Isend/Irecv pair per peer
-        into buffers allocated at the rebuild."""
-        st = self.state
-        for p in self.peers:
-            _gather_kinematics(st.position, st.velocity, st.angular_velocity, self._ghost_rows[p],
-                               self._send_buffers[p])
-        self.exchanger.swap(self._send_buffers, self._recv_buffers, Tag.GHOST_REFRESH)
-        for p in self.peers:
-            _scatter_kinematics(self._recv_buffers[p], self._ghost_slots[p].start,
-                                st.position, st.velocity, st.angular_velocity)
 
     # -- stepping --------------------------------------------------------------
-    # ``DEM.step`` drives these two: compiled stretches between the steps that evaluate
-    # the external (fluid) forces, which take the Python step.
+    def _largest_displacement(self, local: float) -> float:
+        return mpi_comm.max_over_ranks(self.comm, local)
 
-    def _python_step(self):
-        """One step, each phase called from Python (the external forces evaluated at its
-        end when the step is a multiple of ``external_interval``)."""
-        st = self.state
-        m = self.n_owned
-        kick = 0.5 * self.dt if self._synchronized else self.dt
-        local = kick_drift(st.position[:m], st.velocity[:m], st.angular_velocity[:m], st.mass[:m],
-                           st.inertia[:m], self.force_acc[:m], self.torque_acc[:m], self.force_quantum,
-                           self.torque_quantum, self.gravity, self.external_force[:m],
-                           self.external_torque[:m], kick, self.dt, self._reference)
-        self._synchronized = False
-        self.step_count += 1
-        self.time = self.step_count * self.dt
-        if not mpi_comm.max_over_ranks(self.comm, local) < (0.5 * self.skin) ** 2:
-            if not np.all(np.isfinite(self.state.position[:m])):
-                self._raise_non_finite()
-            self.rebuild()
-        else:
-            self._refresh_ghosts()
-        # external (fluid) forces: evaluated every external_interval steps, held in
-        # between (and carried along by migrating particles), as in the serial DEM
-        self.compute_forces(external=self.step_count % self.external_interval == 0)
+    def _refresh_ghosts(self):
+        """Send the exchange regions' new positions, velocities and spins (the Python
+        step; the compiled one does the same from ``particles.step``)."""
+        ex = self._exchange_now
+        bodies = self.bodies
+        send, receive = {}, {}
+        for k, p in enumerate(self.peers):
+            send[p] = ex.send_buffer[ex.send_start[k]:ex.send_start[k + 1]]
+            receive[p] = ex.recv_buffer[ex.recv_start[k]:ex.recv_start[k + 1]]
+            gather_kinematics(bodies, ex.send_rows[ex.send_start[k]:ex.send_start[k + 1]], send[p])
+        self.exchanger.swap(send, receive, Tag.GHOST_REFRESH)
+        scatter_kinematics(ex.recv_buffer, self.n_owned, bodies)
 
     def _advance(self, n: int) -> int:
         """Up to ``n`` steps with the external forces held, in one compiled call where
         the MPI library allows (``comm.EntryPoints``); returns the steps taken."""
-        mpi = self._mpi
-        if mpi is None:
+        if self._mpi is None:
             for _ in range(n):
                 self._python_step()
             return n
-        st, t, w = self.state, self.tables, self.walls
-        kick = 0.5 * self.dt if self._synchronized else self.dt
-        taken, forced, nc, nw, bad, err = _advance_parallel(
-            n, (0.5 * self.skin) ** 2, self.n_owned, st.position, st.velocity, st.angular_velocity,
-            st.radius, st.mass, st.inertia, st.species, st.ids, self.force_acc, self.torque_acc,
-            self.force_quantum, self.torque_quantum, self.force_limit, self.gravity,
-            self.external_force, self.external_torque, kick, self.dt, self._reference,
-            self._row_start, self._neighbour, self._reach, self._history, self._touching,
-            t.kn, t.kt, t.cn, t.ct, t.mu, t.mu_roll,
-            self._wall_row_start, self._wall_element, self._wall_history, self._wall_touching,
-            w.element_type, w.element_params, t.wall_kn, t.wall_kt, t.wall_cn, t.wall_ct, t.wall_mu,
-            t.wall_mu_roll, self._ghost_split, self._peer_ranks, self._send_rows, self._send_start,
-            self._recv_start, self._send_buffer, self._recv_buffer, self._requests, self._statuses,
-            mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall, mpi.comm, mpi.double, mpi.max, int(Tag.GHOST_REFRESH))
-        if err:
-            raise RuntimeError(f"step {self.step_count + taken}: an MPI call of the step loop failed "
-                               f"with error code {err}")
-        return self._after_advance(taken, forced, nc, nw, bad)
+        return super()._advance(n)
 
     # -- reading the state across ranks -----------------------------------------
     def gather(self, root: int = 0):
         """The owned particles of every rank on ``root``, sorted by id, with synchronized
         velocities (None elsewhere)."""
         local = self.owned_snapshot()
-        m = local.n
-        f, i = _pack(local, np.arange(m))
-        counts = self.comm.gather(m, root=root)
-        if self.rank == root:
-            fb = np.empty((sum(counts), f.shape[1])); ib = np.empty((sum(counts), i.shape[1]), np.int64)
-        else:
-            fb = ib = None
-        self.comm.Gatherv(f, (fb, [c * f.shape[1] for c in counts]) if self.rank == root else None, root=root)
-        self.comm.Gatherv(i, (ib, [c * i.shape[1] for c in counts]) if self.rank == root else None, root=root)
+        f, i = _pack(local, np.arange(local.n))
+        fb = mpi_comm.gather_rows(self.comm, f, root)
+        ib = mpi_comm.gather_rows(self.comm, i, root)
         if self.rank != root:
             return None
         out = _unpack(fb, ib)
         return out.take(np.argsort(out.ids, kind="stable"))
 
     def global_count(self) -> int:
-        return int(self.comm.allreduce(self.n_owned))
+        return int(mpi_comm.sum_over_ranks(self.comm, self.n_owned))

@@ -201,6 +201,17 @@ class ContactTables:
     effective_mass: np.ndarray
     wall_effective_mass: np.ndarray
 
+    def law_tables(self, law: str):
+        """(particle–particle, particle–wall) ``LawTable`` bundles of the law named ``law``
+        (``particles.laws``) for the kernels."""
+        from .bundles import LawTable
+        from .laws import law_named
+
+        code = law_named(law).code
+        return (LawTable(code, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
+                LawTable(code, self.wall_kn, self.wall_kt, self.wall_cn, self.wall_ct, self.wall_mu,
+                         self.wall_mu_roll))
+
 
 def contact_tables(species: list[Species]) -> ContactTables:
     """Build the per-pair coefficient tables the contact kernels read."""

@@ -103,3 +103,50 @@ class ParticleState:
 
     def nbytes(self) -> int:
         return sum(getattr(self, name).nbytes for name in PARTICLE_FIELDS)
+
+
+@dataclass
+class ContactRecords:
+    """Every contact's tangential spring keyed by global ids, the form in which springs
+    survive a renumbering, move with a migrating particle and go into a checkpoint.
+
+    ``pair_keys`` (K, 2): the pair's ids, lower first; ``pair_history`` (K, 3): ξ in the
+    lower id's frame; ``wall_keys`` (W, 2): (particle id, wall element);
+    ``wall_history`` (W, 3)."""
+
+    pair_keys: np.ndarray
+    pair_history: np.ndarray
+    wall_keys: np.ndarray
+    wall_history: np.ndarray
+
+    #: the arrays' dtypes, in field order (for an exchange of records between ranks)
+    DTYPES = (np.int64, np.float64, np.int64, np.float64)
+
+    @classmethod
+    def empty(cls) -> "ContactRecords":
+        return cls(np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
+
+    def arrays(self) -> tuple:
+        return self.pair_keys, self.pair_history, self.wall_keys, self.wall_history
+
+    @classmethod
+    def concatenate(cls, records: list["ContactRecords"]) -> "ContactRecords":
+        return cls(*(np.concatenate(parts) for parts in zip(*(r.arrays() for r in records))))
+
+    def involving(self, ids: np.ndarray) -> "ContactRecords":
+        """The records of the contacts of the particles ``ids`` (a pair when either
+        member is one of them)."""
+        pairs = np.isin(self.pair_keys[:, 0], ids) | np.isin(self.pair_keys[:, 1], ids)
+        walls = np.isin(self.wall_keys[:, 0], ids)
+        return ContactRecords(self.pair_keys[pairs], self.pair_history[pairs], self.wall_keys[walls],
+                              self.wall_history[walls])
+
+    def __len__(self) -> int:
+        return len(self.pair_keys) + len(self.wall_keys)
+
+    def __iter__(self):
+        """Unpacks as (pair_keys, pair_history, wall_keys, wall_history)."""
+        return iter(self.arrays())
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.arrays()[k]

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .contact import _to_fixed, linear_contact, rolling_torque
+from .contact import add_fixed, contact_force, rolling_torque
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -574,141 +574,167 @@ def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry
 
 
 @njit(cache=True)
-def wall_forces(position, velocity, angular_velocity, radius, inertia, species, wall_row_start,
-                wall_element, wall_history, wall_touching, element_type, element_params,
-                kn, kt, cn, ct, mu, mu_roll, dt, force_acc, torque_acc,
-                inv_force_quantum, inv_torque_quantum, force_limit,
-                report, report_force, report_overlap):
+def _wall_scratch(row_start):
+    """Room for one particle's candidates: geometry (gap, normal, contact point), region,
+    accepted and dropped flags."""
+    longest = 0
+    for i in range(row_start.shape[0] - 1):
+        longest = max(longest, row_start[i + 1] - row_start[i])
+    return (np.empty((longest, 7)), np.empty(longest, np.int64), np.empty(longest, np.bool_),
+            np.empty(longest, np.bool_))
+
+
+@njit(cache=True)
+def _measure_candidates(bodies, walls, i, scratch):
+    """Gap, normal, contact point and region of each wall candidate of particle i, and
+    which of them are contacts (overlap > 0, repeated mesh contacts dropped: module
+    docstring).  Returns the number of candidates."""
+    geometry, region, accept, drop = scratch
+    P = walls.element_params
+    element_type = walls.element_type
+    k0 = walls.row_start[i]
+    m = walls.row_start[i + 1] - k0
+    r = bodies.radius[i]
+    x, y, z = bodies.position[i, 0], bodies.position[i, 1], bodies.position[i, 2]
+    n_mesh = 0
+    for j in range(m):
+        e = walls.element[k0 + j]
+        if element_type[e] == TRIANGLE:
+            gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
+        else:
+            gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], P, e, x, y, z)
+            reg = FACE_REGION
+        geometry[j, 0] = gap
+        geometry[j, 1] = nx
+        geometry[j, 2] = ny
+        geometry[j, 3] = nz
+        geometry[j, 4] = cx
+        geometry[j, 5] = cy
+        geometry[j, 6] = cz
+        region[j] = reg
+        accept[j] = r - gap > 0.0
+        if accept[j] and element_type[e] == TRIANGLE:
+            n_mesh += 1
+    if n_mesh > 1:
+        _drop_duplicate_mesh_contacts(P, element_type, walls.element, k0, m, geometry, region, accept,
+                                      drop, (SAME_POINT_FRACTION * r) ** 2, math.cos(math.radians(FOLD_ANGLE_DEGREES)))
+    return m
+
+
+@njit(cache=True)
+def _evaluate_wall(bodies, table, walls, dt, i, k, g, update):
+    """The contact of particle i with the element of wall candidate k, measured as
+    ``g`` (gap, normal, contact point): (n, lever, force on i, F_t, f_n)."""
+    P = walls.element_params
+    e = walls.element[k]
+    r = bodies.radius[i]
+    w = bodies.angular_velocity
+    overlap = r - g[0]
+    nx, ny, nz = g[1], g[2], g[3]
+    cx, cy, cz = g[4], g[5], g[6]
+    lever = r - overlap
+    # wall velocity at the contact point: v₀ + Ω × (x_c − origin)
+    ox, oy, oz = cx - P[e, 6], cy - P[e, 7], cz - P[e, 8]
+    wvx = P[e, 0] + P[e, 4] * oz - P[e, 5] * oy
+    wvy = P[e, 1] + P[e, 5] * ox - P[e, 3] * oz
+    wvz = P[e, 2] + P[e, 3] * oy - P[e, 4] * ox
+    wx = lever * w[i, 0]
+    wy = lever * w[i, 1]
+    wz = lever * w[i, 2]
+    vx = bodies.velocity[i, 0] + (wy * nz - wz * ny) - wvx
+    vy = bodies.velocity[i, 1] + (wz * nx - wx * nz) - wvy
+    vz = bodies.velocity[i, 2] + (wx * ny - wy * nx) - wvz
+    s = bodies.species[i]
+    c = (table.kn[s], table.kt[s], table.cn[s], table.ct[s], table.mu[s])
+    f, ft, fn = contact_force(table.law, c, (nx, ny, nz), overlap, (vx, vy, vz), walls.history, k, dt, update)
+    return (nx, ny, nz), overlap, lever, f, ft, fn
+
+
+@njit(cache=True)
+def _add_wall(bodies, sums, table, dt, i, e_params, n, lever, f, ft, fn):
+    """A wall contact's force, the torque of its tangential force and its rolling
+    resistance (relative to the wall's own rotation Ω) into the sums of particle i."""
+    nx, ny, nz = n
+    ftx, fty, ftz = ft
+    add_fixed(sums.force, i, f, sums.inv_force_quantum)
+    add_fixed(sums.torque, i, (lever * (ny * ftz - nz * fty), lever * (nz * ftx - nx * ftz),
+                               lever * (nx * fty - ny * ftx)), sums.inv_torque_quantum)
+    s = bodies.species[i]
+    if table.mu_roll[s] > 0.0 and fn > 0.0:
+        w = bodies.angular_velocity
+        m = rolling_torque(n, (w[i, 0] - e_params[3], w[i, 1] - e_params[4], w[i, 2] - e_params[5]),
+                           fn, table.mu_roll[s], bodies.radius[i], bodies.inertia[i], dt)
+        add_fixed(sums.torque, i, m, sums.inv_torque_quantum)
+
+
+@njit(cache=True)
+def wall_forces(bodies, sums, walls, table, dt):
     """Add every particle–wall contact to the fixed-point sums.
 
     A particle's candidates are first measured (gap, normal, contact point, region);
     when it touches more than one triangle, repeated mesh contacts are dropped
     (module docstring) and count as not touching.  Returns (number of contacts,
-    number beyond ``force_limit``)."""
+    number beyond ``sums.force_limit``)."""
     n_contacts = 0
     n_bad = 0
-    n = wall_row_start.shape[0] - 1
-    longest = 0
-    for i in range(n):
-        longest = max(longest, wall_row_start[i + 1] - wall_row_start[i])
-    geometry = np.empty((longest, 7))
-    region = np.empty(longest, np.int64)
-    accept = np.empty(longest, np.bool_)
-    drop = np.empty(longest, np.bool_)
-    cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
-    P = element_params
-    for i in range(n):
-        k0 = wall_row_start[i]
-        m = wall_row_start[i + 1] - k0
-        r = radius[i]
-        x, y, z = position[i, 0], position[i, 1], position[i, 2]
-        n_mesh = 0
-        for j in range(m):
-            e = wall_element[k0 + j]
-            if element_type[e] == TRIANGLE:
-                gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
-            else:
-                gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], P, e, x, y, z)
-                reg = FACE_REGION
-            geometry[j, 0] = gap
-            geometry[j, 1] = nx
-            geometry[j, 2] = ny
-            geometry[j, 3] = nz
-            geometry[j, 4] = cx
-            geometry[j, 5] = cy
-            geometry[j, 6] = cz
-            region[j] = reg
-            accept[j] = r - gap > 0.0
-            if accept[j] and element_type[e] == TRIANGLE:
-                n_mesh += 1
-        if n_mesh > 1:
-            _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry, region, accept,
-                                          drop, (SAME_POINT_FRACTION * r) ** 2, cos_fold)
+    scratch = _wall_scratch(walls.row_start)
+    geometry, _, accept, _ = scratch
+    touching = walls.touching
+    history = walls.history
+    for i in range(walls.row_start.shape[0] - 1):
+        m = _measure_candidates(bodies, walls, i, scratch)
+        k0 = walls.row_start[i]
         for j in range(m):
             k = k0 + j
-            e = wall_element[k]
             if not accept[j]:
-                if not report:
-                    wall_touching[k] = 0
-                else:
-                    report_overlap[k] = 0.0
-                    report_force[k, 0] = 0.0
-                    report_force[k, 1] = 0.0
-                    report_force[k, 2] = 0.0
+                touching[k] = 0
                 continue
-            overlap = r - geometry[j, 0]
-            nx, ny, nz = geometry[j, 1], geometry[j, 2], geometry[j, 3]
-            cx, cy, cz = geometry[j, 4], geometry[j, 5], geometry[j, 6]
-            if not wall_touching[k]:
-                wall_history[k, 0] = 0.0
-                wall_history[k, 1] = 0.0
-                wall_history[k, 2] = 0.0
-                if not report:
-                    wall_touching[k] = 1
-            lever = r - overlap
-            # wall velocity at the contact point: v₀ + Ω × (x_c − origin)
-            ox, oy, oz = cx - P[e, 6], cy - P[e, 7], cz - P[e, 8]
-            wvx = P[e, 0] + P[e, 4] * oz - P[e, 5] * oy
-            wvy = P[e, 1] + P[e, 5] * ox - P[e, 3] * oz
-            wvz = P[e, 2] + P[e, 3] * oy - P[e, 4] * ox
-            wx = lever * angular_velocity[i, 0]
-            wy = lever * angular_velocity[i, 1]
-            wz = lever * angular_velocity[i, 2]
-            vx = velocity[i, 0] + (wy * nz - wz * ny) - wvx
-            vy = velocity[i, 1] + (wz * nx - wx * nz) - wvy
-            vz = velocity[i, 2] + (wx * ny - wy * nx) - wvz
-            s = species[i]
-            fx, fy, fz, ftx, fty, ftz, fn = linear_contact(
-                nx, ny, nz, overlap, vx, vy, vz, wall_history, k,
-                kn[s], kt[s], cn[s], ct[s], mu[s], dt, not report)
+            if not touching[k]:
+                history[k, 0] = 0.0
+                history[k, 1] = 0.0
+                history[k, 2] = 0.0
+                touching[k] = 1
+            n, _, lever, f, ft, fn = _evaluate_wall(bodies, table, walls, dt, i, k, geometry[j], True)
             n_contacts += 1
-            if report:
-                report_overlap[k] = overlap
-                report_force[k, 0] = fx
-                report_force[k, 1] = fy
-                report_force[k, 2] = fz
-                continue
-            if fn > force_limit:
+            if fn > sums.force_limit:
                 n_bad += 1
                 continue
-            force_acc[i, 0] += _to_fixed(fx, inv_force_quantum)
-            force_acc[i, 1] += _to_fixed(fy, inv_force_quantum)
-            force_acc[i, 2] += _to_fixed(fz, inv_force_quantum)
-            torque_acc[i, 0] += _to_fixed(lever * (ny * ftz - nz * fty), inv_torque_quantum)
-            torque_acc[i, 1] += _to_fixed(lever * (nz * ftx - nx * ftz), inv_torque_quantum)
-            torque_acc[i, 2] += _to_fixed(lever * (nx * fty - ny * ftx), inv_torque_quantum)
-            if mu_roll[s] > 0.0 and fn > 0.0:
-                # relative to the wall's own rotation Ω
-                mx, my, mz = rolling_torque(nx, ny, nz, angular_velocity[i, 0] - P[e, 3],
-                                            angular_velocity[i, 1] - P[e, 4], angular_velocity[i, 2] - P[e, 5],
-                                            fn, mu_roll[s], r, inertia[i], dt)
-                torque_acc[i, 0] += _to_fixed(mx, inv_torque_quantum)
-                torque_acc[i, 1] += _to_fixed(my, inv_torque_quantum)
-                torque_acc[i, 2] += _to_fixed(mz, inv_torque_quantum)
+            _add_wall(bodies, sums, table, dt, i, walls.element_params[walls.element[k]], n, lever, f, ft, fn)
     return n_contacts, n_bad
 
 
 @njit(cache=True)
-def wall_touching_records(row_start, element, history, touching, ids):
+def wall_report(bodies, walls, table, dt, force, overlap):
+    """Each wall candidate's force on its particle and its overlap (zero where not a
+    contact), as the last force evaluation applied them; the springs are left as they
+    are."""
+    scratch = _wall_scratch(walls.row_start)
+    geometry, _, accept, _ = scratch
+    for i in range(walls.row_start.shape[0] - 1):
+        m = _measure_candidates(bodies, walls, i, scratch)
+        k0 = walls.row_start[i]
+        for j in range(m):
+            k = k0 + j
+            if not accept[j]:
+                overlap[k] = 0.0
+                force[k, :] = 0.0
+                continue
+            if not walls.touching[k]:     # a contact not yet evaluated has no spring yet
+                walls.history[k, :] = 0.0
+            _, depth, _, f, _, _ = _evaluate_wall(bodies, table, walls, dt, i, k, geometry[j], False)
+            overlap[k] = depth
+            force[k, 0] = f[0]
+            force[k, 1] = f[1]
+            force[k, 2] = f[2]
+
+
+def wall_touching_records(walls, ids):
     """Particle–wall contacts as records: (particle id, element) (T, 2) and history (T, 3)."""
-    n = row_start.shape[0] - 1
-    count = 0
-    for k in range(row_start[n]):
-        if touching[k]:
-            count += 1
-    keys = np.empty((count, 2), np.int64)
-    hist = np.empty((count, 3))
-    t = 0
-    for i in range(n):
-        for k in range(row_start[i], row_start[i + 1]):
-            if touching[k]:
-                keys[t, 0] = ids[i]
-                keys[t, 1] = element[k]
-                hist[t, 0] = history[k, 0]
-                hist[t, 1] = history[k, 1]
-                hist[t, 2] = history[k, 2]
-                t += 1
-    return keys, hist
+    from .neighbours import touching_entries
+
+    rows, entries = touching_entries(walls.row_start, walls.touching)
+    keys = np.stack([ids[rows], walls.element[entries]], axis=1).astype(np.int64).reshape(-1, 2)
+    return keys, walls.history[entries].reshape(-1, 3)
 
 
 @njit(cache=True)

@@ -1,0 +1,114 @@
+"""The named bundles of arrays the compiled kernels take.
+
+A kernel is given a few of these instead of dozens of arrays: numba passes a named
+tuple of arrays as its members (nothing is copied or boxed), and a function cached for
+one bundle type stays cached.  Each bundle is one concept:
+
+* ``Bodies``: the particles (local rows: the owned ones, then the ghosts);
+* ``Sums``: the 64-bit fixed-point force and torque sums and their quanta;
+* ``Motion``: what the integrator adds besides the sums (gravity, held external forces)
+  and the positions of the last list build;
+* ``PairList`` / ``WallList``: the Verlet candidates with their contact histories;
+* ``LawTable``: a contact law by its registry code and its coefficient tables
+  (per species pair for particles, per species for walls);
+* ``Exchange``: the ghost refresh with the peer ranks (no peers in a serial run);
+* ``MPIHandles`` / ``MPIFunctions``: the MPI library's handles and C functions.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Bodies(NamedTuple):
+    position: np.ndarray         # (N, 3)
+    velocity: np.ndarray         # (N, 3), half a step behind between steps
+    angular_velocity: np.ndarray  # (N, 3)
+    radius: np.ndarray           # (N,)
+    mass: np.ndarray             # (N,)
+    inertia: np.ndarray          # (N,)
+    species: np.ndarray          # (N,) int64
+    ids: np.ndarray              # (N,) int64, global
+
+
+class Sums(NamedTuple):
+    force: np.ndarray            # (N, 3) int64, units of force_quantum
+    torque: np.ndarray           # (N, 3) int64, units of torque_quantum
+    force_quantum: float
+    torque_quantum: float
+    inv_force_quantum: float
+    inv_torque_quantum: float
+    force_limit: float           # a contact force beyond this is a blow-up
+
+
+class Motion(NamedTuple):
+    gravity: np.ndarray          # (3,)
+    external_force: np.ndarray   # (N, 3) held fluid forces, or (0, 3)
+    external_torque: np.ndarray
+    reference: np.ndarray        # (N_owned, 3) positions at the last list build
+    dt: float
+    half_skin2: float            # (skin / 2)²: a larger displacement needs a rebuild
+
+
+class PairList(NamedTuple):
+    row_start: np.ndarray        # (N + 1,) CSR half list
+    neighbour: np.ndarray        # (K,) int32
+    reach: np.ndarray            # (K,) r_i + r_j
+    history: np.ndarray          # (K, 3) tangential spring, lower-id frame
+    touching: np.ndarray         # (K,) uint8
+    ghost_split: np.ndarray      # (N,) first entry of row i that pairs with a ghost
+
+
+class WallList(NamedTuple):
+    row_start: np.ndarray        # (N_owned + 1,)
+    element: np.ndarray          # (W,) element index
+    history: np.ndarray          # (W, 3)
+    touching: np.ndarray         # (W,) uint8
+    element_type: np.ndarray     # (E,) walls.PLANE ...
+    element_params: np.ndarray   # (E, walls.N_PARAMS)
+
+
+class LawTable(NamedTuple):
+    law: int                     # code of a law in particles.laws.LAWS
+    kn: np.ndarray               # (S, S) for pairs, (S,) for walls
+    kt: np.ndarray
+    cn: np.ndarray
+    ct: np.ndarray
+    mu: np.ndarray
+    mu_roll: np.ndarray
+
+
+class Exchange(NamedTuple):
+    n_owned: int
+    peers: np.ndarray            # (P,) peer ranks
+    send_rows: np.ndarray        # rows sent, peer after peer
+    send_start: np.ndarray       # (P + 1,)
+    recv_start: np.ndarray       # (P + 1,) ghost rows from n_owned, peer after peer
+    send_buffer: np.ndarray      # (rows, 9) position, velocity, spin
+    recv_buffer: np.ndarray
+    requests: np.ndarray         # MPI_Request handles, two per peer
+    statuses: np.ndarray         # room for as many MPI_Status
+
+
+class MPIHandles(NamedTuple):
+    comm: int
+    double: int
+    op_max: int
+    tag: int
+
+
+class MPIFunctions(NamedTuple):
+    """ctypes pointers to MPI_Allreduce, MPI_Isend, MPI_Irecv and MPI_Waitall."""
+
+    allreduce: object
+    isend: object
+    irecv: object
+    waitall: object
+
+
+def no_peers(n_owned: int) -> Exchange:
+    """The exchange of a rank that has no peers (a serial run)."""
+    none = np.zeros(0, np.int64)
+    return Exchange(n_owned, none, none, np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((0, 9)),
+                    np.zeros((0, 9)), np.zeros(0, np.int32), np.zeros(0, np.uint8))

@@ -1,0 +1,134 @@
+"""The one compiled step loop, serial and parallel alike.
+
+A serial run is a rank with no peers: the displacement reduction and the ghost refresh
+are skipped, and every pair is evaluated in the first half of the step.  A parallel
+rank calls MPI from compiled code (``particles.comm.EntryPoints``) so that stretches of
+steps stay inside one numba call.  Per step:
+
+1. kick and drift the owned particles (``integrate.kick_drift``);
+2. agree on the largest displacement since the last list build (a reduction over the
+   ranks); past half the skin the loop stops, and the lists are rebuilt in Python;
+3. post the ghost refresh: the exchange regions' new kinematics, one message each way
+   per peer;
+4. meanwhile evaluate the pairs among owned particles and the wall contacts;
+5. wait for the ghosts, then evaluate the pairs with ghosts (``ghost_split`` onwards in
+   each row).
+
+The fixed-point sums make the order of 4 and 5 invisible in the result.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .contact import pair_forces
+from .integrate import kick_drift
+from .walls import wall_forces
+
+
+@njit(cache=True)
+def gather_kinematics(bodies, rows, out):
+    """The kinematics of ``rows`` (an exchange region) into a (rows, 9) buffer."""
+    for m in range(rows.shape[0]):
+        r = rows[m]
+        for c in range(3):
+            out[m, c] = bodies.position[r, c]
+            out[m, 3 + c] = bodies.velocity[r, c]
+            out[m, 6 + c] = bodies.angular_velocity[r, c]
+
+
+@njit(cache=True)
+def scatter_kinematics(data, start, bodies):
+    """Received ghost kinematics into the rows from ``start`` on."""
+    for m in range(data.shape[0]):
+        r = start + m
+        for c in range(3):
+            bodies.position[r, c] = data[m, c]
+            bodies.velocity[r, c] = data[m, 3 + c]
+            bodies.angular_velocity[r, c] = data[m, 6 + c]
+
+
+@njit(cache=True)
+def _largest_displacement(local_worst, exchange, handles, functions, scratch):
+    """(largest squared displacement over the ranks, MPI error code); NaN counts as +inf."""
+    if exchange.peers.shape[0] == 0:
+        return local_worst, 0
+    scratch[0] = local_worst if local_worst == local_worst else np.inf
+    err = functions.allreduce(scratch[0:].ctypes.data, scratch[1:].ctypes.data, 1, handles.double,
+                              handles.op_max, handles.comm)
+    return scratch[1], err
+
+
+@njit(cache=True)
+def _post_ghost_refresh(bodies, exchange, handles, functions):
+    """Non-blocking receives of the ghosts and sends of the exchange regions; returns
+    (requests posted, MPI error code)."""
+    err = 0
+    nreq = 0
+    recv_start, send_start = exchange.recv_start, exchange.send_start
+    for k in range(exchange.peers.shape[0]):
+        count = recv_start[k + 1] - recv_start[k]
+        if count > 0:
+            err |= functions.irecv(exchange.recv_buffer[recv_start[k]:].ctypes.data, 9 * count, handles.double,
+                                   exchange.peers[k], handles.tag, handles.comm,
+                                   exchange.requests[nreq:].ctypes.data)
+            nreq += 1
+    for k in range(exchange.peers.shape[0]):
+        a, b = send_start[k], send_start[k + 1]
+        gather_kinematics(bodies, exchange.send_rows[a:b], exchange.send_buffer[a:b])
+        if b > a:
+            err |= functions.isend(exchange.send_buffer[a:].ctypes.data, 9 * (b - a), handles.double,
+                                   exchange.peers[k], handles.tag, handles.comm,
+                                   exchange.requests[nreq:].ctypes.data)
+            nreq += 1
+    return nreq, err
+
+
+@njit(cache=True)
+def _finish_ghost_refresh(bodies, exchange, functions, nreq):
+    err = 0
+    if nreq > 0:
+        err = functions.waitall(nreq, exchange.requests.ctypes.data, exchange.statuses.ctypes.data)
+    if err == 0:
+        scatter_kinematics(exchange.recv_buffer, exchange.n_owned, bodies)
+    return err
+
+
+@njit(cache=True)
+def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, wall_law, exchange, handles,
+            functions):
+    """Up to ``n_steps`` whole steps without leaving compiled code (module docstring).
+
+    Stops, as every rank does at the same step, when a particle anywhere has moved half
+    the skin (or is not finite): the lists must be rebuilt.  Returns (steps taken,
+    forces computed for the last step, contacts, wall contacts, forces beyond the limit,
+    MPI error code)."""
+    scratch = np.zeros(2)
+    m = exchange.n_owned
+    dt = motion.dt
+    kick = first_kick
+    nc = 0
+    nw = 0
+    for step in range(n_steps):
+        local = kick_drift(bodies, sums, motion, kick, m)
+        kick = dt
+        worst, err = _largest_displacement(local, exchange, handles, functions, scratch)
+        if err != 0:
+            return step + 1, False, nc, nw, 0, err
+        if not worst < motion.half_skin2:
+            return step + 1, False, nc, nw, 0, 0
+        nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
+        sums.force[m:] = 0             # forces on ghosts are their owners' business
+        sums.torque[m:] = 0
+        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.row_start[:-1], pairs.ghost_split)
+        nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
+        err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
+        if err != 0:
+            return step + 1, False, nc, nw, 0, err
+        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.ghost_split,
+                                          pairs.row_start[1:])
+        nc += nc_ghost
+        if bad + bad_w + bad_ghost:
+            return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0
+    return n_steps, True, nc, nw, 0, 0
+

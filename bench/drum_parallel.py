@@ -1,6 +1,6 @@
 """The paper's parallel-efficiency benchmark (SPEC §6.1, Figs. 4 and 5).
 
-The settled uniform drum beds of ``bench/drum_uniform.py`` (1 mm nylon, k_n = 5e4 N/m,
+The dense settled uniform drum beds of ``bench/drum_uniform.py`` (1 mm nylon, k_n = 5e4 N/m,
 Δt = 5e-7 s), 1,000 steps timed on 1 rank (the serial DEM) and on 2 (and 4) ranks, the
 drum split into axial sub-blocks: count-balanced by default (the cuts follow the
 particles so that every rank owns the same number), ``--layout equal`` for the
@@ -43,17 +43,14 @@ RESULTS = HERE / "results"
 def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
     import time
 
+    import drum_uniform as du
     from mpi4py import MPI
 
-    import drum_uniform as du
     from particles.comm import install_abort_hook
     from particles.parallel import ParallelDEM, SlabLayout
     install_abort_hook()
     comm = MPI.COMM_WORLD
-    cache = RESULTS / "cache" / f"uni_{n}_{soft_steps}.npz"
-    data = np.load(cache)
-    from particles.state import ParticleState
-    state = ParticleState(**{k: data[k] for k in data.files})
+    state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)      # settled by the parent
     best = np.inf
     for _ in range(repeats):
         dem = ParallelDEM(du.species_for(du.KN, False), state.take(np.arange(state.n)),
@@ -71,15 +68,15 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
 
 def serial_time(n, steps, repeats, soft_steps):
     import drum_uniform as du
-    state = du.settled_bed(n, False, soft_steps, print)
-    seconds, _ = du.time_bed(state, False, steps, repeats)
+    state = du.dense_bed(n, False, soft_steps, print)
+    seconds, _, _ = du.time_bed(state, False, steps, repeats)
     return seconds
 
 
 def serial_worker(n, steps, repeats, soft_steps):
     import drum_uniform as du
-    state = du.settled_bed(n, False, soft_steps, lambda *a, **k: None)
-    seconds, _ = du.time_bed(state, False, steps, repeats)
+    state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)
+    seconds, _, _ = du.time_bed(state, False, steps, repeats)
     print(f"RESULT {seconds!r}", flush=True)
 
 
@@ -92,7 +89,7 @@ def together_time(n, steps, repeats, soft, copies):
     seconds = []
     for p in procs:
         out, err = p.communicate(timeout=3600)
-        line = [l for l in out.splitlines() if l.startswith("RESULT")]
+        line = [ln for ln in out.splitlines() if ln.startswith("RESULT")]
         if p.returncode or not line:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{out}\n{err}")
         seconds.append(float(line[0].split()[1]))
@@ -129,6 +126,8 @@ def main(argv=None):
         ap.error("--n and --ranks must be positive")
     if args.rounds < 1 or args.repeats < 1:
         ap.error("--rounds and --repeats must be at least 1")
+    import drum_uniform as du
+
     mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
     # every measurement is repeated in --rounds passes over all of them and the fastest
     # kept: on a shared machine whose speed drifts from minute to minute, a slow spell
@@ -137,6 +136,7 @@ def main(argv=None):
     for rnd in range(args.rounds):
         for n in ns:
             soft = 20000 if n >= 100000 else 30000
+            du.dense_bed(n, False, soft, print)       # settled (or read) here, before any worker starts
             for p in ranks:
                 if p == 1:
                     seconds = serial_time(n, args.steps, args.repeats, soft)
@@ -145,7 +145,7 @@ def main(argv=None):
                            "--worker", str(n), str(args.steps), str(soft), "--repeats", str(args.repeats),
                            "--layout", args.layout]
                     r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-                    line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
+                    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")]
                     if r.returncode or not line:
                         raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
                     seconds = float(line[0].split()[1])
@@ -206,10 +206,13 @@ def plot(rows, path, ceiling=()):
             if mine:
                 b.semilogx([c["n"] for c in mine], [c["ceiling_speedup"] for c in mine], "s--", color="gray",
                            label=f"{p} independent serial runs (machine ceiling)")
-    a.set_xlabel("particles N"); a.set_ylabel(f"seconds per {rows[0]['steps']} steps"); a.legend()
-    a.grid(True, which="both", alpha=0.3); a.set_title("time against N (Fig. 4)")
-    b.set_xlabel("particles N"); b.set_ylabel("speed-up (1-rank time / P-rank time)"); b.legend()
-    b.grid(True, which="both", alpha=0.3); b.set_title("speed-up against N (Fig. 5)")
+    for axes, ylabel, title in ((a, f"seconds per {rows[0]['steps']} steps", "time against N (Fig. 4)"),
+                                (b, "speed-up (1-rank time / P-rank time)", "speed-up against N (Fig. 5)")):
+        axes.set_xlabel("particles N")
+        axes.set_ylabel(ylabel)
+        axes.legend()
+        axes.grid(True, which="both", alpha=0.3)
+        axes.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 

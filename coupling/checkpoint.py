@@ -86,7 +86,9 @@ def _not_an_archive(path: Path) -> str:
             torn = f.read(4) == b"PK\x03\x04"
     except OSError as exc:
         return f"cannot be read ({exc.strerror})"
-    return "cannot be read: an incomplete or damaged .npz archive" if torn else "is not a checkpoint (not an .npz archive)"
+    if torn:
+        return "cannot be read: an incomplete or damaged .npz archive"
+    return "is not a checkpoint (not an .npz archive)"
 
 
 def restore(dem: DEM, checkpoint: dict) -> DEM:

@@ -250,20 +250,20 @@ class EntryPoints:
                 point_to_point, ctypes.CFUNCTYPE(c_int, c_int, c_void_p, c_void_p))
 
     @classmethod
-    def from_library(cls, library: str, comm) -> "EntryPoints":
+    def from_library(cls, library: str, comm) -> EntryPoints:
         import ctypes
 
         MPI = mpi()
         lib = ctypes.CDLL(library)
         names = ("MPI_Allreduce", "MPI_Isend", "MPI_Irecv", "MPI_Waitall")
-        functions = tuple(kind((name, lib)) for kind, name in zip(cls._types(), names))
+        functions = tuple(kind((name, lib)) for kind, name in zip(cls._types(), names, strict=True))
         return cls(functions, int(MPI._handleof(comm)), int(MPI._handleof(MPI.DOUBLE)),
                    int(MPI._handleof(MPI.MAX)), int(MPI._sizeof(MPI.Status)))
 
     _serial = None
 
     @classmethod
-    def serial(cls) -> "EntryPoints":
+    def serial(cls) -> EntryPoints:
         """Stand-ins for a run without peers: the step loop never calls them."""
         if cls._serial is None:
             def refuse(*args):

@@ -1,6 +1,7 @@
 """The contact laws' kernels and the particle–particle force kernel.
 
-The linear law (:func:`linear_contact`, registered as ``"linear"`` in ``particles.laws``), for a contact of body A with body B along the unit
+The linear law (:func:`linear_contact`, registered as ``"linear"`` in ``particles.laws``),
+for a contact of body A with body B along the unit
 normal n (from A towards B), overlap δ > 0 and the velocity of A's contact point
 relative to B's, v_rel:
 
@@ -177,6 +178,16 @@ def _add_opposite(acc, a, b, x, inv_quantum):
 
 
 @njit(cache=True)
+def begin_contact(touching, history, k):
+    """Entry k is in contact: one that has just begun starts with a relaxed spring."""
+    if not touching[k]:
+        history[k, 0] = 0.0
+        history[k, 1] = 0.0
+        history[k, 2] = 0.0
+        touching[k] = 1
+
+
+@njit(cache=True)
 def pair_coefficients(table, sa, sb):
     """(k_n, k_t, c_n, c_t, μ) of a pair of species."""
     return table.kn[sa, sb], table.kt[sa, sb], table.cn[sa, sb], table.ct[sa, sb], table.mu[sa, sb]
@@ -278,11 +289,7 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last):
                 if touching[k]:
                     touching[k] = 0
                 continue
-            if not touching[k]:
-                history[k, 0] = 0.0
-                history[k, 1] = 0.0
-                history[k, 2] = 0.0
-                touching[k] = 1
+            begin_contact(touching, history, k)
             a, b, n, overlap, la, lb, f, ft, fn = _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2,
                                                                  rsum, True)
             n_contacts += 1

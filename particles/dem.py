@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import contact, neighbours, walls as walls_mod
-from .bundles import Bodies, Motion, MPIHandles, MPIFunctions, PairList, Sums, WallList, no_peers
+from . import contact, neighbours
+from . import walls as walls_mod
+from .bundles import Bodies, Motion, MPIFunctions, MPIHandles, PairList, Sums, WallList, no_peers
 from .comm import EntryPoints, Tag
 from .integrate import kick_drift, synchronized
 from .laws import DEFAULT_LAW, law_named
@@ -164,7 +165,7 @@ class DEM:
             out.update(external_force=self.external_force[:m].copy(), external_torque=self.external_torque[:m].copy())
         return out
 
-    def load_state(self, state: dict) -> "DEM":
+    def load_state(self, state: dict) -> DEM:
         """Take the state of ``state_dict()`` (of one rank or the rows of all ranks put
         together); this rank keeps the particles of its own sub-blocks."""
         if state["dt"] != self.dt:

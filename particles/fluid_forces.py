@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import numpy as np
 from numba import literally, njit
@@ -292,7 +292,7 @@ def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterl
     return _kernel_for_codes(drag_law, lift_law, torque_law, 1 if buoyancy else 0)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _kernel_for_codes(drag_law: int, lift_law: int, torque_law: int, with_buoyancy: int):
     @njit
     def kernel(fluid_velocity, fluid_vorticity, velocity, angular_velocity, radius, mass,

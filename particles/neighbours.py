@@ -16,7 +16,8 @@ than r_i + r_j + skin and is rebuilt only when some particle has moved more than
 the skin since the last build, so no contact can be missed in between.  Each entry
 carries the pair's tangential history; a rebuild carries the history of every pair in
 contact over to the new list as records keyed by the pair's global ids (the same
-records a migrating particle takes to another rank and a checkpoint stores).  At each rebuild the particles are renumbered
+records a migrating particle takes to another rank and a checkpoint stores).  At each
+rebuild the particles are renumbered
 in cell order so that neighbours sit close in memory.
 """
 from __future__ import annotations
@@ -325,7 +326,8 @@ class CellGrids:
             lo = position.min(axis=0) - 1e-12
             hi = position.max(axis=0)
         else:
-            lo = np.zeros(3); hi = np.zeros(3)
+            lo = np.zeros(3)
+            hi = np.zeros(3)
         self.origin = lo
         extent = np.maximum(hi - lo, 0.0)
         self.dims = _capped_dims(extent, self.cell_size, max(MIN_CELL_CAP, CELLS_PER_PARTICLE * len(position)))
@@ -337,7 +339,7 @@ class CellGrids:
 
 
 def build_half_list(position: np.ndarray, radius: np.ndarray, skin: float,
-                    capacity_hint: int = 0, grids: "CellGrids | None" = None, n_owned: int | None = None):
+                    capacity_hint: int = 0, grids: CellGrids | None = None, n_owned: int | None = None):
     """(row_start, neighbour, grids): every pair closer than r_i + r_j + skin, once
     (rows from ``n_owned`` on are ghosts; pairs of two ghosts are left out)."""
     if grids is None:

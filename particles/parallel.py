@@ -30,8 +30,8 @@ from . import comm as mpi_comm
 from . import neighbours
 from .bundles import Exchange, MPIFunctions, MPIHandles
 from .comm import EntryPoints, Exchanger, Tag
-from .laws import DEFAULT_LAW
 from .dem import DEM
+from .laws import DEFAULT_LAW
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
 from .step import gather_kinematics, scatter_kinematics
 
@@ -56,7 +56,7 @@ class Layout(Protocol):
     def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
         """Rows within ``band`` of the boundary ``rank`` shares with ``peer``."""
 
-    def rebalanced(self, comm, position: np.ndarray, band: float) -> "Layout":
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> Layout:
         """The layout for the particles now (collective); ``self`` when it stays."""
 
 
@@ -84,7 +84,7 @@ class SlabLayout:
 
     @classmethod
     def equal(cls, lower: float, upper: float, n_ranks: int, axis: int = 0,
-              balance: bool = False) -> "SlabLayout":
+              balance: bool = False) -> SlabLayout:
         """``n_ranks`` equal slabs of [lower, upper] along ``axis`` (the paper's axial blocks)."""
         if not (isinstance(n_ranks, int) and n_ranks >= 1):
             raise ValueError(f"number of sub-blocks = {n_ranks!r} is invalid; allowed: an integer >= 1")
@@ -93,7 +93,7 @@ class SlabLayout:
 
     @classmethod
     def grouped(cls, lower: float, upper: float, n_blocks: int, n_ranks: int, axis: int = 0,
-                balance: bool = False) -> "SlabLayout":
+                balance: bool = False) -> SlabLayout:
         """``n_blocks`` equal slabs of [lower, upper] dealt to ``n_ranks`` ranks in
         contiguous groups of nearly equal size."""
         if not (isinstance(n_blocks, int) and n_blocks >= 1):
@@ -106,7 +106,7 @@ class SlabLayout:
         return cls(axis=axis, cuts=tuple(float(edges[b]) for b in first[1:-1]), balance=bool(balance))
 
     @classmethod
-    def drum(cls, drum, n_ranks: int, n_blocks: int | None = None, balance: bool = False) -> "SlabLayout":
+    def drum(cls, drum, n_ranks: int, n_blocks: int | None = None, balance: bool = False) -> SlabLayout:
         """The drum split into ``n_blocks`` equal axial sub-blocks (the paper's), dealt
         to ``n_ranks`` ranks; with ``balance`` the cuts then follow the particles."""
         axis = np.asarray(drum.axis, float)
@@ -117,7 +117,7 @@ class SlabLayout:
         return cls.grouped(c - 0.5 * drum.length, c + 0.5 * drum.length,
                            n_ranks if n_blocks is None else n_blocks, n_ranks, axis=k, balance=balance)
 
-    def rebalanced(self, comm, position: np.ndarray, band: float) -> "SlabLayout":
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> SlabLayout:
         """The layout with its cuts at the quantiles of the particles' count along the
         axis (collective: every rank passes its owned positions and gets the same cuts).
 
@@ -223,7 +223,7 @@ class GridLayout:
     def peers(self, rank: int) -> list[int]:
         return sorted({p for (r, p) in self._trees if r == rank})
 
-    def rebalanced(self, comm, position: np.ndarray, band: float) -> "GridLayout":
+    def rebalanced(self, comm, position: np.ndarray, band: float) -> GridLayout:
         return self
 
     def near_boundary(self, rank: int, peer: int, position: np.ndarray, band: float) -> np.ndarray:
@@ -373,7 +373,7 @@ class ParallelDEM(DEM):
         owned = ParticleState.concatenate([owned.take(stay)] + [_unpack(*got[p][:2]) for p in self.peers])
         held = np.concatenate([held[stay]] + [got[p][2].reshape(-1, 6) for p in self.peers])
         sums = np.concatenate([sums[stay]] + [got[p][3].reshape(-1, 6) for p in self.peers])
-        arrived = [ContactRecords(*(a.reshape(-1, w) for a, w in zip(got[p][4:], (2, 3, 2, 3))))
+        arrived = [ContactRecords(*(a.reshape(-1, w) for a, w in zip(got[p][4:], (2, 3, 2, 3), strict=True)))
                    for p in self.peers]
         return owned, (held, sums), ContactRecords.concatenate([recs] + arrived)
 

@@ -221,8 +221,7 @@ def contact_tables(species: list[Species]) -> ContactTables:
     if len(set(names)) != len(names):
         raise ValueError(f"species names must be unique; got {names}")
     S = len(species)
-    kn = np.empty((S, S)); kt = np.empty((S, S)); cn = np.empty((S, S))
-    mu = np.empty((S, S)); e = np.empty((S, S)); meff = np.empty((S, S)); mur = np.empty((S, S))
+    kn, kt, cn, mu, e, meff, mur = (np.empty((S, S)) for _ in range(7))
     for a, sa in enumerate(species):
         for b, sb in enumerate(species):
             kn[a, b] = _harmonic(sa.normal_stiffness, sb.normal_stiffness)

@@ -51,7 +51,7 @@ class ParticleState:
         return len(self.ids)
 
     @classmethod
-    def empty(cls, n: int = 0) -> "ParticleState":
+    def empty(cls, n: int = 0) -> ParticleState:
         kw = {}
         for name, (dtype, comps) in PARTICLE_FIELDS.items():
             kw[name] = np.zeros((n, 3) if comps == 3 else (n,), dtype=dtype)
@@ -59,7 +59,7 @@ class ParticleState:
 
     @classmethod
     def from_species(cls, species: list[Species], species_index, position, velocity=None,
-                     angular_velocity=None, ids=None) -> "ParticleState":
+                     angular_velocity=None, ids=None) -> ParticleState:
         """Particles of the given species at the given positions (at rest by default)."""
         species_index = np.asarray(species_index, dtype=np.int64).reshape(-1)
         position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
@@ -81,7 +81,7 @@ class ParticleState:
                    radius=radius, mass=mass, inertia=inertia, species=species_index,
                    ids=np.arange(n, dtype=np.int64) if ids is None else np.asarray(ids, np.int64))
 
-    def take(self, index) -> "ParticleState":
+    def take(self, index) -> ParticleState:
         """A new state with the rows ``index`` (any integer index array or mask)."""
         return ParticleState(**{name: getattr(self, name)[index] for name in PARTICLE_FIELDS})
 
@@ -91,7 +91,7 @@ class ParticleState:
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
 
     @staticmethod
-    def concatenate(states: list["ParticleState"]) -> "ParticleState":
+    def concatenate(states: list[ParticleState]) -> ParticleState:
         return ParticleState(**{name: np.concatenate([getattr(s, name) for s in states])
                                 for name in PARTICLE_FIELDS})
 
@@ -123,17 +123,17 @@ class ContactRecords:
     DTYPES = (np.int64, np.float64, np.int64, np.float64)
 
     @classmethod
-    def empty(cls) -> "ContactRecords":
+    def empty(cls) -> ContactRecords:
         return cls(np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)))
 
     def arrays(self) -> tuple:
         return self.pair_keys, self.pair_history, self.wall_keys, self.wall_history
 
     @classmethod
-    def concatenate(cls, records: list["ContactRecords"]) -> "ContactRecords":
-        return cls(*(np.concatenate(parts) for parts in zip(*(r.arrays() for r in records))))
+    def concatenate(cls, records: list[ContactRecords]) -> ContactRecords:
+        return cls(*(np.concatenate(parts) for parts in zip(*(r.arrays() for r in records), strict=True)))
 
-    def involving(self, ids: np.ndarray) -> "ContactRecords":
+    def involving(self, ids: np.ndarray) -> ContactRecords:
         """The records of the contacts of the particles ``ids`` (a pair when either
         member is one of them)."""
         pairs = np.isin(self.pair_keys[:, 0], ids) | np.isin(self.pair_keys[:, 1], ids)

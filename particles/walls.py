@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .contact import add_fixed, contact_force, rolling_torque
+from .contact import add_fixed, begin_contact, contact_force, rolling_torque
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -689,11 +689,7 @@ def wall_forces(bodies, sums, walls, table, dt):
             if not accept[j]:
                 touching[k] = 0
                 continue
-            if not touching[k]:
-                history[k, 0] = 0.0
-                history[k, 1] = 0.0
-                history[k, 2] = 0.0
-                touching[k] = 1
+            begin_contact(touching, history, k)
             n, _, lever, f, ft, fn = _evaluate_wall(bodies, table, walls, dt, i, k, geometry[j], True)
             n_contacts += 1
             if fn > sums.force_limit:

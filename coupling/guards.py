@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from particles.comm import broadcast, min_over_ranks
 from particles.dem import SimulationError
 
 #: the speed bound is this many times the sum of the case's speed scales
@@ -42,14 +43,12 @@ def stop_on_first(dem, bad: np.ndarray, describe) -> None:
         if first >= 0:
             raise RunStopped(_message(dem, first, describe))
         return
-    from mpi4py import MPI
     mine = int(ids[first]) if first >= 0 else np.iinfo(np.int64).max
-    lowest = comm.allreduce(mine, op=MPI.MIN)
+    lowest = min_over_ranks(comm, mine)
     if lowest == np.iinfo(np.int64).max:
         return
-    owner = comm.allreduce(dem.rank if mine == lowest else comm.Get_size(), op=MPI.MIN)
-    text = comm.bcast(_message(dem, first, describe) if dem.rank == owner else None, root=owner)
-    raise RunStopped(text)
+    owner = min_over_ranks(comm, dem.rank if mine == lowest else comm.Get_size())
+    raise RunStopped(broadcast(comm, _message(dem, first, describe) if dem.rank == owner else None, root=owner))
 
 
 def _message(dem, row: int, describe) -> str:

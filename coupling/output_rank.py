@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from particles.comm import Tag, wait_all
 from particles.parallel import FLOAT_FIELDS, INT_FIELDS, _pack, _unpack
 from particles.state import PARTICLE_FIELDS, ParticleState
 
-HEADER, FLOATS, INTS, FLUSHED = 900, 901, 902, 903
 SNAPSHOT, SAMPLE, FLUSH = 1, 2, 4   # what a frame is for (header[2] holds the sum)
 FLOAT_WIDTH = sum(PARTICLE_FIELDS[k][1] for k in FLOAT_FIELDS)
 
@@ -31,10 +31,8 @@ class SnapshotSender:
         self._pending = []
 
     def _wait(self):
-        from mpi4py import MPI
-        if self._pending:
-            MPI.Request.Waitall([r for r, _ in self._pending])
-            self._pending = []
+        wait_all([r for r, _ in self._pending])
+        self._pending = []
 
     def send(self, dem, kinds: int = SNAPSHOT):
         """This rank's particles, for a snapshot (VTU), a sample (analysis) or both."""
@@ -42,7 +40,7 @@ class SnapshotSender:
         local = dem.owned_snapshot()
         f, i = _pack(local, np.arange(local.n))
         header = np.array([dem.time, float(local.n), float(kinds)])
-        for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
+        for buf, tag in ((header, Tag.OUTPUT_HEADER), (f, Tag.OUTPUT_FLOATS), (i, Tag.OUTPUT_INTS)):
             self._pending.append((self.world.Isend(buf, dest=self.writer, tag=tag), buf))
 
     def flush(self, dem, first_compute_rank: bool):
@@ -51,16 +49,16 @@ class SnapshotSender:
         self._wait()
         header = np.array([dem.time, 0.0, float(FLUSH)])
         f, i = np.empty((0, FLOAT_WIDTH)), np.empty((0, len(INT_FIELDS)), np.int64)
-        for buf, tag in ((header, HEADER), (f, FLOATS), (i, INTS)):
+        for buf, tag in ((header, Tag.OUTPUT_HEADER), (f, Tag.OUTPUT_FLOATS), (i, Tag.OUTPUT_INTS)):
             self.world.Send(buf, dest=self.writer, tag=tag)
         if first_compute_rank:
             done = np.empty(1)
-            self.world.Recv(done, source=self.writer, tag=FLUSHED)
+            self.world.Recv(done, source=self.writer, tag=Tag.OUTPUT_FLUSHED)
 
     def close(self):
         self._wait()
         end = np.array([0.0, 0.0, -1.0])
-        self.world.Send(end, dest=self.writer, tag=HEADER)
+        self.world.Send(end, dest=self.writer, tag=Tag.OUTPUT_HEADER)
 
 
 def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None, title="",
@@ -75,7 +73,7 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
         headers = {}
         for r in compute_ranks:
             h = np.empty(3)
-            world.Recv(h, source=r, tag=HEADER)
+            world.Recv(h, source=r, tag=Tag.OUTPUT_HEADER)
             headers[r] = h
         if any(h[2] < 0 for h in headers.values()):
             break
@@ -84,8 +82,8 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
             n = int(headers[r][1])
             f = np.empty((n, FLOAT_WIDTH))
             i = np.empty((n, len(INT_FIELDS)), np.int64)
-            world.Recv(f, source=r, tag=FLOATS)
-            world.Recv(i, source=r, tag=INTS)
+            world.Recv(f, source=r, tag=Tag.OUTPUT_FLOATS)
+            world.Recv(i, source=r, tag=Tag.OUTPUT_INTS)
             parts.append(_unpack(f, i))
         st = ParticleState.concatenate(parts)
         st = st.take(np.argsort(st.ids, kind="stable"))
@@ -101,7 +99,7 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
         if kinds & FLUSH:
             if recorder is not None:
                 recorder.flush()
-            world.Send(np.ones(1), dest=compute_ranks[0], tag=FLUSHED)
+            world.Send(np.ones(1), dest=compute_ranks[0], tag=Tag.OUTPUT_FLUSHED)
     if recorder is not None:
         recorder.flush()
     if last is not None:

@@ -7,6 +7,7 @@ one function; the page is their lines joined.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 from . import calibration
@@ -53,9 +54,14 @@ def _verdict(ok) -> str:
 
 
 def _figure(folder: Path, name: str, img: Path, study: str, alt: str) -> list[str]:
-    from .results import copy_figure
+    """A figure of a study copied beside the page, and its line (none if it was not drawn)."""
+    src = folder / name
+    if not src.exists():
+        return []
     as_name = f"{study.replace('/', '_')}_{name}"
-    return [f"![{alt}](img/results/{as_name})", ""] if copy_figure(folder, name, img, as_name) else []
+    img.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, img / as_name)
+    return [f"![{alt}](img/results/{as_name})", ""]
 
 
 def write_page(pooled: dict, folders: dict, studies, runs: Path, docs: Path, shortened: bool) -> Path:
@@ -244,34 +250,38 @@ def _case1_row(name: str, s: dict) -> str:
             f"{_ci(_get(s, 'cross_section', 'N3', 'middle', 'toward_rising_wall'), '.1f', 1e3)} |")
 
 
-def _case1(pooled: dict, folders: dict, img: Path) -> list[str]:
-    names = [n for n in ("case1-high-grip", "case1", "case1-grid-walls") if n in pooled]
+def _case_section(pooled: dict, folders: dict, img: Path, studies, heading: str, paper: str, table: list[str],
+                  row, shown) -> list[str]:
+    """The section of a case: its heading, what the paper found, the regime rows, the
+    table of its targets (``table``: the lines above the rows; ``row(study, summary)``)
+    and the figures ``shown`` of each study (none of the ``studies`` run: no section)."""
+    names = [n for n in studies if n in pooled]
     if not names:
         return []
-    lines = [
+    lines = [heading, "", paper, "", *_regime_rows(pooled, names), *table, *[row(n, pooled[n]) for n in names], ""]
+    return lines + _figures(folders, img, names, shown)
+
+
+def _case1(pooled: dict, folders: dict, img: Path) -> list[str]:
+    return _case_section(
+        pooled, folders, img, ("case1-high-grip", "case1", "case1-grid-walls"),
         "## case-1: same size, different density (150 N3 + 150 A3)",
-        "",
         "Paper: started from a fully separated state, the two kinds mix gradually and are nearly uniform after "
         "about 20 s; the averaged maps of N3 and A3 show no marked difference.  Start: separated across the drum "
         "(N3 at −y, A3 at +y).  Averaged over t = 20–40 s.",
-        "",
-        *_regime_rows(pooled, names),
-        "Targets: the ensemble-mean Lacey index ≥ 0.8 from 20 s on with the lower end of its interval ≥ 0.75 "
-        "(over the window, and as the lowest one-second mean of the members' mean curve / of the lower end of "
-        "its band); the N3–A3 map distance at most twice the sampling noise.",
-        "",
-        "| study | Lacey M, 20–40 s | mean ≥ 0.8, low ≥ 0.75 | lowest 1 s mean / its low end | stays | "
-        "map noise ratio | ≤ 2 | mean y of A3 / N3, middle third [mm] |",
-        "|---|---|---|---|---|---|---|---|",
-        *[_case1_row(n, pooled[n]) for n in names],
-        "",
-    ]
-    return lines + _figures(folders, img, names, (
-        ("ensemble", "lacey.png", "Lacey index of {} over the seeds"),
-        ("ensemble", "circulation.png", "end view of {}"),
-        ("ensemble", "regime.png", "wall-layer speeds of {}"),
-        ("ensemble", "maps.png", "time-averaged maps of {} (the paper's Figs. 8, 9)"),
-        ("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Figs. 6, 7)")))
+        ["Targets: the ensemble-mean Lacey index ≥ 0.8 from 20 s on with the lower end of its interval ≥ 0.75 "
+         "(over the window, and as the lowest one-second mean of the members' mean curve / of the lower end of "
+         "its band); the N3–A3 map distance at most twice the sampling noise.",
+         "",
+         "| study | Lacey M, 20–40 s | mean ≥ 0.8, low ≥ 0.75 | lowest 1 s mean / its low end | stays | "
+         "map noise ratio | ≤ 2 | mean y of A3 / N3, middle third [mm] |",
+         "|---|---|---|---|---|---|---|---|"],
+        _case1_row,
+        (("ensemble", "lacey.png", "Lacey index of {} over the seeds"),
+         ("ensemble", "circulation.png", "end view of {}"),
+         ("ensemble", "regime.png", "wall-layer speeds of {}"),
+         ("ensemble", "maps.png", "time-averaged maps of {} (the paper's Figs. 8, 9)"),
+         ("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Figs. 6, 7)")))
 
 
 def _figures(folders: dict, img: Path, names: list[str], shown) -> list[str]:
@@ -299,28 +309,20 @@ def _case2_row(name: str, s: dict) -> str:
 
 
 def _case2(pooled: dict, folders: dict, img: Path) -> list[str]:
-    names = [n for n in ("case2-high-grip", "case2") if n in pooled]
-    if not names:
-        return []
-    lines = [
+    return _case_section(
+        pooled, folders, img, ("case2-high-grip", "case2"),
         "## case-2: different size and density (50 N6 + 250 A3)",
-        "",
         "Paper: segregation starts right after the rotation begins and persists; A3 gathers in about one layer "
         "rising along the wall, N6 behind it and near both end walls; toward the axial middle the N6 distribution "
         "shifts to −y.  Start: random, at rest.  Averaged over t = 20–40 s.",
-        "",
-        *_regime_rows(pooled, names),
-        "| study | N6 in the end slices over overall | ≥ 1.5, low ≥ 1.5 | mean y of A3 / N6, middle [mm] | "
-        "A3 up the rising wall | mean y of N6 in the end slices [mm] | N6 toward −y in the middle |",
-        "|---|---|---|---|---|---|---|",
-        *[_case2_row(n, pooled[n]) for n in names],
-        "",
-    ]
-    return lines + _figures(folders, img, names, (
-        ("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Fig. 10)"),
-        ("ensemble", "maps.png", "maps of {} (the paper's Figs. 11, 12)"),
-        ("ensemble", "circulation.png", "end view of {}"),
-        ("seed-1/analysis", "end_slices.png", "N6 near the end walls, {}")))
+        ["| study | N6 in the end slices over overall | ≥ 1.5, low ≥ 1.5 | mean y of A3 / N6, middle [mm] | "
+         "A3 up the rising wall | mean y of N6 in the end slices [mm] | N6 toward −y in the middle |",
+         "|---|---|---|---|---|---|---|"],
+        _case2_row,
+        (("seed-1/analysis", "top_views.png", "top views of {}, seed 1 (the paper's Fig. 10)"),
+         ("ensemble", "maps.png", "maps of {} (the paper's Figs. 11, 12)"),
+         ("ensemble", "circulation.png", "end view of {}"),
+         ("seed-1/analysis", "end_slices.png", "N6 near the end walls, {}")))
 
 
 def _walls(pooled: dict, folders: dict, img: Path) -> list[str]:

@@ -1,6 +1,51 @@
 """bfcdem's DEM: species, particle state, contacts, neighbour lists, walls, integration,
 time-step checks, fluid forces and the parallel layer."""
 
+#: a cache folder of older sources is dropped once unused for this long
+STALE_CACHE_SECONDS = 7 * 86400
+
+
+def numba_cache_root():
+    """The folder holding bfcdem's numba caches, one ``numba-KEY`` folder per version of
+    this package's sources (``$XDG_CACHE_HOME/bfcdem``, else ``~/.cache/bfcdem``)."""
+    import os
+    from pathlib import Path
+
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bfcdem"
+
+
+def numba_cache_dir():
+    """This package's numba cache folder: ``numba-KEY`` in :func:`numba_cache_root`,
+    KEY a hash of every module here."""
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(here.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return numba_cache_root() / f"numba-{digest.hexdigest()[:16]}"
+
+
+def drop_stale_numba_caches(max_age: float = STALE_CACHE_SECONDS) -> list:
+    """Remove the cache folders of older sources left unused for ``max_age`` seconds
+    (never the current sources' own); returns the folders removed.  Importing the
+    package never does this: ``bfcdem run`` does, at its start."""
+    import shutil
+    import time
+
+    current = numba_cache_dir()
+    removed = []
+    for old in numba_cache_root().glob("numba-*"):
+        try:
+            if old != current and time.time() - old.stat().st_mtime > max_age:
+                shutil.rmtree(old, ignore_errors=True)
+                removed.append(old)
+        except OSError:
+            pass
+    return removed
+
 
 def _key_numba_cache_by_source():
     """Cache compiled kernels under a key of all this package's sources.
@@ -11,30 +56,13 @@ def _key_numba_cache_by_source():
     silently.  Keying the cache folder by a hash of every module here makes any edit a
     fresh compile.  An explicit NUMBA_CACHE_DIR is left alone.
     """
-    import hashlib
     import os
-    from pathlib import Path
 
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     import numba
 
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(here.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bfcdem"
-    numba.config.CACHE_DIR = str(root / f"numba-{digest.hexdigest()[:16]}")
-    # caches of older sources: dropped once unused for a week
-    import shutil
-    import time
-    for old in root.glob("numba-*"):
-        try:
-            if str(old) != numba.config.CACHE_DIR and time.time() - old.stat().st_mtime > 7 * 86400:
-                shutil.rmtree(old, ignore_errors=True)
-        except OSError:
-            pass
+    numba.config.CACHE_DIR = str(numba_cache_dir())
 
 
 _key_numba_cache_by_source()

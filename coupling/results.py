@@ -25,7 +25,6 @@ on where it stopped.  The page goes to ``DOCS/results.md``, its figures to
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import time
 import tomllib
@@ -104,13 +103,15 @@ def _record_timing(runs: Path, members: int, seconds: float):
 def analyse_studies(folders: dict, studies, log=print) -> dict:
     """Every study's members analysed anew and pooled; returns {study: pooled summary}."""
     from .case import parse_case
-    from .cli import draw_ensemble
+    from .reports import draw_ensemble
     pooled = {}
     for study in studies:
         folder = folders[study.name]
         log(f"bfcdem: results: {study.name}: analysing {folder}")
-        case = parse_case(ensemble.override(case_data(study.case), study.changes))
-        pooled[study.name] = draw_ensemble(folder, case)
+        report = draw_ensemble(folder, parse_case(ensemble.override(case_data(study.case), study.changes)))
+        for line in report.lines():
+            log(f"bfcdem: {line}")
+        pooled[study.name] = report.summary
     return pooled
 
 
@@ -130,12 +131,3 @@ def main(args) -> int:
         return 2
     print(f"bfcdem: results: wrote {page} and {docs / 'img' / 'results'}")
     return 0
-
-
-def copy_figure(folder: Path, name: str, img: Path, as_name: str) -> bool:
-    src = folder / name
-    if not src.exists():
-        return False
-    img.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, img / as_name)
-    return True

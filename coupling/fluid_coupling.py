@@ -18,6 +18,11 @@ fields re-evaluated every ``field_interval`` steps.
 
 A particle outside the grid feels no fluid force (``outside="still"``) or stops the run
 (``outside="error"``, on every rank at once: ``guards.RunStopped``).
+
+Without a grid the fluid fills all space and an analytic flow (``fluid.UniformFlow``,
+``fluid.PoiseuilleFlow``, ...) is evaluated exactly at the particles (``method="exact"``);
+with a grid, ``"exact"`` takes the flow's own values inside the grid instead of the
+interpolated node values.  Scripts reach all this through ``Simulation.add_fluid``.
 """
 from __future__ import annotations
 
@@ -26,13 +31,29 @@ import math
 
 import numpy as np
 
-from grids import NodeFields, ParticleSampler
+from grids import MultiBlockGrid, NodeFields, ParticleSampler
 from grids.sampling import LocationCache
 from particles.fluid_forces import FluidForceModel
 from particles.neighbours import index_of_ids
 
 MAX_INTERVAL = 50
 OUTSIDE_POLICIES = ("still", "error")
+#: how the fluid is sampled at the particles: interpolated on the grid (the paper's
+#: mapped procedure, or plain physical-space weights), or an analytic flow's own values
+METHODS = ("mapped", "physical", "exact")
+#: the fluids known by name (a case file's ``fluid.medium``)
+MEDIA = ("air", "water")
+
+
+def medium_of(fluid):
+    """The fluid named ``"air"`` or ``"water"``, or a ``fluid.Fluid`` as given."""
+    import fluid as fluid_package
+    if isinstance(fluid, fluid_package.Fluid):
+        return fluid
+    if isinstance(fluid, str) and fluid in MEDIA:
+        return {"air": fluid_package.AIR, "water": fluid_package.WATER}[fluid]
+    raise ValueError(f"fluid = {fluid!r} is invalid; allowed: {', '.join(repr(m) for m in MEDIA)} or a "
+                     f"fluid.Fluid(density, viscosity)")
 
 
 def response_times(species, fluid) -> float:
@@ -78,12 +99,32 @@ def check_coupling_step(case, coupling: "FluidCoupling", dem, slip_scales: dict)
     return slip_scales["fluid"]
 
 
+def _is_analytic(flow) -> bool:
+    return hasattr(flow, "velocity") and hasattr(flow, "vorticity") and callable(flow.velocity)
+
+
+def _check_source(grid, velocity, method: str) -> None:
+    """The grid, flow and sampling method fit together (a one-line ValueError if not)."""
+    if method not in METHODS:
+        raise ValueError(f"fluid method = {method!r} is unknown; valid: {', '.join(METHODS)}")
+    if grid is not None and not isinstance(grid, MultiBlockGrid):
+        raise ValueError(f"fluid grid = {type(grid).__name__} is invalid; allowed: a grids.MultiBlockGrid "
+                         f"(grids.pipe, grids.box, ...) or None")
+    if method == "exact" and not _is_analytic(velocity):
+        raise ValueError(f"fluid method 'exact' needs an analytic flow (with velocity(x) and vorticity(x)), not "
+                         f"{type(velocity).__name__}; allowed: a fluid.UniformFlow, PoiseuilleFlow, ...")
+    if grid is None and method != "exact":
+        raise ValueError(f"fluid method {method!r} interpolates on a grid and there is none; allowed: "
+                         f"method 'exact' with an analytic flow, or a grid (Simulation.add_grid)")
+
+
 class FluidCoupling:
     """Adds fluid forces to a DEM run.
 
     Parameters
     ----------
-    grid : grids.MultiBlockGrid holding the fluid
+    grid : grids.MultiBlockGrid holding the fluid, or None: the fluid fills all space and
+        ``velocity`` is an analytic flow, evaluated exactly at the particles
     velocity : node velocities (NodeFields, a solver's {block name: (ni, nj, nk, 3)}, or a
         sequence of (ni, nj, nk, 3) per block),
         a flow object with ``velocity(x)`` (and optionally ``vorticity(x)``, used exactly),
@@ -91,11 +132,14 @@ class FluidCoupling:
     model : particles.fluid_forces.FluidForceModel (fluid and laws by name)
     interval : DEM steps between fluid-force evaluations (default: from the response time)
     field_interval : steps between re-evaluations of a time-dependent ``velocity(x, t)``
-    method : "mapped" (the paper's procedure) or "physical" interpolation
+    method : "mapped" (the paper's procedure) or "physical" interpolation on the grid, or
+        "exact": the analytic flow's own velocity and vorticity (the only choice without a grid)
+    outside : what a particle outside the grid feels: "still" (nothing) or "error" (the run stops)
     """
 
     def __init__(self, grid, velocity, model: FluidForceModel, interval: int | None = None,
                  field_interval: int = 100, method: str = "mapped", outside: str = "still"):
+        _check_source(grid, velocity, method)
         if outside not in OUTSIDE_POLICIES:
             raise ValueError(f"fluid outside = {outside!r} is unknown; valid: {', '.join(OUTSIDE_POLICIES)}")
         if interval is not None and not (isinstance(interval, int) and interval >= 1):
@@ -111,8 +155,8 @@ class FluidCoupling:
         self._velocity = velocity
         self._time_dependent = callable(velocity) and not hasattr(velocity, "velocity") \
             and len(inspect.signature(velocity).parameters) >= 2
-        self.fields = self._fields_at(0.0)
-        self.sampler = ParticleSampler(grid, self.fields)
+        self.fields = None if grid is None else self._fields_at(0.0)
+        self.sampler = None if grid is None else ParticleSampler(grid, self.fields)
         self._cache = None
         self._cache_ids = None
         self._field_step = 0
@@ -146,6 +190,20 @@ class FluidCoupling:
         self(dem)           # the forces of the current state belong to this step
         return self
 
+    def _sample(self, dem, n: int):
+        """(u_f, ω_f, inside) at this rank's n owned particles."""
+        x = dem.state.position[:n]
+        if self.grid is None:
+            return self._velocity.velocity(x), self._velocity.vorticity(x), np.ones(n, bool)
+        cache = self._location_cache(dem, n)
+        if self.method != "exact":
+            return self.sampler.sample(x, cache, self.method)
+        inside = ~self.sampler.locate(x, cache).outside
+        u, w = np.zeros((n, 3)), np.zeros((n, 3))
+        u[inside] = self._velocity.velocity(x[inside])
+        w[inside] = self._velocity.vorticity(x[inside])
+        return u, w, inside
+
     def _location_cache(self, dem, n: int) -> LocationCache:
         """The per-particle location guesses, following the particles through renumbering
         and migration by their global ids."""
@@ -171,8 +229,7 @@ class FluidCoupling:
             self._field_step = step
             self.fields = self._fields_at(dem.time)
             self.sampler = ParticleSampler(self.grid, self.fields)
-        cache = self._location_cache(dem, n)
-        u, w, inside = self.sampler.sample(st.position[:n], cache, self.method)
+        u, w, inside = self._sample(dem, n)
         if not np.all(inside):
             if self.outside == "error":
                 from .guards import stop_on_first

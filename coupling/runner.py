@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .case import Case, CaseError
+from .fluid_coupling import check_coupling_step, medium_of, settling_scale
 from .guards import EscapeGuard, SpeedGuard, check_travel, speed_bound, speed_scales  # noqa: F401 (EscapeGuard: API)
 from .simulation import Simulation
 
@@ -24,9 +25,10 @@ class Run:
 
 
 def fluid_of(spec: dict):
+    """The fluid of a [fluid] table: its medium by name, or its density and viscosity."""
     import fluid
     if "medium" in spec:
-        return {"air": fluid.AIR, "water": fluid.WATER}[spec["medium"]]
+        return medium_of(spec["medium"])
     return fluid.Fluid(density=spec["density"], viscosity=spec["viscosity"])
 
 
@@ -97,36 +99,22 @@ def make_grid(case: Case):
 
 def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, parallel: bool = False) -> Run:
     """Walls, particles, fluid and outlets of ``case``, ready to run (on ``n_ranks``
-    MPI ranks when more than one: every rank calls this)."""
-    from particles.fluid_forces import FluidForceModel
+    MPI ranks when more than one: every rank calls this).  The parts are added through
+    the script API (:meth:`Simulation.add_grid`, :meth:`Simulation.add_fluid`), as a
+    script would add them; the case's checks of the time step and speeds come on top."""
     from particles.timestep import TimeStepError
 
-    walls = list(case.walls)
-    grid = None
-    if case.grid is not None:
-        from .transport import grid_walls
-        grid = make_grid(case)
-        if case.grid.get("walls", True):      # false: the grid only carries the fluid
-            walls.append(grid_walls(grid))
+    grid = make_grid(case) if case.grid is not None else None
     layout = layout_for(case, n_ranks, grid) if (n_ranks > 1 or parallel) else None
-    try:
-        if case.fill is not None:
-            from .fill import fill_drum
-            state = fill_drum(case.drum, case.species, case.fill["counts"], method=case.fill["method"],
-                              arrangement=case.fill["arrangement"], seed=case.fill["seed"], gap=case.fill["gap"])
-        else:
-            from .transport import release_in_box
-            r = case.release
-            state = release_in_box(case.species, r["counts"], r["lower"], r["upper"], seed=r["seed"],
-                                   velocity=r["velocity"])
-    except ValueError as exc:
-        raise CaseError(f"{'fill' if case.fill is not None else 'release'}: {exc}") from None
-    check_start(state, case.drum, grid, walls)
-    sim = Simulation(case.species, walls=walls, dt=case.dt, gravity=case.gravity, skin=case.skin, layout=layout,
-                     comm=comm)
+    sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin,
+                     layout=layout, comm=comm)
+    if grid is not None:        # walls = false: the grid only carries the fluid
+        sim.add_grid(grid, walls=case.grid.get("walls", True), exit_check_every=exit_check_every)
+    state = _initial_particles(case)
+    check_start(state, case.drum, grid, sim.walls)
     sim.add_state(state)
     try:
-        sim._start()
+        sim.start()
     except TimeStepError as exc:
         raise CaseError(f"{exc.key}: {exc}") from None
     run = Run(case=case, sim=sim, grid=grid)
@@ -134,44 +122,40 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
         sim.every(exit_check_every, EscapeGuard(case.drum))
     fluid_speed, settling = 0.0, math.inf
     if case.fluid is not None:
-        from .fluid_coupling import FluidCoupling, check_coupling_step, settling_scale
-        medium = fluid_of(case.fluid)
-        model = FluidForceModel(medium, drag=case.fluid["drag"], lift=case.fluid["lift"],
-                                torque=case.fluid["torque"], buoyancy=case.fluid["buoyancy"])
-        velocity = flow_of(case.fluid, grid, medium)
-        coupling = FluidCoupling(grid, velocity, model, interval=case.fluid.get("interval"),
-                                 method=case.fluid["method"])
+        f = case.fluid
+        medium = fluid_of(f)
+        # (added after the start: a time step the contacts refuse is told before a flow solve)
+        coupling = sim.add_fluid(medium, flow_of(f, grid, medium), drag=f["drag"], lift=f["lift"],
+                                 torque=f["torque"], buoyancy=f["buoyancy"], interval=f.get("interval"),
+                                 method=f["method"])
         slip = _slip_scales(case, grid, coupling)
-        settling = settling_scale(case, model)
+        settling = settling_scale(case, coupling.model)
         check_travel(case, speed_scales(case, sim.dem, grid, slip["fluid"], settling))
         fluid_speed = check_coupling_step(case, coupling, sim.dem, slip)
-        run.coupling = coupling.attach(sim.dem)
+        run.coupling = coupling
     scales = speed_scales(case, sim.dem, grid, fluid_speed, settling)
     check_travel(case, scales)
     bound, why = speed_bound(scales)
     sim.every(exit_check_every, SpeedGuard(bound, why))     # before the outlets take anyone out
-    if grid is not None:
-        _guard_the_grid(run, exit_check_every)
+    sim.guard_exits()
+    run.exits = sim.exit_recorder
     return run
 
 
-def _guard_the_grid(run: Run, every: int) -> None:
-    """Nobody leaves the grid but through an inlet or outlet: in a closed grid with a
-    fluid the coupling's own location finds them (no extra cost); otherwise an
-    ExitRecorder looks every ``every`` steps and takes out those that left through an
-    opening."""
-    import grids
-    from .transport import ExitRecorder
-    grid = run.grid
-    openings = any(f.kind in ("inlet", "outlet") for b in grid.blocks for f in b.faces.values())
-    if run.coupling is not None and not openings:
-        run.coupling.outside = "error"
-        return
-    sampler = run.coupling.sampler if run.coupling is not None else grids.ParticleSampler(grid)
-    recorder = ExitRecorder(sampler, check_time=every * run.case.dt)
-    run.sim.every(every, recorder)
-    if openings:
-        run.exits = recorder
+def _initial_particles(case: Case):
+    """The case's fill of the drum or release in a box (a CaseError naming the table)."""
+    try:
+        if case.fill is not None:
+            from .fill import fill_drum
+            f = case.fill
+            return fill_drum(case.drum, case.species, f["counts"], method=f["method"], arrangement=f["arrangement"],
+                             seed=f["seed"], gap=f["gap"])
+        from .transport import release_in_box
+        r = case.release
+        return release_in_box(case.species, r["counts"], r["lower"], r["upper"], seed=r["seed"],
+                              velocity=r["velocity"])
+    except ValueError as exc:
+        raise CaseError(f"{'fill' if case.fill is not None else 'release'}: {exc}") from None
 
 
 def _slip_scales(case: Case, grid, coupling) -> dict:

@@ -1,4 +1,4 @@
-"""The script API: species, walls and particles from Python, a run, arrays back.
+"""The script API: species, walls and particles from Python, a fluid, a run, arrays back.
 
     sim = Simulation([glass], dt=1e-7, gravity=(0, 0, 0))
     sim.add_particles("glass", positions=[[0, 0, 0], [2.1e-3, 0, 0]],
@@ -6,7 +6,15 @@
     sim.run(steps=2000)
     sim.state()["velocity"]
 
-Arrays handed back are copies, in the order of the particles' global ids.
+A one-way coupled study adds a grid (its walls, inlets and outlets) and a fluid, by the
+same calls that a case file's ``[grid]`` and ``[fluid]`` tables make:
+
+    sim.add_grid(grids.pipe(radius=0.005, length=0.1))
+    sim.add_fluid("water", fluid.PoiseuilleFlow(0.005, 0.02), drag="schiller-naumann",
+                  lift="none", torque="stokes")
+
+Still fluid needs no grid: ``sim.add_fluid("water")``.  Arrays handed back are copies, in
+the order of the particles' global ids.
 """
 from __future__ import annotations
 
@@ -15,9 +23,12 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from particles.comm import any_rank
 from particles.dem import DEM, Contacts
 from particles.species import Species
 from particles.state import ParticleState
+
+from .fluid_coupling import FluidCoupling, medium_of
 
 
 class RunInterrupted(RuntimeError):
@@ -38,6 +49,12 @@ class Simulation:
     layout : a ``particles.parallel.SlabLayout`` to run domain-decomposed over MPI
         (every rank builds the same Simulation; each integrates its own sub-block)
     comm : the MPI communicator (default COMM_WORLD) when ``layout`` is given
+
+    Attributes
+    ----------
+    grid : the grid given to :meth:`add_grid`, or None
+    coupling : the :class:`coupling.FluidCoupling` made by :meth:`add_fluid`, or None
+    exit_recorder : the ``ExitRecorder`` of a grid with inlets or outlets (see :attr:`exits`)
     """
 
     def __init__(self, species: list[Species], walls: Iterable = (), dt: float = 1e-5,
@@ -55,9 +72,15 @@ class Simulation:
         self.comm = comm
         self._observers: list[tuple[int, Callable]] = []
         self._stop_requested = False
+        self.grid = None
+        self._exit_check_every = 100
+        self._exits_guarded = False
+        self.exit_recorder = None
+        self.coupling: FluidCoupling | None = None
 
     # -- particles -------------------------------------------------------------
     def species_index(self, name: str | int) -> int:
+        """The index of a species given by name or index (a ValueError naming the valid ones)."""
         if isinstance(name, (int, np.integer)):
             if not 0 <= name < len(self.species):
                 raise ValueError(f"species index {name} is out of range; allowed: 0..{len(self.species) - 1}")
@@ -102,7 +125,102 @@ class Simulation:
                 row = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
                 raise ValueError(f"particle {int(st.ids[row])}: {name} {arr[row].tolist()} is not finite")
 
-    def _start(self):
+    # -- the grid and the fluid ----------------------------------------------------
+    def add_grid(self, grid, walls: bool = True, exit_check_every: int = 100) -> None:
+        """Add a multi-block grid (``grids.pipe``, ``grids.pipe_bend``, ``grids.box``, ...).
+
+        Its wall faces become DEM walls (unless ``walls=False``: the grid only carries
+        the fluid).  Every ``exit_check_every`` steps the particles that have left it
+        through an inlet or outlet are taken out of the run and recorded (:attr:`exits`);
+        one that left it anywhere else stops the run.  One grid, before the first step.
+        """
+        import grids
+        if self.dem is not None:
+            raise RuntimeError("the grid can only be added before the first step")
+        if self.grid is not None:
+            raise ValueError("add_grid: this simulation has a grid already; allowed: one grid")
+        if not isinstance(grid, grids.MultiBlockGrid):
+            raise ValueError(f"add_grid: grid = {type(grid).__name__} is invalid; allowed: a grids.MultiBlockGrid "
+                             f"(grids.pipe, grids.pipe_bend, grids.box, ...)")
+        if not isinstance(walls, bool):
+            raise ValueError(f"add_grid: walls = {walls!r} is invalid; allowed: True or False")
+        if not (isinstance(exit_check_every, int) and exit_check_every > 0):
+            raise ValueError(f"add_grid: exit_check_every = {exit_check_every!r} is invalid; allowed: an integer > 0")
+        if walls:
+            from .transport import grid_walls
+            self.walls.append(grid_walls(grid))
+        self.grid = grid
+        self._exit_check_every = exit_check_every
+
+    def add_fluid(self, fluid="water", flow="still", *, drag: str = "schiller-naumann",
+                  lift: str = "oesterle-bui-dinh", torque: str = "dennis-singh-ingham", buoyancy: bool = True,
+                  interval: int | None = None, method: str | None = None) -> FluidCoupling:
+        """Add a fluid that pushes the particles (one-way coupling); returns the coupling.
+
+        fluid : ``"air"``, ``"water"`` or a ``fluid.Fluid(density, viscosity)``
+        flow : ``"still"``; an analytic flow (``fluid.UniformFlow``, ``fluid.PoiseuilleFlow``,
+            ``fluid.SolidBodyRotation``, ...); or, on the grid of :meth:`add_grid`, a
+            solver's node velocities (``fluid.solve_stokes``, ``fluid.solve_navier_stokes``),
+            an imported field (``fluid.import_velocity``) or a callable u(x) or u(x, t)
+        drag, lift, torque : the laws by name (``particles.fluid_forces.DRAG_LAWS``,
+            ``LIFT_LAWS``, ``TORQUE_LAWS``: drag, Magnus lift, rotational damping)
+        buoyancy : add −ρ_f V g
+        interval : steps between fluid-force evaluations (default: from the response time)
+        method : ``"mapped"`` (default with a grid) or ``"physical"`` interpolation on the
+            grid, or ``"exact"``: the analytic flow's own values (default without a grid,
+            where the fluid fills all space)
+
+        Before the first step the fluid acts from the first step on; later, from the next.
+        """
+        import fluid as fluid_package
+        from particles.fluid_forces import FluidForceModel
+        if self.coupling is not None:
+            raise ValueError("add_fluid: this simulation has a fluid already; allowed: one fluid")
+        if isinstance(flow, str):
+            if flow != "still":
+                raise ValueError(f"add_fluid: flow = {flow!r} is unknown; allowed: 'still', an analytic flow "
+                                 f"(fluid.UniformFlow, ...), node velocities (fluid.solve_stokes) or a callable")
+            flow = fluid_package.UniformFlow((0.0, 0.0, 0.0))
+        if method is None:
+            method = "exact" if self.grid is None else "mapped"
+        model = FluidForceModel(medium_of(fluid), drag=drag, lift=lift, torque=torque, buoyancy=buoyancy)
+        self.coupling = FluidCoupling(self.grid, flow, model, interval=interval, method=method)
+        if self.dem is not None:
+            self.coupling.attach(self.dem)
+        return self.coupling
+
+    def guard_exits(self) -> None:
+        """Start watching the grid's openings (see :meth:`add_grid`) now, among the
+        :meth:`every` callbacks given so far; the first :meth:`run` does it otherwise.
+        In a closed grid with a fluid the coupling's own location watches (no extra cost)."""
+        if self.grid is None or self._exits_guarded:
+            return
+        import grids
+
+        from .transport import ExitRecorder
+        self.start()
+        self._exits_guarded = True
+        openings = any(f.kind in ("inlet", "outlet") for b in self.grid.blocks for f in b.faces.values())
+        on_grid = self.coupling is not None and self.coupling.grid is self.grid
+        if on_grid and not openings:
+            self.coupling.outside = "error"
+            return
+        sampler = self.coupling.sampler if on_grid else grids.ParticleSampler(self.grid)
+        recorder = ExitRecorder(sampler, check_time=self._exit_check_every * self.dem.dt)
+        self.every(self._exit_check_every, recorder)
+        if openings:
+            self.exit_recorder = recorder
+
+    @property
+    def exits(self) -> list:
+        """The particles taken out through the grid's inlets and outlets, in order:
+        (time [s], id, position (3,), velocity (3,)) each."""
+        return [] if self.exit_recorder is None else list(self.exit_recorder.exits)
+
+    # -- the engine ----------------------------------------------------------------
+    def start(self) -> "Simulation":
+        """Build the engine now (the first :meth:`run` does it otherwise): the time step
+        is checked, the forces of the initial state computed and the fluid attached."""
         if self.dem is None:
             state = ParticleState.concatenate(self._pending) if self._pending else ParticleState.empty()
             if self.layout is not None:
@@ -113,6 +231,11 @@ class Simulation:
                 self.dem = DEM(self.species, state, walls=self.walls, dt=self.dt, gravity=self.gravity,
                                skin=self.skin)
             self._pending = []
+            if self.coupling is not None:
+                self.coupling.attach(self.dem)
+        return self
+
+    _start = start      # (the name of older callers)
 
     # -- running -----------------------------------------------------------------
     def every(self, steps: int, callback: Callable[["Simulation"], None]) -> None:
@@ -130,20 +253,15 @@ class Simulation:
     def _stop_agreed(self) -> bool:
         """A stop asked for on any rank stops every rank at the same step (a signal may
         reach only some of them): one tiny reduction per chunk in a parallel run."""
-        if self.layout is None:
-            return self._stop_requested
-        from mpi4py import MPI
-        flag = np.array([1.0 if self._stop_requested else 0.0])
-        agreed = np.zeros(1)
-        self.dem.comm.Allreduce(flag, agreed, op=MPI.MAX)
-        return bool(agreed[0] > 0)
+        return any_rank(self.dem.comm if self.layout is not None else None, self._stop_requested)
 
     def run(self, steps: int | None = None, duration: float | None = None,
             progress: Callable[[int, int, float], None] | None = None) -> "Simulation":
         """Advance by ``steps`` steps or by ``duration`` seconds of simulated time."""
         if (steps is None) == (duration is None):
             raise ValueError("run: give exactly one of steps or duration")
-        self._start()
+        self.start()
+        self.guard_exits()
         if duration is not None:
             if not duration >= 0:
                 raise ValueError(f"run: duration = {duration!r} is invalid; allowed: a number >= 0 (seconds)")
@@ -173,10 +291,12 @@ class Simulation:
     # -- reading back --------------------------------------------------------------
     @property
     def time(self) -> float:
+        """The simulated time [s]."""
         return 0.0 if self.dem is None else self.dem.time
 
     @property
     def step_count(self) -> int:
+        """The steps taken."""
         return 0 if self.dem is None else self.dem.step_count
 
     @property
@@ -191,7 +311,7 @@ class Simulation:
 
         In a parallel run every rank must call it; rank 0 gets the whole state, the
         others None."""
-        self._start()
+        self.start()
         if self.layout is not None:
             st = self.dem.gather()
             if st is None:
@@ -207,9 +327,10 @@ class Simulation:
 
     def contacts(self) -> Contacts:
         """The contacts in force now: pairs (ids), overlaps, forces; wall contacts."""
-        self._start()
+        self.start()
         return self.dem.contacts()
 
     def kinetic_energy(self) -> float:
-        self._start()
+        """Translational plus rotational kinetic energy [J] (of this rank's own particles in a parallel run)."""
+        self.start()
         return self.dem.kinetic_energy()

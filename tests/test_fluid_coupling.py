@@ -124,3 +124,155 @@ def test_drum_air_turns_as_a_solid_body_at_the_particles():
         assert np.linalg.norm(uf - expect) / np.linalg.norm(expect) < velocity_error
         assert np.abs(wf[:, 0] / (2 * omega) - 1).max() < 0.01
         assert np.abs(wf[:, 1:]).max() < 0.01 * 2 * omega
+
+
+# --------------------------------------------------------------- the script API
+
+def settling_bead(d=3.0e-4):
+    return Species("glass", d, 2500.0, 0.5, 0.3, 1e-6)
+
+
+def test_still_fluid_needs_no_grid_and_gives_the_grid_run_bit_for_bit():
+    """Simulation.add_fluid before the first run, no grid: the same forces as the fluid
+    sampled on a grid (zero node velocities interpolate to exactly zero)."""
+    from coupling import Simulation
+    sp = [settling_bead()]
+    dt = 2e-5
+    sim = Simulation(sp, dt=dt)
+    sim.add_particles("glass", positions=[[0.0, 0.0, 0.0]])
+    coupling = sim.add_fluid("water", drag="schiller-naumann", lift="none", torque="stokes")
+    assert coupling.grid is None and coupling.method == "exact" and coupling.evaluations == 0
+    sim.run(steps=3000)
+    dem = DEM(sp, ParticleState.from_species(sp, [0], [[0.0, 0.0, 0.0]]), dt=dt)
+    model = FluidForceModel(fluid.WATER, drag="schiller-naumann", lift="none", torque="stokes")
+    FluidCoupling(still_box(1.0), fluid.UniformFlow((0, 0, 0)), model).attach(dem)
+    dem.step(3000)
+    v, _ = dem.synchronized_velocities()
+    assert np.array_equal(sim.state()["velocity"], v)
+    assert coupling.evaluations == 3001                 # at the start, then every step
+    vt = terminal_velocity(3.0e-4, 2500.0, fluid.WATER)
+    assert -v[0, 2] == pytest.approx(vt, rel=2e-3)
+
+
+def test_a_uniform_flow_without_a_grid_drags_a_bead_up_to_its_speed():
+    """Stokes drag, no gravity: v(t) = U (1 − exp(−t/τ)), τ = ρ_p d²/(18μ), to first
+    order in Δt/τ (1e-4 at Δt = τ/4000)."""
+    from coupling import Simulation
+    sp = [settling_bead(1e-4)]
+    tau = sp[0].density * sp[0].diameter**2 / (18 * fluid.WATER.viscosity)
+    sim = Simulation(sp, dt=tau / 4000, gravity=(0, 0, 0))
+    sim.add_particles("glass", positions=[[0.0, 0.0, 0.0]])
+    sim.add_fluid(fluid.WATER, fluid.UniformFlow((0.01, 0.0, 0.0)), drag="stokes", lift="none", torque="none",
+                  buoyancy=False)
+    for _ in range(3):
+        sim.run(steps=4000)
+        v = sim.state()["velocity"][0]
+        assert v[0] == pytest.approx(0.01 * (1 - math.exp(-sim.time / tau)), rel=1e-4)
+        assert v[1] == v[2] == 0.0
+
+
+def test_a_fluid_added_after_the_start_acts_from_the_next_step():
+    from coupling import Simulation
+    sim = Simulation([settling_bead()], dt=2e-5)
+    sim.add_particles("glass", positions=[[0.0, 0.0, 0.0]])
+    sim.run(steps=10)
+    falling = sim.state()["velocity"][0, 2]
+    assert falling == pytest.approx(-9.81 * 10 * 2e-5, rel=1e-12)      # free fall so far
+    coupling = sim.add_fluid("water", lift="none")
+    assert coupling.evaluations == 1 and sim.dem.external_forces == [coupling]
+    sim.run(steps=10)
+    # buoyancy and drag now: it falls more slowly than g
+    assert 0 > sim.state()["velocity"][0, 2] - falling > -9.81 * 10 * 2e-5 * (1 - 998.21 / 2500)
+
+
+BOX_FLOW_CASE = """
+name = "box-flow"
+[time]
+step = 1.0e-4
+duration = 0.02
+[[species]]
+name = "glass"
+diameter = 1.0e-3
+density = 2500.0
+restitution = 0.8
+friction = 0.3
+normal_stiffness = 5.0
+[grid]
+builder = "box"
+options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [4, 4, 4] }
+[fluid]
+medium = "water"
+flow = "uniform"
+velocity = [0.01, 0.0, 0.0]
+drag = "stokes"
+lift = "none"
+torque = "stokes"
+[release]
+counts = { glass = 6 }
+lower = [-0.005, -0.005, -0.005]
+upper = [0.005, 0.005, 0.005]
+seed = 3
+"""
+
+
+def test_a_case_file_and_a_script_build_the_same_run():
+    """runner.build adds its grid and fluid through Simulation.add_grid/add_fluid: the
+    script that makes the same calls runs bit for bit the same."""
+    import tomllib
+
+    from coupling import Simulation, build, parse_case, release_in_box
+    case = parse_case(tomllib.loads(BOX_FLOW_CASE))
+    run = build(case)
+    assert run.sim.coupling is run.coupling and run.sim.grid is run.grid
+    assert run.coupling.outside == "error" and run.exits is None        # a closed box: nobody may leave
+    sim = Simulation(case.species, dt=1e-4)
+    sim.add_grid(grids.box((-0.01, -0.01, -0.01), (0.01, 0.01, 0.01), (4, 4, 4)))
+    sim.add_state(release_in_box(case.species, [6], [-0.005] * 3, [0.005] * 3, seed=3))
+    sim.add_fluid("water", fluid.UniformFlow((0.01, 0.0, 0.0)), drag="stokes", lift="none", torque="stokes")
+    for s in (run.sim, sim):
+        s.run(steps=200)
+    a, b = run.sim.state(), sim.state()
+    assert np.array_equal(a["position"], b["position"]) and np.array_equal(a["velocity"], b["velocity"])
+    assert np.all(a["velocity"][:, 0] > 0)               # carried along +x
+    assert len(run.sim.walls) == len(sim.walls) == 1     # the box's wall faces
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda s: s.add_fluid("mercury"), r"fluid = 'mercury' is invalid; allowed: 'air', 'water' or a fluid.Fluid"),
+    (lambda s: s.add_fluid("water", "poiseuille"), r"add_fluid: flow = 'poiseuille' is unknown; allowed: 'still'"),
+    (lambda s: s.add_fluid("water", drag="newton"), r"unknown drag law 'newton'; valid: 'stokes', 'schiller-naumann'"),
+    (lambda s: s.add_fluid("water", torque="magnus"), r"unknown torque law 'magnus'; valid: 'none', 'stokes'"),
+    (lambda s: s.add_fluid("water", method="mapped"), r"fluid method 'mapped' interpolates on a grid and there is "
+                                                      r"none; allowed: method 'exact'"),
+    (lambda s: s.add_fluid("water", method="cubic"), r"fluid method = 'cubic' is unknown; valid: mapped, physical, "
+                                                     r"exact"),
+    (lambda s: s.add_fluid("water", {"b": np.zeros((2, 2, 2, 3))}), r"fluid method 'exact' needs an analytic flow "
+                                                                    r"\(with velocity\(x\) and vorticity\(x\)\), not dict"),
+    (lambda s: s.add_fluid("water", interval=0), r"fluid interval = 0 is invalid; allowed: an integer >= 1"),
+    (lambda s: s.add_grid("pipe"), r"add_grid: grid = str is invalid; allowed: a grids.MultiBlockGrid"),
+    (lambda s: s.add_grid(still_box(0.1), walls="yes"), r"add_grid: walls = 'yes' is invalid; allowed: True or False"),
+    (lambda s: s.add_grid(still_box(0.1), exit_check_every=0), r"add_grid: exit_check_every = 0 is invalid"),
+])
+def test_bad_fluid_and_grid_arguments_are_one_clear_line(call, message):
+    from coupling import Simulation
+    sim = Simulation([settling_bead()], dt=2e-5)
+    with pytest.raises(ValueError, match=message) as err:
+        call(sim)
+    assert "\n" not in str(err.value)
+    assert sim.coupling is None and sim.grid is None and sim.walls == []
+
+
+def test_one_fluid_and_one_grid_and_the_grid_before_the_start():
+    from coupling import Simulation
+    sim = Simulation([settling_bead()], dt=2e-5)
+    sim.add_grid(still_box(0.1))
+    sim.add_fluid("air", lift="none")
+    with pytest.raises(ValueError, match="add_fluid: this simulation has a fluid already; allowed: one fluid"):
+        sim.add_fluid("water")
+    with pytest.raises(ValueError, match="add_grid: this simulation has a grid already; allowed: one grid"):
+        sim.add_grid(still_box(0.1))
+    sim.add_particles("glass", positions=[[0.0, 0.0, 0.0]])
+    sim.start()
+    assert sim.coupling.method == "mapped" and sim.coupling.evaluations == 1
+    with pytest.raises(RuntimeError, match="the grid can only be added before the first step"):
+        Simulation([settling_bead()]).start().add_grid(still_box(0.1))

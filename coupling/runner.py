@@ -90,6 +90,7 @@ def layout_for(case: Case, n_ranks: int, grid=None):
 
 
 def make_grid(case: Case):
+    """The grid of the case's [grid] table, from its builder (a CaseError on bad options)."""
     import grids.builders
     try:
         return getattr(grids.builders, case.grid["builder"])(**case.grid.get("options", {}))

@@ -152,7 +152,7 @@ class Simulation:
         self.grid = grid
         self._exit_check_every = exit_check_every
 
-    def add_fluid(self, fluid="water", flow="still", *, drag: str = "schiller-naumann",
+    def add_fluid(self, fluid, flow="still", *, drag: str = "schiller-naumann",
                   lift: str = "oesterle-bui-dinh", torque: str = "dennis-singh-ingham", buoyancy: bool = True,
                   interval: int | None = None, method: str | None = None) -> FluidCoupling:
         """Add a fluid that pushes the particles (one-way coupling); returns the coupling.

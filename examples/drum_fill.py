@@ -46,7 +46,8 @@ def main() -> dict:
     final = sim.state()
     x, r = final["position"], final["radius"]
     # how far each sphere reaches into the side wall or an end wall (< 0: clear of it)
-    into_wall = np.maximum(np.hypot(x[:, 1], x[:, 2]) + r - 0.5 * DRUM.diameter, np.abs(x[:, 0]) + r - 0.5 * DRUM.length)
+    into_wall = np.maximum(np.hypot(x[:, 1], x[:, 2]) + r - 0.5 * DRUM.diameter,
+                           np.abs(x[:, 0]) + r - 0.5 * DRUM.length)
     return {"particles": sim.n_particles, "inside": int(DRUM.contains(x, np.zeros(len(r))).sum()),
             "deepest wall overlap": float(into_wall.max() / NYLON.diameter), "angles": angles,
             "mean angle": float(np.nanmean(angles)), "angle spread": float(np.nanstd(angles))}

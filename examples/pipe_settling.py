@@ -53,14 +53,14 @@ def main() -> dict:
     def record(s):
         if s.time >= SETTLED - 1e-12:
             st = s.state()
-            for pid, x in zip(st["ids"], st["position"][:, 0]):
+            for pid, x in zip(st["ids"], st["position"][:, 0], strict=True):
                 track.setdefault(int(pid), []).append((s.time, float(x)))
 
     sim.every(SAMPLE_STEPS, record)
     sim.run(duration=DURATION)
     st = sim.state()
     beads = {}
-    for pid, x, v in zip(st["ids"], st["position"], st["velocity"]):
+    for pid, x, v in zip(st["ids"], st["position"], st["velocity"], strict=True):
         t, axial = np.array(track[int(pid)]).T
         beads[int(pid)] = {"radius": float(np.hypot(x[1], x[2])), "slip": float(flow.velocity(x)[0] - v[0]),
                            "rise speed": float((axial[-1] - axial[0]) / (t[-1] - t[0])),

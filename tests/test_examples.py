@@ -88,8 +88,9 @@ def schiller_naumann_terminal_velocity(species, medium, g=9.81):
     """Root of (ρ_p − ρ_f) V g = 3π μ d (1 + 0.15 Re^0.687) v."""
     d = species.diameter
     weight = (species.density - medium.density) * math.pi / 6 * d**3 * g
-    drag = lambda v: 3 * math.pi * medium.viscosity * d * v * (1 + 0.15 * (medium.density * d * v
-                                                                            / medium.viscosity) ** 0.687)
+    def drag(v):
+        reynolds = medium.density * d * v / medium.viscosity
+        return 3 * math.pi * medium.viscosity * d * v * (1 + 0.15 * reynolds**0.687)
     return brentq(lambda v: drag(v) - weight, 1e-9, 10.0, xtol=1e-15)
 
 

@@ -187,31 +187,11 @@ def test_a_fluid_added_after_the_start_acts_from_the_next_step():
 
 BOX_FLOW_CASE = """
 name = "box-flow"
-[time]
-step = 1.0e-4
-duration = 0.02
-[[species]]
-name = "glass"
-diameter = 1.0e-3
-density = 2500.0
-restitution = 0.8
-friction = 0.3
-normal_stiffness = 5.0
-[grid]
-builder = "box"
-options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [4, 4, 4] }
-[fluid]
-medium = "water"
-flow = "uniform"
-velocity = [0.01, 0.0, 0.0]
-drag = "stokes"
-lift = "none"
-torque = "stokes"
-[release]
-counts = { glass = 6 }
-lower = [-0.005, -0.005, -0.005]
-upper = [0.005, 0.005, 0.005]
-seed = 3
+time = { step = 1.0e-4, duration = 0.02 }
+species = [{name = "glass", diameter = 1e-3, density = 2.5e3, restitution = 0.8, friction = 0.3, normal_stiffness = 5}]
+grid = { builder = "box", options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [4, 4, 4] } }
+fluid = { medium = "water", flow = "uniform", velocity = [0.01, 0, 0], drag = "stokes", lift = "none", torque = "none" }
+release = { counts = { glass = 6 }, lower = [-0.005, -0.005, -0.005], upper = [0.005, 0.005, 0.005], seed = 3 }
 """
 
 
@@ -228,7 +208,7 @@ def test_a_case_file_and_a_script_build_the_same_run():
     sim = Simulation(case.species, dt=1e-4)
     sim.add_grid(grids.box((-0.01, -0.01, -0.01), (0.01, 0.01, 0.01), (4, 4, 4)))
     sim.add_state(release_in_box(case.species, [6], [-0.005] * 3, [0.005] * 3, seed=3))
-    sim.add_fluid("water", fluid.UniformFlow((0.01, 0.0, 0.0)), drag="stokes", lift="none", torque="stokes")
+    sim.add_fluid("water", fluid.UniformFlow((0.01, 0.0, 0.0)), drag="stokes", lift="none", torque="none")
     for s in (run.sim, sim):
         s.run(steps=200)
     a, b = run.sim.state(), sim.state()
@@ -246,8 +226,8 @@ def test_a_case_file_and_a_script_build_the_same_run():
                                                       r"none; allowed: method 'exact'"),
     (lambda s: s.add_fluid("water", method="cubic"), r"fluid method = 'cubic' is unknown; valid: mapped, physical, "
                                                      r"exact"),
-    (lambda s: s.add_fluid("water", {"b": np.zeros((2, 2, 2, 3))}), r"fluid method 'exact' needs an analytic flow "
-                                                                    r"\(with velocity\(x\) and vorticity\(x\)\), not dict"),
+    (lambda s: s.add_fluid("water", {"b": np.zeros((2, 2, 2, 3))}),
+     r"fluid method 'exact' needs an analytic flow \(with velocity\(x\) and vorticity\(x\)\), not dict"),
     (lambda s: s.add_fluid("water", interval=0), r"fluid interval = 0 is invalid; allowed: an integer >= 1"),
     (lambda s: s.add_grid("pipe"), r"add_grid: grid = str is invalid; allowed: a grids.MultiBlockGrid"),
     (lambda s: s.add_grid(still_box(0.1), walls="yes"), r"add_grid: walls = 'yes' is invalid; allowed: True or False"),

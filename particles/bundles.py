@@ -79,6 +79,14 @@ class LawTable(NamedTuple):
     mu_roll: np.ndarray
 
 
+class Report(NamedTuple):
+    """Where a force kernel writes each list entry's force and overlap instead of
+    adding to the sums (``DEM.contacts``)."""
+
+    force: np.ndarray            # (K, 3)
+    overlap: np.ndarray          # (K,)
+
+
 class Exchange(NamedTuple):
     n_owned: int
     peers: np.ndarray            # (P,) peer ranks

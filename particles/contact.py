@@ -117,10 +117,16 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
 @njit(cache=True)
 def contact_force(law, coefficients, n, overlap, v, hist, h, dt, update):
     """The force of one contact under the law with registry code ``law``
-    (``particles.laws``): the one branch per contact that the choice of law costs."""
+    (``particles.laws``).  The kernels check the code once, on entry
+    (:func:`check_law`), so that no exit path is left in their loops; with the linear
+    law the only one registered, its branch is all there is."""
+    return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+
+
+@njit(cache=True)
+def check_law(law):
     if law != LINEAR:
         raise ValueError("unknown contact law code")
-    return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
 
 
 @njit(cache=True)
@@ -178,94 +184,42 @@ def _add_opposite(acc, a, b, x, inv_quantum):
 
 
 @njit(cache=True)
-def begin_contact(touching, history, k):
-    """Entry k is in contact: one that has just begun starts with a relaxed spring."""
-    if not touching[k]:
-        history[k, 0] = 0.0
-        history[k, 1] = 0.0
-        history[k, 2] = 0.0
-        touching[k] = 1
+def row3(a, i):
+    """Row i of an (N, 3) array as a tuple (no view is made)."""
+    return a[i, 0], a[i, 1], a[i, 2]
 
 
 @njit(cache=True)
-def pair_coefficients(table, sa, sb):
-    """(k_n, k_t, c_n, c_t, μ) of a pair of species."""
-    return table.kn[sa, sb], table.kt[sa, sb], table.cn[sa, sb], table.ct[sa, sb], table.mu[sa, sb]
+def contact_velocity(n, la, lb, va, vb, wa, wb):
+    """v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n, the velocity of A's contact point
+    relative to B's (ℓ_b = 0 and ω_b = 0 for a wall, whose own velocity is in v_b)."""
+    nx, ny, nz = n
+    wx = la * wa[0] + lb * wb[0]
+    wy = la * wa[1] + lb * wb[1]
+    wz = la * wa[2] + lb * wb[2]
+    return (va[0] - vb[0] + (wy * nz - wz * ny), va[1] - vb[1] + (wz * nx - wx * nz),
+            va[2] - vb[2] + (wx * ny - wy * nx))
 
 
 @njit(cache=True)
-def _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2, reach, update):
-    """The contact of candidate k = (i, j), with d = x_j − x_i, d2 = |d|² and
-    d2 < reach², reach = r_i + r_j:
-    (a, b, n, ℓ_a, ℓ_b, force on a, F_t, f_n), a the particle of the lower global id."""
-    dx, dy, dz = d
-    # canonical orientation: A has the lower global id
-    if bodies.ids[i] < bodies.ids[j]:
-        a = i
-        b = j
-    else:
-        a = j
-        b = i
-        dx = -dx
-        dy = -dy
-        dz = -dz
-    w = bodies.angular_velocity
-    vel = bodies.velocity
-    dist = math.sqrt(d2)
-    inv = 1.0 / dist
-    nx = dx * inv
-    ny = dy * inv
-    nz = dz * inv
-    overlap = reach - dist
-    la = bodies.radius[a] - 0.5 * overlap
-    lb = bodies.radius[b] - 0.5 * overlap
-    # v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n
-    wx = la * w[a, 0] + lb * w[b, 0]
-    wy = la * w[a, 1] + lb * w[b, 1]
-    wz = la * w[a, 2] + lb * w[b, 2]
-    vx = vel[a, 0] - vel[b, 0] + (wy * nz - wz * ny)
-    vy = vel[a, 1] - vel[b, 1] + (wz * nx - wx * nz)
-    vz = vel[a, 2] - vel[b, 2] + (wx * ny - wy * nx)
-    c = pair_coefficients(table, bodies.species[a], bodies.species[b])
-    f, ft, fn = contact_force(table.law, c, (nx, ny, nz), overlap, (vx, vy, vz), history, k, dt, update)
-    return a, b, (nx, ny, nz), overlap, la, lb, f, ft, fn
-
-
-@njit(cache=True)
-def _add_pair(bodies, sums, table, dt, a, b, n, la, lb, f, ft, fn):
-    """A pair's force, the torques of its tangential force and its rolling resistance
-    into the fixed-point sums."""
+def tangential_torque(n, ft, lever):
+    """ℓ n × F_t: the torque of the tangential force about a body's centre."""
     nx, ny, nz = n
     ftx, fty, ftz = ft
-    # n × F_t, the torque direction shared by both bodies
-    tx = ny * ftz - nz * fty
-    ty = nz * ftx - nx * ftz
-    tz = nx * fty - ny * ftx
-    _add_opposite(sums.force, a, b, f, sums.inv_force_quantum)
-    add_fixed(sums.torque, a, (la * tx, la * ty, la * tz), sums.inv_torque_quantum)
-    add_fixed(sums.torque, b, (lb * tx, lb * ty, lb * tz), sums.inv_torque_quantum)
-    roll = table.mu_roll[bodies.species[a], bodies.species[b]]
-    if roll > 0.0 and fn > 0.0:
-        w = bodies.angular_velocity
-        ra = bodies.radius[a]
-        rb = bodies.radius[b]
-        ia = bodies.inertia[a]
-        ib = bodies.inertia[b]
-        m = rolling_torque(n, (w[a, 0] - w[b, 0], w[a, 1] - w[b, 1], w[a, 2] - w[b, 2]),
-                           fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
-        _add_opposite(sums.torque, a, b, m, sums.inv_torque_quantum)
+    return lever * (ny * ftz - nz * fty), lever * (nz * ftx - nx * ftz), lever * (nx * fty - ny * ftx)
 
 
 @njit(cache=True)
-def _separation(position, i, j):
-    dx = position[j, 0] - position[i, 0]
-    dy = position[j, 1] - position[i, 1]
-    dz = position[j, 2] - position[i, 2]
-    return (dx, dy, dz), dx * dx + dy * dy + dz * dz
+def record_contact(report, k, overlap, f):
+    """Entry k's overlap and force into a report (zeros where it is not in contact)."""
+    report.overlap[k] = overlap
+    report.force[k, 0] = f[0]
+    report.force[k, 1] = f[1]
+    report.force[k, 2] = f[2]
 
 
 @njit(cache=True)
-def pair_forces(bodies, sums, pairs, table, dt, first, last):
+def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
     """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
     every row i to the sums.  (A parallel step splits each row in two, the pairs with
     ghosts last, and evaluates the first part while the ghosts are on their way; the
@@ -275,52 +229,70 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last):
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
     byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
     so that the many entries not in contact need not look up the radius of j.
-    Returns (number of contacts, number of forces beyond ``sums.force_limit``)."""
+    Returns (number of contacts, number of forces beyond ``sums.force_limit``).
+
+    With a ``report`` (a ``Report`` bundle) the springs and sums are left as they are
+    and each entry's force on its lower-id particle and its overlap are written to it,
+    as the last force evaluation applied them.  Without one (None) numba compiles the
+    step's own version, in which the report's branches do not exist."""
+    position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
+    radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
+    neighbour, reach, history, touching = pairs.neighbour, pairs.reach, pairs.history, pairs.touching
+    force, torque = sums.force, sums.torque
+    law, kn, kt, cn, ct, mu, mu_roll = table
+    check_law(law)
     n_contacts = 0
     n_bad = 0
-    touching = pairs.touching
-    history = pairs.history
     for i in range(first.shape[0]):
         for k in range(first[i], last[i]):
-            j = pairs.neighbour[k]
-            d, d2 = _separation(bodies.position, i, j)
-            rsum = pairs.reach[k]
+            j = neighbour[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            dz = position[j, 2] - position[i, 2]
+            rsum = reach[k]
+            d2 = dx * dx + dy * dy + dz * dz
             if d2 >= rsum * rsum:
-                if touching[k]:
+                if report is not None:
+                    record_contact(report, k, 0.0, (0.0, 0.0, 0.0))
+                elif touching[k]:
                     touching[k] = 0
                 continue
-            begin_contact(touching, history, k)
-            a, b, n, overlap, la, lb, f, ft, fn = _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2,
-                                                                 rsum, True)
+            # canonical orientation: A has the lower global id
+            if ids[i] < ids[j]:
+                a, b = i, j
+            else:
+                a, b = j, i
+                dx, dy, dz = -dx, -dy, -dz
+            if not touching[k]:            # a contact just begun: a relaxed spring
+                history[k, 0] = 0.0
+                history[k, 1] = 0.0
+                history[k, 2] = 0.0
+                if report is None:
+                    touching[k] = 1
+            dist = math.sqrt(d2)
+            inv = 1.0 / dist
+            n = (dx * inv, dy * inv, dz * inv)
+            overlap = rsum - dist
+            la = radius[a] - 0.5 * overlap
+            lb = radius[b] - 0.5 * overlap
+            v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
+            sa, sb = species[a], species[b]
+            f, ft, fn = contact_force(law, (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb]), n, overlap,
+                                      v, history, k, dt, report is None)
             n_contacts += 1
+            if report is not None:
+                record_contact(report, k, overlap, f)
+                continue
             if fn > sums.force_limit:
                 n_bad += 1
                 continue
-            _add_pair(bodies, sums, table, dt, a, b, n, la, lb, f, ft, fn)
+            _add_opposite(force, a, b, f, sums.inv_force_quantum)
+            add_fixed(torque, a, tangential_torque(n, ft, la), sums.inv_torque_quantum)
+            add_fixed(torque, b, tangential_torque(n, ft, lb), sums.inv_torque_quantum)
+            roll = mu_roll[sa, sb]
+            if roll > 0.0 and fn > 0.0:
+                ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
+                m = rolling_torque(n, (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1],
+                                       omega[a, 2] - omega[b, 2]), fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+                _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
     return n_contacts, n_bad
-
-
-@njit(cache=True)
-def pair_report(bodies, pairs, table, dt, force, overlap):
-    """Each list entry's force on its lower-id particle and its overlap (zero where not
-    in contact), as the last force evaluation applied them; the springs are left as
-    they are."""
-    history = pairs.history
-    row_start = pairs.row_start
-    for i in range(row_start.shape[0] - 1):
-        for k in range(row_start[i], row_start[i + 1]):
-            j = pairs.neighbour[k]
-            d, d2 = _separation(bodies.position, i, j)
-            rsum = pairs.reach[k]
-            if d2 >= rsum * rsum:
-                overlap[k] = 0.0
-                force[k, :] = 0.0
-                continue
-            if not pairs.touching[k]:     # a contact not yet evaluated has no spring yet
-                history[k, :] = 0.0
-            _, _, _, depth, _, _, f, _, _ = _evaluate_pair(bodies, table, history, dt, i, j, k, d, d2, rsum,
-                                                       False)
-            overlap[k] = depth
-            force[k, 0] = f[0]
-            force[k, 1] = f[1]
-            force[k, 2] = f[2]

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import contact, neighbours
 from . import walls as walls_mod
-from .bundles import Bodies, Motion, MPIFunctions, MPIHandles, PairList, Sums, WallList, no_peers
+from .bundles import Bodies, Motion, MPIFunctions, MPIHandles, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints, Tag
 from .integrate import kick_drift, synchronized
 from .laws import DEFAULT_LAW, law_named
@@ -407,12 +407,13 @@ class DEM:
     def contacts(self) -> Contacts:
         """The contacts in force now (overlap > 0), with the forces last applied."""
         st, p, wl = self.state, self.pairs, self.wall_list
-        pf = np.zeros((len(p.neighbour), 3))
-        po = np.zeros(len(p.neighbour))
-        contact.pair_report(self.bodies, p, self.pair_law, self.dt, pf, po)
-        wf = np.zeros((len(wl.element), 3))
-        wo = np.zeros(len(wl.element))
-        walls_mod.wall_report(self.bodies, wl, self.wall_law, self.dt, wf, wo)
+        pair_report = Report(np.zeros((len(p.neighbour), 3)), np.zeros(len(p.neighbour)))
+        contact.pair_forces(self.bodies, self.sums, p, self.pair_law, self.dt, p.row_start[:-1], p.row_start[1:],
+                            pair_report)
+        wall_report = Report(np.zeros((len(wl.element), 3)), np.zeros(len(wl.element)))
+        walls_mod.wall_forces(self.bodies, self.sums, wl, self.wall_law, self.dt, wall_report)
+        pf, po = pair_report
+        wf, wo = wall_report
         rows = np.repeat(np.arange(st.n), np.diff(p.row_start))
         live = po > 0
         ids = st.ids[np.stack([rows, p.neighbour.astype(np.int64)], axis=1)[live]]

@@ -35,6 +35,7 @@ def kick_drift(bodies, sums, motion, kick, n):
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
     external_force, external_torque = motion.external_force, motion.external_torque
     reference, dt = motion.reference, motion.dt
+    mass, inertia = bodies.mass, bodies.inertia
     has_external = external_force.shape[0] >= n and n > 0
     gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
@@ -59,14 +60,14 @@ def kick_drift(bodies, sums, motion, kick, n):
         torque_acc[p, 0] = 0
         torque_acc[p, 1] = 0
         torque_acc[p, 2] = 0
-        km = kick / bodies.mass[p]
+        km = kick / mass[p]
         vx = velocity[p, 0] + km * fx + kick * gx
         vy = velocity[p, 1] + km * fy + kick * gy
         vz = velocity[p, 2] + km * fz + kick * gz
         velocity[p, 0] = vx
         velocity[p, 1] = vy
         velocity[p, 2] = vz
-        ki = kick / bodies.inertia[p]
+        ki = kick / inertia[p]
         angular_velocity[p, 0] += ki * tx
         angular_velocity[p, 1] += ki * ty
         angular_velocity[p, 2] += ki * tz

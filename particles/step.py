@@ -1,7 +1,7 @@
 """The one compiled step loop, serial and parallel alike.
 
 A serial run is a rank with no peers: the displacement reduction and the ghost refresh
-are skipped, and every pair is evaluated in the first half of the step.  A parallel
+are skipped, and its pairs are evaluated in one pass.  A parallel
 rank calls MPI from compiled code (``particles.comm.EntryPoints``) so that stretches of
 steps stay inside one numba call.  Per step:
 
@@ -105,6 +105,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     MPI error code)."""
     scratch = np.zeros(2)
     m = exchange.n_owned
+    peers = exchange.peers.shape[0] > 0
     dt = motion.dt
     kick = first_kick
     nc = 0
@@ -117,6 +118,12 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
             return step + 1, False, nc, nw, 0, err
         if not worst < motion.half_skin2:
             return step + 1, False, nc, nw, 0, 0
+        if not peers:
+            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.row_start[:-1], pairs.row_start[1:])
+            nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
+            if bad + bad_w:
+                return step + 1, True, nc, nw, bad + bad_w, 0
+            continue
         nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
         sums.force[m:] = 0             # forces on ghosts are their owners' business
         sums.torque[m:] = 0

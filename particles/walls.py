@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .contact import add_fixed, begin_contact, contact_force, rolling_torque
+from .contact import add_fixed, check_law, contact_force, record_contact, rolling_torque, row3, tangential_torque
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -585,143 +585,110 @@ def _wall_scratch(row_start):
 
 
 @njit(cache=True)
-def _measure_candidates(bodies, walls, i, scratch):
-    """Gap, normal, contact point and region of each wall candidate of particle i, and
-    which of them are contacts (overlap > 0, repeated mesh contacts dropped: module
-    docstring).  Returns the number of candidates."""
-    geometry, region, accept, drop = scratch
-    P = walls.element_params
-    element_type = walls.element_type
-    k0 = walls.row_start[i]
-    m = walls.row_start[i + 1] - k0
-    r = bodies.radius[i]
-    x, y, z = bodies.position[i, 0], bodies.position[i, 1], bodies.position[i, 2]
-    n_mesh = 0
-    for j in range(m):
-        e = walls.element[k0 + j]
-        if element_type[e] == TRIANGLE:
-            gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
-        else:
-            gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], P, e, x, y, z)
-            reg = FACE_REGION
-        geometry[j, 0] = gap
-        geometry[j, 1] = nx
-        geometry[j, 2] = ny
-        geometry[j, 3] = nz
-        geometry[j, 4] = cx
-        geometry[j, 5] = cy
-        geometry[j, 6] = cz
-        region[j] = reg
-        accept[j] = r - gap > 0.0
-        if accept[j] and element_type[e] == TRIANGLE:
-            n_mesh += 1
-    if n_mesh > 1:
-        _drop_duplicate_mesh_contacts(P, element_type, walls.element, k0, m, geometry, region, accept,
-                                      drop, (SAME_POINT_FRACTION * r) ** 2, math.cos(math.radians(FOLD_ANGLE_DEGREES)))
-    return m
+def wall_velocity(P, e, c):
+    """The wall's velocity at point c: v₀ + Ω × (c − origin)."""
+    ox, oy, oz = c[0] - P[e, 6], c[1] - P[e, 7], c[2] - P[e, 8]
+    return (P[e, 0] + P[e, 4] * oz - P[e, 5] * oy, P[e, 1] + P[e, 5] * ox - P[e, 3] * oz,
+            P[e, 2] + P[e, 3] * oy - P[e, 4] * ox)
 
 
 @njit(cache=True)
-def _evaluate_wall(bodies, table, walls, dt, i, k, g, update):
-    """The contact of particle i with the element of wall candidate k, measured as
-    ``g`` (gap, normal, contact point): (n, lever, force on i, F_t, f_n)."""
-    P = walls.element_params
-    e = walls.element[k]
-    r = bodies.radius[i]
-    w = bodies.angular_velocity
-    overlap = r - g[0]
-    nx, ny, nz = g[1], g[2], g[3]
-    cx, cy, cz = g[4], g[5], g[6]
-    lever = r - overlap
-    # wall velocity at the contact point: v₀ + Ω × (x_c − origin)
-    ox, oy, oz = cx - P[e, 6], cy - P[e, 7], cz - P[e, 8]
-    wvx = P[e, 0] + P[e, 4] * oz - P[e, 5] * oy
-    wvy = P[e, 1] + P[e, 5] * ox - P[e, 3] * oz
-    wvz = P[e, 2] + P[e, 3] * oy - P[e, 4] * ox
-    wx = lever * w[i, 0]
-    wy = lever * w[i, 1]
-    wz = lever * w[i, 2]
-    vx = bodies.velocity[i, 0] + (wy * nz - wz * ny) - wvx
-    vy = bodies.velocity[i, 1] + (wz * nx - wx * nz) - wvy
-    vz = bodies.velocity[i, 2] + (wx * ny - wy * nx) - wvz
-    s = bodies.species[i]
-    c = (table.kn[s], table.kt[s], table.cn[s], table.ct[s], table.mu[s])
-    f, ft, fn = contact_force(table.law, c, (nx, ny, nz), overlap, (vx, vy, vz), walls.history, k, dt, update)
-    return (nx, ny, nz), overlap, lever, f, ft, fn
-
-
-@njit(cache=True)
-def _add_wall(bodies, sums, table, dt, i, e_params, n, lever, f, ft, fn):
-    """A wall contact's force, the torque of its tangential force and its rolling
-    resistance (relative to the wall's own rotation Ω) into the sums of particle i."""
+def wall_contact_velocity(n, lever, v, w, wall_v):
+    """v + (ℓ ω) × n − v_wall: the velocity of the particle's contact point relative to
+    the wall's."""
     nx, ny, nz = n
-    ftx, fty, ftz = ft
-    add_fixed(sums.force, i, f, sums.inv_force_quantum)
-    add_fixed(sums.torque, i, (lever * (ny * ftz - nz * fty), lever * (nz * ftx - nx * ftz),
-                               lever * (nx * fty - ny * ftx)), sums.inv_torque_quantum)
-    s = bodies.species[i]
-    if table.mu_roll[s] > 0.0 and fn > 0.0:
-        w = bodies.angular_velocity
-        m = rolling_torque(n, (w[i, 0] - e_params[3], w[i, 1] - e_params[4], w[i, 2] - e_params[5]),
-                           fn, table.mu_roll[s], bodies.radius[i], bodies.inertia[i], dt)
-        add_fixed(sums.torque, i, m, sums.inv_torque_quantum)
+    wx = lever * w[0]
+    wy = lever * w[1]
+    wz = lever * w[2]
+    return (v[0] + (wy * nz - wz * ny) - wall_v[0], v[1] + (wz * nx - wx * nz) - wall_v[1],
+            v[2] + (wx * ny - wy * nx) - wall_v[2])
 
 
 @njit(cache=True)
-def wall_forces(bodies, sums, walls, table, dt):
+def wall_forces(bodies, sums, walls, table, dt, report=None):
     """Add every particle–wall contact to the fixed-point sums.
 
     A particle's candidates are first measured (gap, normal, contact point, region);
     when it touches more than one triangle, repeated mesh contacts are dropped
     (module docstring) and count as not touching.  Returns (number of contacts,
-    number beyond ``sums.force_limit``)."""
+    number beyond ``sums.force_limit``).  With a ``report`` the springs and sums are
+    left as they are and each candidate's force and overlap are written to it
+    (``contact.pair_forces``)."""
+    position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
+    radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
+    row_start, element, history, touching = walls.row_start, walls.element, walls.history, walls.touching
+    element_type, P = walls.element_type, walls.element_params
+    law, kn, kt, cn, ct, mu, mu_roll = table
+    check_law(law)
+    geometry, region, accept, drop = _wall_scratch(row_start)
+    cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
     n_contacts = 0
     n_bad = 0
-    scratch = _wall_scratch(walls.row_start)
-    geometry, _, accept, _ = scratch
-    touching = walls.touching
-    history = walls.history
-    for i in range(walls.row_start.shape[0] - 1):
-        m = _measure_candidates(bodies, walls, i, scratch)
-        k0 = walls.row_start[i]
+    for i in range(row_start.shape[0] - 1):
+        k0 = row_start[i]
+        m = row_start[i + 1] - k0
+        r = radius[i]
+        x, y, z = position[i, 0], position[i, 1], position[i, 2]
+        n_mesh = 0
+        for j in range(m):
+            e = element[k0 + j]
+            if element_type[e] == TRIANGLE:
+                gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
+            else:
+                gap, nx, ny, nz, cx, cy, cz = element_gap(element_type[e], P, e, x, y, z)
+                reg = FACE_REGION
+            geometry[j, 0] = gap
+            geometry[j, 1] = nx
+            geometry[j, 2] = ny
+            geometry[j, 3] = nz
+            geometry[j, 4] = cx
+            geometry[j, 5] = cy
+            geometry[j, 6] = cz
+            region[j] = reg
+            accept[j] = r - gap > 0.0
+            if accept[j] and element_type[e] == TRIANGLE:
+                n_mesh += 1
+        if n_mesh > 1:
+            _drop_duplicate_mesh_contacts(P, element_type, element, k0, m, geometry, region, accept, drop,
+                                          (SAME_POINT_FRACTION * r) ** 2, cos_fold)
         for j in range(m):
             k = k0 + j
             if not accept[j]:
-                touching[k] = 0
+                if report is not None:
+                    record_contact(report, k, 0.0, (0.0, 0.0, 0.0))
+                else:
+                    touching[k] = 0
                 continue
-            begin_contact(touching, history, k)
-            n, _, lever, f, ft, fn = _evaluate_wall(bodies, table, walls, dt, i, k, geometry[j], True)
+            if not touching[k]:            # a contact just begun: a relaxed spring
+                history[k, 0] = 0.0
+                history[k, 1] = 0.0
+                history[k, 2] = 0.0
+                if report is None:
+                    touching[k] = 1
+            e = element[k]
+            overlap = r - geometry[j, 0]
+            n = (geometry[j, 1], geometry[j, 2], geometry[j, 3])
+            lever = r - overlap
+            v = wall_contact_velocity(n, lever, row3(velocity, i), row3(omega, i),
+                                      wall_velocity(P, e, (geometry[j, 4], geometry[j, 5], geometry[j, 6])))
+            s = species[i]
+            f, ft, fn = contact_force(law, (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
+                                      report is None)
             n_contacts += 1
+            if report is not None:
+                record_contact(report, k, overlap, f)
+                continue
             if fn > sums.force_limit:
                 n_bad += 1
                 continue
-            _add_wall(bodies, sums, table, dt, i, walls.element_params[walls.element[k]], n, lever, f, ft, fn)
+            add_fixed(sums.force, i, f, sums.inv_force_quantum)
+            add_fixed(sums.torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)
+            if mu_roll[s] > 0.0 and fn > 0.0:
+                # relative to the wall's own rotation Ω
+                mr = rolling_torque(n, (omega[i, 0] - P[e, 3], omega[i, 1] - P[e, 4], omega[i, 2] - P[e, 5]), fn,
+                                    mu_roll[s], r, inertia[i], dt)
+                add_fixed(sums.torque, i, mr, sums.inv_torque_quantum)
     return n_contacts, n_bad
-
-
-@njit(cache=True)
-def wall_report(bodies, walls, table, dt, force, overlap):
-    """Each wall candidate's force on its particle and its overlap (zero where not a
-    contact), as the last force evaluation applied them; the springs are left as they
-    are."""
-    scratch = _wall_scratch(walls.row_start)
-    geometry, _, accept, _ = scratch
-    for i in range(walls.row_start.shape[0] - 1):
-        m = _measure_candidates(bodies, walls, i, scratch)
-        k0 = walls.row_start[i]
-        for j in range(m):
-            k = k0 + j
-            if not accept[j]:
-                overlap[k] = 0.0
-                force[k, :] = 0.0
-                continue
-            if not walls.touching[k]:     # a contact not yet evaluated has no spring yet
-                walls.history[k, :] = 0.0
-            _, depth, _, f, _, _ = _evaluate_wall(bodies, table, walls, dt, i, k, geometry[j], False)
-            overlap[k] = depth
-            force[k, 0] = f[0]
-            force[k, 1] = f[1]
-            force[k, 2] = f[2]
 
 
 def wall_touching_records(walls, ids):

@@ -21,8 +21,8 @@ float64 arrays; Python only orchestrates.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import warnings
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -85,14 +85,21 @@ def _trilinear_coefficients(rec, base, si, sj, coef):
 
 
 @numba.njit(cache=True, inline="always")
+def _map_component(coef, d, a, b, c):
+    """x_d(s, t, r) of the cell's trilinear map at (a, b, c)."""
+    return (coef[0, d] + coef[1, d] * a + coef[2, d] * b + coef[3, d] * c + coef[4, d] * a * b
+            + coef[5, d] * a * c + coef[6, d] * b * c + coef[7, d] * a * b * c)
+
+
+@numba.njit(cache=True, inline="always")
 def _newton(coef, x0, x1, x2, s):
     """Solve the cell's trilinear map x(s) = x_p for s (in place). Returns True when
     converged; stops early (False) when the iterate is clearly outside the cell."""
     for it in range(_MAX_NEWTON):
         a, b, c = s[0], s[1], s[2]
-        f0 = coef[0, 0] + coef[1, 0] * a + coef[2, 0] * b + coef[3, 0] * c + coef[4, 0] * a * b + coef[5, 0] * a * c + coef[6, 0] * b * c + coef[7, 0] * a * b * c - x0
-        f1 = coef[0, 1] + coef[1, 1] * a + coef[2, 1] * b + coef[3, 1] * c + coef[4, 1] * a * b + coef[5, 1] * a * c + coef[6, 1] * b * c + coef[7, 1] * a * b * c - x1
-        f2 = coef[0, 2] + coef[1, 2] * a + coef[2, 2] * b + coef[3, 2] * c + coef[4, 2] * a * b + coef[5, 2] * a * c + coef[6, 2] * b * c + coef[7, 2] * a * b * c - x2
+        f0 = _map_component(coef, 0, a, b, c) - x0
+        f1 = _map_component(coef, 1, a, b, c) - x1
+        f2 = _map_component(coef, 2, a, b, c) - x2
         # Jacobian columns ∂x/∂s, ∂x/∂t, ∂x/∂r
         j00 = coef[1, 0] + coef[4, 0] * b + coef[5, 0] * c + coef[7, 0] * b * c
         j10 = coef[1, 1] + coef[4, 1] * b + coef[5, 1] * c + coef[7, 1] * b * c
@@ -138,151 +145,171 @@ def _newton(coef, x0, x1, x2, s):
     return False
 
 
+@numba.njit(cache=True, inline="always")
+def _requested_moves(s, move):
+    """move[a] = −1, 0 or +1: the neighbouring cell along axis a that local s lies in.
+    Returns True when any move is asked for (s is outside the cell)."""
+    any_move = False
+    for a in range(3):
+        if s[a] < -EPS_INSIDE:
+            move[a] = -1
+            any_move = True
+        elif s[a] > 1.0 + EPS_INSIDE:
+            move[a] = 1
+            any_move = True
+        else:
+            move[a] = 0
+    return any_move
+
+
+@numba.njit(cache=True, inline="always")
+def _against_closed_face(b, cell, s, move, dims, kinds, converged):
+    """Does a requested move press against a wall, inlet or outlet face of the block
+    (one that is not a connection)? Returns (pressed, outside): outside when Newton
+    converged to more than a cell beyond such a face."""
+    pressed = False
+    for a in range(3):
+        if move[a] != 0:
+            face = 2 * a + (1 if move[a] > 0 else 0)
+            at_face = cell[a] == 0 if move[a] < 0 else cell[a] == dims[b, a] - 2
+            if at_face and kinds[b, face] != _CONNECTION:
+                pressed = True
+                far = s[a] < -1.0 if move[a] < 0 else s[a] > 2.0
+                if converged and far:
+                    return True, True
+    return pressed, False
+
+
+@numba.njit(cache=True, inline="always")
+def _move_within_block(b, cell, s, move, dims):
+    """Take every requested move that stays in block b. Returns True if any was taken."""
+    moved = False
+    for a in range(3):
+        if move[a] != 0:
+            c = cell[a] + move[a]
+            if c >= 0 and c <= dims[b, a] - 2:
+                cell[a] = c
+                s[a] -= move[a]
+                moved = True
+    return moved
+
+
+@numba.njit(cache=True, inline="always")
+def _enter_neighbour(b, face, cell, s, nb_perm, nb_off):
+    """Map cell and local s (already one cell past the face, in block b's indices) into
+    the neighbour's indices by the connection's permutation and offset."""
+    v0 = cell[0]
+    v1 = cell[1]
+    v2 = cell[2]
+    t0 = s[0]
+    t1 = s[1]
+    t2 = s[2]
+    for r in range(3):
+        flip = 0
+        val = nb_off[b, face, r]
+        loc = 0.0
+        for q in range(3):
+            p = nb_perm[b, face, r, q]
+            if p != 0:
+                vq = v0 if q == 0 else (v1 if q == 1 else v2)
+                tq = t0 if q == 0 else (t1 if q == 1 else t2)
+                val += p * vq
+                if p < 0:
+                    flip = 1
+                    loc = 1.0 - tq
+                else:
+                    loc = tq
+        cell[r] = val - flip
+        s[r] = loc
+
+
+@numba.njit(cache=True, inline="always")
+def _cross_connection(b, cell, s, move, dims, kinds, nb_block, nb_perm, nb_off):
+    """Every requested move crosses a block face: take the first that is a connection.
+    Returns the neighbour block (cell and s now in its indices), or −1 if none is."""
+    for a in range(3):
+        if move[a] == 0:
+            continue
+        face = 2 * a + (1 if move[a] > 0 else 0)
+        if kinds[b, face] != _CONNECTION:
+            continue
+        cell[a] += move[a]
+        s[a] -= move[a]
+        _enter_neighbour(b, face, cell, s, nb_perm, nb_off)
+        nb = nb_block[b, face]
+        for r in range(3):  # guard against an inconsistent map
+            if cell[r] < 0:
+                cell[r] = 0
+            elif cell[r] > dims[nb, r] - 2:
+                cell[r] = dims[nb, r] - 2
+        return nb
+    return -1
+
+
 @numba.njit(cache=True)
 def _walk(x0, x1, x2, b, cell, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move):
     """Locate one point starting from block b, cell (in/out) and local s (in/out).
-    Returns (status, block)."""
+    Returns (status, block).
+
+    Converged to more than a cell beyond a wall/inlet/outlet face of a boundary cell:
+    outside (a near point walks on instead, and outside verdicts are cross-checked from
+    other start nodes by the caller). A walk that keeps pressing against such a face
+    while sliding along it (far points, whose extended trilinear maps do not converge)
+    also ends outside."""
     pressed = 0
-    for step in range(_MAX_WALK):
+    for _ in range(_MAX_WALK):
         nj = dims[b, 1]
         nk = dims[b, 2]
         base = offset[b] + (cell[0] * nj + cell[1]) * nk + cell[2]
         _trilinear_coefficients(rec, base, nj * nk, nk, coef)
         converged = _newton(coef, x0, x1, x2, s)
-        any_move = False
-        for a in range(3):
-            if s[a] < -EPS_INSIDE:
-                move[a] = -1
-                any_move = True
-            elif s[a] > 1.0 + EPS_INSIDE:
-                move[a] = 1
-                any_move = True
-            else:
-                move[a] = 0
-        if not any_move:
-            if converged:
-                return INSIDE, b
-            return FAILED, b
-        # converged to more than a cell beyond a wall/inlet/outlet face of a boundary cell:
-        # outside (a near point walks on instead, and outside verdicts are cross-checked
-        # from other start nodes by the caller)
-        # A walk that keeps pressing against such a face while sliding along it (far
-        # points, whose extended trilinear maps do not converge) also ends outside.
-        against_wall = False
-        for a in range(3):
-            if move[a] != 0:
-                face = 2 * a + (1 if move[a] > 0 else 0)
-                at_face = cell[a] == 0 if move[a] < 0 else cell[a] == dims[b, a] - 2
-                if at_face and kinds[b, face] != _CONNECTION:
-                    against_wall = True
-                    far = s[a] < -1.0 if move[a] < 0 else s[a] > 2.0
-                    if converged and far:
-                        return OUTSIDE, b
-        if against_wall:
-            pressed += 1
-            if pressed > _MAX_PRESSED:
-                return OUTSIDE, b
-        else:
-            pressed = 0
-        # first move within the block
-        moved = False
-        for a in range(3):
-            if move[a] != 0:
-                c = cell[a] + move[a]
-                if c >= 0 and c <= dims[b, a] - 2:
-                    cell[a] = c
-                    s[a] -= move[a]
-                    moved = True
-        if moved:
-            continue
-        # every requested move crosses a block face: take a connection if there is one
-        crossed = False
-        for a in range(3):
-            if move[a] == 0:
-                continue
-            face = 2 * a + (1 if move[a] > 0 else 0)
-            if kinds[b, face] != _CONNECTION:
-                continue
-            nb = nb_block[b, face]
-            v0 = cell[0]
-            v1 = cell[1]
-            v2 = cell[2]
-            if a == 0:
-                v0 += move[a]
-            elif a == 1:
-                v1 += move[a]
-            else:
-                v2 += move[a]
-            s[a] -= move[a]
-            t0 = s[0]
-            t1 = s[1]
-            t2 = s[2]
-            for r in range(3):
-                flip = 0
-                val = nb_off[b, face, r]
-                loc = 0.0
-                for q in range(3):
-                    p = nb_perm[b, face, r, q]
-                    if p != 0:
-                        vq = v0 if q == 0 else (v1 if q == 1 else v2)
-                        tq = t0 if q == 0 else (t1 if q == 1 else t2)
-                        val += p * vq
-                        if p < 0:
-                            flip = 1
-                            loc = 1.0 - tq
-                        else:
-                            loc = tq
-                cell[r] = val - flip
-                s[r] = loc
-            b = nb
-            for r in range(3):  # guard against an inconsistent map
-                if cell[r] < 0:
-                    cell[r] = 0
-                elif cell[r] > dims[b, r] - 2:
-                    cell[r] = dims[b, r] - 2
-            crossed = True
-            break
-        if not crossed:
+        if not _requested_moves(s, move):
+            return (INSIDE if converged else FAILED), b
+        against, outside = _against_closed_face(b, cell, s, move, dims, kinds, converged)
+        if outside:
             return OUTSIDE, b
+        pressed = pressed + 1 if against else 0
+        if pressed > _MAX_PRESSED:
+            return OUTSIDE, b
+        if _move_within_block(b, cell, s, move, dims):
+            continue
+        b_next = _cross_connection(b, cell, s, move, dims, kinds, nb_block, nb_perm, nb_off)
+        if b_next < 0:
+            return OUTSIDE, b
+        b = b_next
     return FAILED, b
+
+
+@numba.njit(cache=True, inline="always")
+def _cell_corners(base, si, sj, s):
+    """The cell's eight nodes and their trilinear weights at local s, in one order:
+    corner (di, dj, dk) is entry 4 di + 2 dj + dk."""
+    a, b, c = s[0], s[1], s[2]
+    a1, b1, c1 = 1.0 - a, 1.0 - b, 1.0 - c
+    weights = (a1 * b1 * c1, a1 * b1 * c, a1 * b * c1, a1 * b * c, a * b1 * c1, a * b1 * c, a * b * c1, a * b * c)
+    nodes = (base, base + 1, base + sj, base + sj + 1, base + si, base + si + 1, base + si + sj, base + si + sj + 1)
+    return nodes, weights
+
+
+@numba.njit(cache=True, inline="always")
+def _trilinear(values, column, nodes, weights):
+    """Σ w_n values[n, column] over the cell's corners, summed in corner order (the
+    order fixes the rounding, so every caller gets the same bits)."""
+    return (weights[0] * values[nodes[0], column] + weights[1] * values[nodes[1], column]
+            + weights[2] * values[nodes[2], column] + weights[3] * values[nodes[3], column]
+            + weights[4] * values[nodes[4], column] + weights[5] * values[nodes[5], column]
+            + weights[6] * values[nodes[6], column] + weights[7] * values[nodes[7], column])
 
 
 @numba.njit(cache=True, inline="always")
 def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
     """U, Γ, C trilinear in mapped space; u = C_p⁻¹ U_p, ω = C_p⁻¹ Γ_p."""
-    a, b, c = s[0], s[1], s[2]
-    a1, b1, c1 = 1.0 - a, 1.0 - b, 1.0 - c
-    w0 = a1 * b1 * c1
-    w1 = a1 * b1 * c
-    w2 = a1 * b * c1
-    w3 = a1 * b * c
-    w4 = a * b1 * c1
-    w5 = a * b1 * c
-    w6 = a * b * c1
-    w7 = a * b * c
-    n0 = base
-    n1 = base + 1
-    n2 = base + sj
-    n3 = base + sj + 1
-    n4 = base + si
-    n5 = base + si + 1
-    n6 = base + si + sj
-    n7 = base + si + sj + 1
-    u0 = (w0 * rec[n0, 3] + w1 * rec[n1, 3] + w2 * rec[n2, 3] + w3 * rec[n3, 3] + w4 * rec[n4, 3] + w5 * rec[n5, 3] + w6 * rec[n6, 3] + w7 * rec[n7, 3])
-    u1 = (w0 * rec[n0, 4] + w1 * rec[n1, 4] + w2 * rec[n2, 4] + w3 * rec[n3, 4] + w4 * rec[n4, 4] + w5 * rec[n5, 4] + w6 * rec[n6, 4] + w7 * rec[n7, 4])
-    u2 = (w0 * rec[n0, 5] + w1 * rec[n1, 5] + w2 * rec[n2, 5] + w3 * rec[n3, 5] + w4 * rec[n4, 5] + w5 * rec[n5, 5] + w6 * rec[n6, 5] + w7 * rec[n7, 5])
-    g0 = (w0 * rec[n0, 6] + w1 * rec[n1, 6] + w2 * rec[n2, 6] + w3 * rec[n3, 6] + w4 * rec[n4, 6] + w5 * rec[n5, 6] + w6 * rec[n6, 6] + w7 * rec[n7, 6])
-    g1 = (w0 * rec[n0, 7] + w1 * rec[n1, 7] + w2 * rec[n2, 7] + w3 * rec[n3, 7] + w4 * rec[n4, 7] + w5 * rec[n5, 7] + w6 * rec[n6, 7] + w7 * rec[n7, 7])
-    g2 = (w0 * rec[n0, 8] + w1 * rec[n1, 8] + w2 * rec[n2, 8] + w3 * rec[n3, 8] + w4 * rec[n4, 8] + w5 * rec[n5, 8] + w6 * rec[n6, 8] + w7 * rec[n7, 8])
-    m00 = (w0 * rec[n0, 9] + w1 * rec[n1, 9] + w2 * rec[n2, 9] + w3 * rec[n3, 9] + w4 * rec[n4, 9] + w5 * rec[n5, 9] + w6 * rec[n6, 9] + w7 * rec[n7, 9])
-    m01 = (w0 * rec[n0, 10] + w1 * rec[n1, 10] + w2 * rec[n2, 10] + w3 * rec[n3, 10] + w4 * rec[n4, 10] + w5 * rec[n5, 10] + w6 * rec[n6, 10] + w7 * rec[n7, 10])
-    m02 = (w0 * rec[n0, 11] + w1 * rec[n1, 11] + w2 * rec[n2, 11] + w3 * rec[n3, 11] + w4 * rec[n4, 11] + w5 * rec[n5, 11] + w6 * rec[n6, 11] + w7 * rec[n7, 11])
-    m10 = (w0 * rec[n0, 12] + w1 * rec[n1, 12] + w2 * rec[n2, 12] + w3 * rec[n3, 12] + w4 * rec[n4, 12] + w5 * rec[n5, 12] + w6 * rec[n6, 12] + w7 * rec[n7, 12])
-    m11 = (w0 * rec[n0, 13] + w1 * rec[n1, 13] + w2 * rec[n2, 13] + w3 * rec[n3, 13] + w4 * rec[n4, 13] + w5 * rec[n5, 13] + w6 * rec[n6, 13] + w7 * rec[n7, 13])
-    m12 = (w0 * rec[n0, 14] + w1 * rec[n1, 14] + w2 * rec[n2, 14] + w3 * rec[n3, 14] + w4 * rec[n4, 14] + w5 * rec[n5, 14] + w6 * rec[n6, 14] + w7 * rec[n7, 14])
-    m20 = (w0 * rec[n0, 15] + w1 * rec[n1, 15] + w2 * rec[n2, 15] + w3 * rec[n3, 15] + w4 * rec[n4, 15] + w5 * rec[n5, 15] + w6 * rec[n6, 15] + w7 * rec[n7, 15])
-    m21 = (w0 * rec[n0, 16] + w1 * rec[n1, 16] + w2 * rec[n2, 16] + w3 * rec[n3, 16] + w4 * rec[n4, 16] + w5 * rec[n5, 16] + w6 * rec[n6, 16] + w7 * rec[n7, 16])
-    m22 = (w0 * rec[n0, 17] + w1 * rec[n1, 17] + w2 * rec[n2, 17] + w3 * rec[n3, 17] + w4 * rec[n4, 17] + w5 * rec[n5, 17] + w6 * rec[n6, 17] + w7 * rec[n7, 17])
+    n, w = _cell_corners(base, si, sj, s)
+    u0, u1, u2 = _trilinear(rec, 3, n, w), _trilinear(rec, 4, n, w), _trilinear(rec, 5, n, w)
+    g0, g1, g2 = _trilinear(rec, 6, n, w), _trilinear(rec, 7, n, w), _trilinear(rec, 8, n, w)
+    m00, m01, m02 = _trilinear(rec, 9, n, w), _trilinear(rec, 10, n, w), _trilinear(rec, 11, n, w)
+    m10, m11, m12 = _trilinear(rec, 12, n, w), _trilinear(rec, 13, n, w), _trilinear(rec, 14, n, w)
+    m20, m21, m22 = _trilinear(rec, 15, n, w), _trilinear(rec, 16, n, w), _trilinear(rec, 17, n, w)
     i00 = m11 * m22 - m12 * m21
     i01 = m02 * m21 - m01 * m22
     i02 = m01 * m12 - m02 * m11
@@ -304,30 +331,10 @@ def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
 @numba.njit(cache=True, inline="always")
 def _interpolate_physical(phys, base, si, sj, s, out_u, out_w, p):
     """u_f and ω trilinear in the cell's isoparametric coordinates."""
-    a, b, c = s[0], s[1], s[2]
-    a1, b1, c1 = 1.0 - a, 1.0 - b, 1.0 - c
-    w0 = a1 * b1 * c1
-    w1 = a1 * b1 * c
-    w2 = a1 * b * c1
-    w3 = a1 * b * c
-    w4 = a * b1 * c1
-    w5 = a * b1 * c
-    w6 = a * b * c1
-    w7 = a * b * c
-    n0 = base
-    n1 = base + 1
-    n2 = base + sj
-    n3 = base + sj + 1
-    n4 = base + si
-    n5 = base + si + 1
-    n6 = base + si + sj
-    n7 = base + si + sj + 1
-    out_u[p, 0] = w0 * phys[n0, 0] + w1 * phys[n1, 0] + w2 * phys[n2, 0] + w3 * phys[n3, 0] + w4 * phys[n4, 0] + w5 * phys[n5, 0] + w6 * phys[n6, 0] + w7 * phys[n7, 0]
-    out_u[p, 1] = w0 * phys[n0, 1] + w1 * phys[n1, 1] + w2 * phys[n2, 1] + w3 * phys[n3, 1] + w4 * phys[n4, 1] + w5 * phys[n5, 1] + w6 * phys[n6, 1] + w7 * phys[n7, 1]
-    out_u[p, 2] = w0 * phys[n0, 2] + w1 * phys[n1, 2] + w2 * phys[n2, 2] + w3 * phys[n3, 2] + w4 * phys[n4, 2] + w5 * phys[n5, 2] + w6 * phys[n6, 2] + w7 * phys[n7, 2]
-    out_w[p, 0] = w0 * phys[n0, 3] + w1 * phys[n1, 3] + w2 * phys[n2, 3] + w3 * phys[n3, 3] + w4 * phys[n4, 3] + w5 * phys[n5, 3] + w6 * phys[n6, 3] + w7 * phys[n7, 3]
-    out_w[p, 1] = w0 * phys[n0, 4] + w1 * phys[n1, 4] + w2 * phys[n2, 4] + w3 * phys[n3, 4] + w4 * phys[n4, 4] + w5 * phys[n5, 4] + w6 * phys[n6, 4] + w7 * phys[n7, 4]
-    out_w[p, 2] = w0 * phys[n0, 5] + w1 * phys[n1, 5] + w2 * phys[n2, 5] + w3 * phys[n3, 5] + w4 * phys[n4, 5] + w5 * phys[n5, 5] + w6 * phys[n6, 5] + w7 * phys[n7, 5]
+    n, w = _cell_corners(base, si, sj, s)
+    for d in range(3):
+        out_u[p, d] = _trilinear(phys, d, n, w)
+        out_w[p, d] = _trilinear(phys, 3 + d, n, w)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -379,7 +386,7 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
             st, b = _walk(x0, x1, x2, b, c, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move)
             resolve = True
         if st == INSIDE:
-            for settle in range(3):
+            for _ in range(3):
                 # a point within FACE_BAND of a face between two cells takes the upper
                 # cell, whichever cell its Newton iteration ran in (a band far wider than
                 # round-off, so the choice is the same from either side)
@@ -469,18 +476,18 @@ class LocationCache:
     local: np.ndarray  # (N, 3) float64
 
     @classmethod
-    def cold(cls, n: int) -> "LocationCache":
+    def cold(cls, n: int) -> LocationCache:
         return cls(np.full(n, -1, dtype=np.int64), np.zeros((n, 3), dtype=np.int64), np.full((n, 3), 0.5))
 
     def __len__(self):
         return len(self.block)
 
-    def take(self, index) -> "LocationCache":
+    def take(self, index) -> LocationCache:
         index = np.asarray(index)
         return LocationCache(np.ascontiguousarray(self.block[index]), np.ascontiguousarray(self.cell[index]),
                              np.ascontiguousarray(self.local[index]))
 
-    def concatenate(self, other: "LocationCache") -> "LocationCache":
+    def concatenate(self, other: LocationCache) -> LocationCache:
         return LocationCache(np.concatenate([self.block, other.block]), np.concatenate([self.cell, other.cell]),
                              np.concatenate([self.local, other.local]))
 

@@ -99,8 +99,25 @@ class SolidBodyRotation:
         return np.broadcast_to(2.0 * self.angular_velocity, x.shape).copy()
 
 
+@dataclass(frozen=True, kw_only=True)
+class _AboutAnAxis:
+    """A flow symmetric about the axis ê (``axis``, made a unit vector) through o
+    (``origin``); both keyword-only, after the flow's own fields."""
+
+    axis: np.ndarray = (0.0, 0.0, 1.0)
+    origin: np.ndarray = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "axis", _vector("axis", self.axis, unit=True))
+        object.__setattr__(self, "origin", _vector("origin", self.origin))
+
+    def _about_axis(self, x):
+        """(x⊥, r) of points x about the axis."""
+        return _axial_split(_points(x), self.origin, self.axis)
+
+
 @dataclass(frozen=True)
-class CouetteFlow:
+class CouetteFlow(_AboutAnAxis):
     """Circular Couette flow between coaxial cylinders.
 
     Cylinders of radii R₁ (``inner_radius``, may be 0 for no inner cylinder) and
@@ -117,8 +134,6 @@ class CouetteFlow:
     outer_radius: float
     inner_angular_velocity: float
     outer_angular_velocity: float
-    axis: np.ndarray = (0.0, 0.0, 1.0)
-    origin: np.ndarray = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         _scalar("inner_radius", self.inner_radius, nonnegative=True)
@@ -128,8 +143,7 @@ class CouetteFlow:
                              f"allowed: > inner_radius = {self.inner_radius!r}")
         _scalar("inner_angular_velocity", self.inner_angular_velocity)
         _scalar("outer_angular_velocity", self.outer_angular_velocity)
-        object.__setattr__(self, "axis", _vector("axis", self.axis, unit=True))
-        object.__setattr__(self, "origin", _vector("origin", self.origin))
+        super().__post_init__()
 
     @property
     def coefficients(self) -> tuple[float, float]:
@@ -141,7 +155,7 @@ class CouetteFlow:
         return a, b
 
     def _radius_checked(self, x):
-        perpendicular, r = _axial_split(_points(x), self.origin, self.axis)
+        perpendicular, r = self._about_axis(x)
         lo = self.inner_radius * (1.0 - _RADIUS_SLACK)
         hi = self.outer_radius * (1.0 + _RADIUS_SLACK)
         if r.size and (r.min() < lo or r.max() > hi):
@@ -163,7 +177,7 @@ class CouetteFlow:
 
 
 @dataclass(frozen=True)
-class PoiseuilleFlow:
+class PoiseuilleFlow(_AboutAnAxis):
     """Fully developed laminar flow in a straight pipe of radius R along ê through o.
 
         u_f = U_max (1 − r²/R²) ê,   U_max = 2 Ū (Ū the mean velocity),
@@ -174,14 +188,11 @@ class PoiseuilleFlow:
 
     radius: float
     mean_velocity: float
-    axis: np.ndarray = (0.0, 0.0, 1.0)
-    origin: np.ndarray = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         _scalar("radius", self.radius, positive=True)
         _scalar("mean_velocity", self.mean_velocity)
-        object.__setattr__(self, "axis", _vector("axis", self.axis, unit=True))
-        object.__setattr__(self, "origin", _vector("origin", self.origin))
+        super().__post_init__()
 
     @property
     def centreline_velocity(self) -> float:
@@ -189,7 +200,7 @@ class PoiseuilleFlow:
         return 2.0 * self.mean_velocity
 
     def _radius_checked(self, x):
-        perpendicular, r = _axial_split(_points(x), self.origin, self.axis)
+        perpendicular, r = self._about_axis(x)
         if r.size and r.max() > self.radius * (1.0 + _RADIUS_SLACK):
             raise ValueError(f"Poiseuille flow is defined for r <= {self.radius}; "
                              f"got a point at r = {r.max():.6g}")

@@ -119,41 +119,35 @@ def _bin_tetrahedra(points, tets, usable, lower, bin_size, n_bins, inflate):
 
 @njit(cache=True)
 def _closest_point_on_triangle(p, a, b, c, out):
-    """The point of triangle abc nearest to p (by the Voronoi regions of its features)."""
+    """The point of triangle abc nearest to p, by the Voronoi regions of its features
+    (Ericson, Real-Time Collision Detection, 5.1.5), tested in his order: vertex a,
+    vertex b, edge ab, vertex c, edge ac, edge bc, the face."""
     ab = b - a
     ac = c - a
     ap = p - a
-    d1 = ab @ ap
-    d2 = ac @ ap
+    bp = p - b
+    cp = p - c
+    d1, d2 = ab @ ap, ac @ ap
+    d3, d4 = ab @ bp, ac @ bp
+    d5, d6 = ab @ cp, ac @ cp
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
     if d1 <= 0.0 and d2 <= 0.0:
         out[:] = a
-        return
-    bp = p - b
-    d3 = ab @ bp
-    d4 = ac @ bp
-    if d3 >= 0.0 and d4 <= d3:
+    elif d3 >= 0.0 and d4 <= d3:
         out[:] = b
-        return
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+    elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         out[:] = a + d1 / (d1 - d3) * ab
-        return
-    cp = p - c
-    d5 = ab @ cp
-    d6 = ac @ cp
-    if d6 >= 0.0 and d5 <= d6:
+    elif d6 >= 0.0 and d5 <= d6:
         out[:] = c
-        return
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+    elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         out[:] = a + d2 / (d2 - d6) * ac
-        return
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+    elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
         out[:] = b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b)
-        return
-    scale = 1.0 / (va + vb + vc)
-    out[:] = a + ab * (vb * scale) + ac * (vc * scale)
+    else:
+        scale = 1.0 / (va + vb + vc)
+        out[:] = a + ab * (vb * scale) + ac * (vc * scale)
 
 
 @njit(cache=True)
@@ -361,7 +355,7 @@ def read_velocity_field(path, field: str | None = None, *, outside_tolerance: fl
     ``field`` names the point-data array (default: the first of :data:`VELOCITY_NAMES`
     present, or the only 3-component point array).
     """
-    import meshio   # I/O at the edge: only this function touches files
+    import meshio  # I/O at the edge: only this function touches files
 
     source = repr(str(path))
     mesh = meshio.read(path)

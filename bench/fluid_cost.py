@@ -18,7 +18,6 @@ fluid_ns_per_particle_step).
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 import sys
@@ -33,6 +32,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import drum_uniform as du  # noqa: E402
+from mesh_wall import write_rows  # noqa: E402
 
 import fluid  # noqa: E402
 import grids  # noqa: E402
@@ -82,13 +82,7 @@ def main(argv=None):
                              fluid_ns_per_particle_step=round((seconds - base) / (n * args.steps) * 1e9, 2)))
             print(f"N={n:>7} interval={k:>3}  contact {base:.3f} s  coupled {seconds:.3f} s  "
                   f"+{100 * added:.1f} %", flush=True)
-    out = HERE / "results" / "fluid_cost.csv"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"wrote {out}")
+    write_rows(HERE / "results" / "fluid_cost.csv", rows)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,17 @@ from particles.timestep import ContactResolutionWarning
 D, L = 0.05, 0.09
 
 
+def write_rows(path, rows):
+    """rows (dicts with the same keys) as a CSV table at path; its folder is made."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {path}")
+
+
 def best_of(f, repeats):
     times = []
     for _ in range(repeats):
@@ -34,6 +45,40 @@ def best_of(f, repeats):
         out = f()
         times.append(time.perf_counter() - t)
     return min(times), out
+
+
+def time_wall(name, wall, dem):
+    """The times of build_wall_list and wall_forces for one wall on dem's state, as a row."""
+    st, tab = dem.state, dem.tables
+    ws = W.WallSet(wall)
+    args_b = (st.position, st.radius, ws.element_type, ws.element_params, dem.skin, 40 * st.n)
+    W.build_wall_list(*args_b)                       # compile
+    t_build, (rs, el, over) = best_of(lambda: W.build_wall_list(*args_b), 5)
+    assert not over
+    el = el[: rs[-1]].copy()
+    hist = np.zeros((len(el), 3))
+    touch = np.zeros(len(el), np.uint8)
+    fa = np.zeros((st.n, 3), np.int64)
+    ta = np.zeros((st.n, 3), np.int64)
+
+    def call():
+        return W.wall_forces(
+            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, rs, el, hist, touch,
+            ws.element_type, ws.element_params, tab.wall_kn, tab.wall_kt, tab.wall_cn, tab.wall_ct,
+            tab.wall_mu, tab.wall_mu_roll, dem.dt, fa, ta, 1.0 / dem.force_quantum, 1.0 / dem.torque_quantum,
+            dem.force_limit, False, np.zeros((0, 3)), np.zeros(0))
+
+    call()
+    t_forces, (n_contacts, _) = best_of(call, 20)
+    t_brute = float("nan")
+    if ws.n_elements < 10000:
+        t_brute, ref = best_of(lambda: W.build_wall_list_brute_force(*args_b), 1)
+        assert np.array_equal(ref[0], rs) and np.array_equal(ref[1][: rs[-1]], el)
+    print(f"{name:>16}: {ws.n_elements:6d} elements, {len(el):6d} candidates, {n_contacts:5d} contacts; "
+          f"build_wall_list {1e3 * t_build:7.2f} ms (brute force {1e3 * t_brute:8.0f} ms), "
+          f"wall_forces {1e3 * t_forces:6.2f} ms per step")
+    return dict(wall=name, elements=ws.n_elements, particles=st.n, candidates=len(el), contacts=n_contacts,
+                build_wall_list_ms=1e3 * t_build, brute_force_ms=1e3 * t_brute, wall_forces_ms=1e3 * t_forces)
 
 
 def main():
@@ -52,48 +97,13 @@ def main():
     dem.step(args.settle)
     print(f"settled {state.n} particles for {args.settle} steps in {time.perf_counter() - t:.1f} s; "
           f"{dem.n_wall_contacts} wall contacts")
-    st, tab = dem.state, dem.tables
     walls = {"analytic drum": [drum]}
     for around, axial in ((48, 72), (192, 144)):
         wt = grids.wall_triangles(grids.drum(D, L, cells_around=around, cells_axial=axial,
                                              angular_velocity=drum.angular_velocity))
         walls[f"mesh {around}x{axial}"] = [W.Triangles(wt.vertices, wt.velocity, wt.angular_velocity, wt.origin)]
-    rows = []
-    for name, wall in walls.items():
-        ws = W.WallSet(wall)
-        args_b = (st.position, st.radius, ws.element_type, ws.element_params, dem.skin, 40 * st.n)
-        W.build_wall_list(*args_b)                       # compile
-        t_build, (rs, el, over) = best_of(lambda: W.build_wall_list(*args_b), 5)
-        assert not over
-        el = el[: rs[-1]].copy()
-        hist = np.zeros((len(el), 3))
-        touch = np.zeros(len(el), np.uint8)
-        fa = np.zeros((st.n, 3), np.int64)
-        ta = np.zeros((st.n, 3), np.int64)
-        call = lambda: W.wall_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, rs, el, hist, touch,
-            ws.element_type, ws.element_params, tab.wall_kn, tab.wall_kt, tab.wall_cn, tab.wall_ct,
-            tab.wall_mu, tab.wall_mu_roll, dem.dt, fa, ta, 1.0 / dem.force_quantum, 1.0 / dem.torque_quantum,
-            dem.force_limit, False, np.zeros((0, 3)), np.zeros(0))
-        call()
-        t_forces, (n_contacts, _) = best_of(call, 20)
-        t_brute = float("nan")
-        if ws.n_elements < 10000:
-            t_brute, ref = best_of(lambda: W.build_wall_list_brute_force(*args_b), 1)
-            assert np.array_equal(ref[0], rs) and np.array_equal(ref[1][: rs[-1]], el)
-        rows.append(dict(wall=name, elements=ws.n_elements, particles=st.n, candidates=len(el),
-                         contacts=n_contacts, build_wall_list_ms=1e3 * t_build,
-                         brute_force_ms=1e3 * t_brute, wall_forces_ms=1e3 * t_forces))
-        print(f"{name:>16}: {ws.n_elements:6d} elements, {len(el):6d} candidates, {n_contacts:5d} contacts; "
-              f"build_wall_list {1e3 * t_build:7.2f} ms (brute force {1e3 * t_brute:8.0f} ms), "
-              f"wall_forces {1e3 * t_forces:6.2f} ms per step")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"wrote {out}")
+    rows = [time_wall(name, wall, dem) for name, wall in walls.items()]
+    write_rows(args.out, rows)
 
 
 if __name__ == "__main__":

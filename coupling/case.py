@@ -219,6 +219,8 @@ class Case:
 
 
 def parse_case(data: dict, where: str = "case") -> Case:
+    """A validated :class:`Case` from a case file's tables; every key is checked in a
+    fixed order, and the first fault raises a :class:`CaseError`."""
     top = dict(data)
     for key in top:
         if key not in SCHEMA:
@@ -227,6 +229,38 @@ def parse_case(data: dict, where: str = "case") -> Case:
     t = _table(top.get("time", {}), "time", TIME, required=("step",))
     if not math.isfinite(math.hypot(*t.get("gravity", (0.0, 0.0, 0.0)))):
         raise CaseError(f"time.gravity = {list(t['gravity'])} is invalid; allowed: a vector of finite length")
+    species = _parse_species(top)
+    names = [s.name for s in species]
+    drum, drum_walls = _parse_drum(top)
+    planes = _parse_planes(top)
+    grid = _parse_grid(top)
+    if drum is None and not planes and grid is None:
+        raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or a [grid]")
+    dt = t["step"]
+    duration, steps = _duration_and_steps(t, drum)
+    if ("fill" in top) == ("release" in top):
+        raise CaseError("give the particles by a [fill] of the drum or a [release] in a box, one of the two")
+    fill = _parse_fill(top["fill"], names, drum) if "fill" in top else None
+    release = _parse_release(top["release"], names) if "release" in top else None
+    fluid = _check_fluid(_table(top["fluid"], "fluid", FLUID), grid, drum) if "fluid" in top else None
+    intervals = _output_intervals(_table(top.get("output", {}), "output", OUTPUT), dt, duration, steps)
+    analysis = _parse_analysis(top, intervals["sample_every"], drum, species)
+    nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
+    d_max = max(s.diameter for s in species)
+    if nb.get("skin", 0.0) > MAX_SKIN_DIAMETERS * d_max:
+        raise CaseError(f"neighbours.skin = {nb['skin']!r} is invalid; allowed: a number > 0 and at most "
+                        f"{MAX_SKIN_DIAMETERS} of the largest diameters ({MAX_SKIN_DIAMETERS * d_max:g} m)")
+    sub_blocks, balance = _parse_parallel(top, drum)
+    if drum is not None:
+        _check_drum_walls(drum, drum_walls, grid)
+    return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
+                species=species, drum=drum, planes=planes, fill=fill, **intervals,
+                skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
+                analysis=analysis, description=_typed("description", top.get("description", ""), "str"),
+                drum_walls=drum_walls, source=data)
+
+
+def _parse_species(top: dict) -> list[Species]:
     species = []
     raw_species = _typed("species", top.get("species", []), "list")
     if not raw_species:
@@ -241,33 +275,47 @@ def parse_case(data: dict, where: str = "case") -> Case:
     names = [s.name for s in species]
     if len(set(names)) != len(names):
         raise CaseError(f"species: names must be unique; got {names}")
-    drum = None
-    if "drum" in top:
-        d = _table(top["drum"], "drum", DRUM, required=("diameter", "length"))
-        rps = d.pop("revolutions_per_second", 0.0)
-        drum_walls = d.pop("walls", "analytic")
-        if drum_walls not in DRUM_WALLS:
-            raise CaseError(f"drum.walls = {drum_walls!r} is unknown; valid: {', '.join(DRUM_WALLS)}")
-        drum = Drum(angular_velocity=2 * math.pi * rps, **d)
+    return species
+
+
+def _parse_drum(top: dict) -> tuple[Drum | None, str]:
+    """The [drum] (None without one) and where its walls come from."""
+    if "drum" not in top:
+        return None, "analytic"
+    d = _table(top["drum"], "drum", DRUM, required=("diameter", "length"))
+    rps = d.pop("revolutions_per_second", 0.0)
+    drum_walls = d.pop("walls", "analytic")
+    if drum_walls not in DRUM_WALLS:
+        raise CaseError(f"drum.walls = {drum_walls!r} is unknown; valid: {', '.join(DRUM_WALLS)}")
+    return Drum(angular_velocity=2 * math.pi * rps, **d), drum_walls
+
+
+def _parse_planes(top: dict) -> list[Plane]:
     planes = []
     for k, w in enumerate(_typed("walls", top.get("walls", []), "list")):
         w = _table(w, f"walls[{k}]", PLANE, required=("type", "point", "normal"))
         if w.pop("type") != "plane":
             raise CaseError(f"walls[{k}].type is invalid; allowed: 'plane' (the drum has its own [drum] table)")
         planes.append(Plane(**w))
-    grid = None
-    if "grid" in top:
-        grid = _table(top["grid"], "grid", GRID, required=("builder",))
-        if grid["builder"] not in GRID_BUILDERS:
-            raise CaseError(f"grid.builder = {grid['builder']!r} is unknown; valid: {', '.join(GRID_BUILDERS)}")
-        import inspect
+    return planes
 
-        import grids.builders
-        params = inspect.signature(getattr(grids.builders, grid["builder"])).parameters
-        _check_grid_options(grid["builder"], grid.get("options", {}), params)
-    if drum is None and not planes and grid is None:
-        raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or a [grid]")
-    dt = t["step"]
+
+def _parse_grid(top: dict) -> dict | None:
+    if "grid" not in top:
+        return None
+    grid = _table(top["grid"], "grid", GRID, required=("builder",))
+    if grid["builder"] not in GRID_BUILDERS:
+        raise CaseError(f"grid.builder = {grid['builder']!r} is unknown; valid: {', '.join(GRID_BUILDERS)}")
+    import inspect
+
+    import grids.builders
+    params = inspect.signature(getattr(grids.builders, grid["builder"])).parameters
+    _check_grid_options(grid["builder"], grid.get("options", {}), params)
+    return grid
+
+
+def _duration_and_steps(t: dict, drum: Drum | None) -> tuple[float, int]:
+    """The run's length in seconds, from [time] duration or revolutions, and in steps."""
     if "duration" in t and "revolutions" in t:
         raise CaseError("time: give duration or revolutions, not both")
     if "revolutions" in t:
@@ -278,43 +326,50 @@ def parse_case(data: dict, where: str = "case") -> Case:
         duration = t["duration"]
     else:
         raise CaseError("time: missing key 'duration' (or 'revolutions')")
-    steps = _step_count(duration, dt, "time.revolutions" if "revolutions" in t else "time.duration",
+    steps = _step_count(duration, t["step"], "time.revolutions" if "revolutions" in t else "time.duration",
                         t.get("revolutions", duration))
-    if ("fill" in top) == ("release" in top):
-        raise CaseError("give the particles by a [fill] of the drum or a [release] in a box, one of the two")
-    fill = release = None
-    if "fill" in top:
-        f = _table(top["fill"], "fill", FILL, required=("counts",))
-        for sp_name in f["counts"]:
-            if sp_name not in names:
-                raise _unknown("fill.counts", sp_name, names)
-        if drum is None:
-            raise CaseError("fill needs a [drum] to fill; elsewhere use a [release] box")
-        fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
-                "counts": [f["counts"].get(n, 0) for n in names], "seed": f.get("seed", 0),
-                "gap": f.get("gap", 0.05)}
-        if fill["gap"] < 0:
-            raise CaseError(f"fill.gap = {fill['gap']!r} is invalid; allowed: a number >= 0 (the lattice spacing "
-                            "is (1 + gap) times the largest diameter)")
-        from .fill import ARRANGEMENTS, METHODS
-        if fill["method"] not in METHODS:
-            raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
-        if fill["arrangement"] not in ARRANGEMENTS:
-            raise CaseError(f"fill.arrangement = {fill['arrangement']!r} is unknown; valid: {', '.join(ARRANGEMENTS)}")
-    else:
-        r = _table(top["release"], "release", RELEASE, required=("counts", "lower", "upper"))
-        for sp_name in r["counts"]:
-            if sp_name not in names:
-                raise _unknown("release.counts", sp_name, names)
-        if any(lo >= hi for lo, hi in zip(r["lower"], r["upper"])):
-            raise CaseError(f"release: lower {list(r['lower'])} must be below upper {list(r['upper'])} on every axis")
-        release = {"counts": [r["counts"].get(n, 0) for n in names], "lower": r["lower"], "upper": r["upper"],
-                   "velocity": r.get("velocity", (0.0, 0.0, 0.0)), "seed": r.get("seed", 0)}
-    fluid = None
-    if "fluid" in top:
-        fluid = _table(top["fluid"], "fluid", FLUID)
-        fluid = _check_fluid(fluid, grid, drum)
-    o = _table(top.get("output", {}), "output", OUTPUT)
+    return duration, steps
+
+
+def _species_counts(table: dict, where: str, names: list[str]) -> list[int]:
+    """The counts of a [fill] or [release], one per species in the case's order."""
+    for sp_name in table["counts"]:
+        if sp_name not in names:
+            raise _unknown(f"{where}.counts", sp_name, names)
+    return [table["counts"].get(n, 0) for n in names]
+
+
+def _parse_fill(raw: dict, names: list[str], drum: Drum | None) -> dict:
+    f = _table(raw, "fill", FILL, required=("counts",))
+    counts = _species_counts(f, "fill", names)
+    if drum is None:
+        raise CaseError("fill needs a [drum] to fill; elsewhere use a [release] box")
+    fill = {"method": f.get("method", "lattice"), "arrangement": f.get("arrangement", "mixed"),
+            "counts": counts, "seed": f.get("seed", 0), "gap": f.get("gap", 0.05)}
+    if fill["gap"] < 0:
+        raise CaseError(f"fill.gap = {fill['gap']!r} is invalid; allowed: a number >= 0 (the lattice spacing "
+                        "is (1 + gap) times the largest diameter)")
+    from .fill import ARRANGEMENTS, METHODS
+    if fill["method"] not in METHODS:
+        raise CaseError(f"fill.method = {fill['method']!r} is unknown; valid: {', '.join(METHODS)}")
+    if fill["arrangement"] not in ARRANGEMENTS:
+        raise CaseError(f"fill.arrangement = {fill['arrangement']!r} is unknown; "
+                        f"valid: {', '.join(ARRANGEMENTS)}")
+    return fill
+
+
+def _parse_release(raw: dict, names: list[str]) -> dict:
+    r = _table(raw, "release", RELEASE, required=("counts", "lower", "upper"))
+    counts = _species_counts(r, "release", names)
+    if any(lo >= hi for lo, hi in zip(r["lower"], r["upper"], strict=True)):
+        raise CaseError(f"release: lower {list(r['lower'])} must be below upper {list(r['upper'])} on every axis")
+    return {"counts": counts, "lower": r["lower"], "upper": r["upper"],
+            "velocity": r.get("velocity", (0.0, 0.0, 0.0)), "seed": r.get("seed", 0)}
+
+
+def _output_intervals(o: dict, dt: float, duration: float, steps: int) -> dict:
+    """Steps between snapshots, checkpoints, log lines and samples (0: none), as
+    :class:`Case` fields."""
     if "snapshot_interval" in o and "snapshots" in o:
         raise CaseError("output: give snapshot_interval or snapshots, not both")
     if "snapshots" in o:
@@ -323,9 +378,16 @@ def parse_case(data: dict, where: str = "case") -> Case:
         every = max(1, steps // o["snapshots"])
     else:
         every = max(1, int(round(o.get("snapshot_interval", duration / 40) / dt)))
-    checkpoint_every = max(1, int(round(o["checkpoint_interval"] / dt))) if "checkpoint_interval" in o else 0
-    log_every = max(1, int(round(o["log_interval"] / dt))) if "log_interval" in o else max(1, steps // 20)
-    sample_every = max(1, int(round(o["sample_interval"] / dt))) if "sample_interval" in o else 0
+
+    def steps_of(key, default):
+        return max(1, int(round(o[key] / dt))) if key in o else default
+
+    return {"snapshot_every": every, "checkpoint_every": steps_of("checkpoint_interval", 0),
+            "log_every": steps_of("log_interval", max(1, steps // 20)),
+            "sample_every": steps_of("sample_interval", 0)}
+
+
+def _parse_analysis(top: dict, sample_every: int, drum: Drum | None, species: list[Species]) -> dict:
     analysis = _table(top.get("analysis", {}), "analysis", ANALYSIS)
     if analysis and not sample_every:
         raise CaseError("analysis needs [output] sample_interval: the analysis works on position samples")
@@ -335,11 +397,11 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"analysis.average_to = {analysis['average_to']:g} is invalid; allowed: a time after "
                         f"analysis.average_from = {analysis.get('average_from', 20.0):g} s")
     _check_analysis_sizes(analysis, drum, min(s.diameter for s in species))
-    nb = _table(top.get("neighbours", {}), "neighbours", NEIGHBOURS)
-    d_max = max(s.diameter for s in species)
-    if nb.get("skin", 0.0) > MAX_SKIN_DIAMETERS * d_max:
-        raise CaseError(f"neighbours.skin = {nb['skin']!r} is invalid; allowed: a number > 0 and at most "
-                        f"{MAX_SKIN_DIAMETERS} of the largest diameters ({MAX_SKIN_DIAMETERS * d_max:g} m)")
+    return analysis
+
+
+def _parse_parallel(top: dict, drum: Drum | None) -> tuple[int, bool | None]:
+    """[parallel]: the number of sub-blocks and whether their cuts follow the particles."""
     par = _table(top.get("parallel", {}), "parallel", PARALLEL)
     sub_blocks = par.get("sub_blocks", 1)
     if sub_blocks < 1:
@@ -348,15 +410,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
     if balance and drum is None:
         raise CaseError("parallel.balance = true is invalid without a [drum]; allowed: it balances the drum's "
                         "axial sub-blocks (a grid case is split by its blocks)")
-    if drum is not None:
-        _check_drum_walls(drum, drum_walls, grid)
-    return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
-                species=species, drum=drum, planes=planes, fill=fill, snapshot_every=every,
-                checkpoint_every=checkpoint_every, log_every=log_every,
-                skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
-                sample_every=sample_every, analysis=analysis,
-                description=_typed("description", top.get("description", ""), "str"),
-                drum_walls=drum_walls if drum is not None else "analytic", source=data)
+    return sub_blocks, balance
 
 
 def _check_drum_walls(drum: Drum, walls: str, grid: dict | None):
@@ -429,11 +483,12 @@ def _check_grid_options(builder: str, options: dict, params) -> None:
     """Each option of a grid builder typed as its default is, counts >= 1, and the
     product of the counts bounded before anything is allocated."""
     where = f"grid.options ({builder})"
+    settable = (int, float, str, tuple)     # the builder parameters a case file can give
     cells = 1
     for key, value in options.items():
         default = params[key].default if key in params else None
-        if key not in params or not isinstance(default, (int, float, str, tuple)):
-            raise _unknown(where, key, [k for k, p in params.items() if isinstance(p.default, (int, float, str, tuple))])
+        if key not in params or not isinstance(default, settable):
+            raise _unknown(where, key, [k for k, p in params.items() if isinstance(p.default, settable)])
         name = f"grid.options.{key}"
         if isinstance(default, tuple):
             kind = "int" if all(isinstance(d, int) for d in default) else "number"

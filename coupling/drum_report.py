@@ -214,107 +214,122 @@ def draw_report(samples: Samples, folder, options: ReportOptions, summary: dict,
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     t0, t1 = summary["window"]["from"], summary["window"]["to"]
-    window = samples.window(t0, t1)
-    names = samples.species_names
-    present = [n for n in names if summary["counts"][n] > 0]
+    present = [n for n in samples.species_names if summary["counts"][n] > 0]
     frame = analysis.DrumFrame.of(samples)
-    span = f"t = {t0:.3g} to {t1:.3g} s, {window.n_frames} frames"
+    span = f"t = {t0:.3g} to {t1:.3g} s, {samples.window(t0, t1).n_frames} frames"
 
     s_edges, h_edges, maps = series["maps"]
     draw_maps(plt, folder, s_edges, h_edges, {n: maps[n] for n in present}, frame, options, title, span)
+    draw_axial_profiles(plt, folder, series["axial"], present, frame, f"{title} axial profiles ({span}; "
+                        f"slices {options.axial_bin * 1e3:g} mm)".strip())
+    if "lacey" in series:
+        draw_lacey(plt, folder, series["lacey"], options.lacey_cell,
+                   f"{title} mixing of {present[0]} (cubic bins)".strip())
+    draw_end_slices(plt, folder, series["ends"], summary, title)
+    draw_repose(plt, folder, series["angle"], summary, title)
+    draw_speed_ratios(plt, folder, summary["regime"]["wall_layer"]["histogram"],
+                      summary["regime"]["wall_layer"]["riding_fraction"], f"{title} wall layer ({span})")
+    draw_circulation(plt, folder, series["end_view"], frame, title)
+    draw_top_views(plt, folder, samples, options.snapshot_times, frame, title)
+    _atomic_text(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
 
-    # axial profiles
-    edges, share, fraction = series["axial"]
+
+def _finish(plt, fig, path: Path, **layout):
+    """Lay the figure out, write it to path and free it."""
+    fig.tight_layout(**layout)
+    _savefig(fig, path)
+    plt.close(fig)
+
+
+def draw_axial_profiles(plt, folder: Path, axial, present: list[str], frame, title: str):
+    """axial_profiles.png and .csv: each species' share and number fraction per axial slice."""
+    edges, share, fraction = axial
     centres = 0.5 * (edges[1:] + edges[:-1]) / frame.length
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for name in present:
         a1.plot(centres, share[name] / (edges[1] - edges[0]) * frame.length, label=name)
         a2.plot(centres, fraction[name], label=name)
     a1.axhline(1.0, color="k", lw=0.6, ls=":")
-    a1.set_ylabel("share per slice / uniform"); a1.legend()
-    a2.set_ylabel("number fraction in slice"); a2.set_xlabel("x / L"); a2.set_ylim(0, 1)
-    fig.suptitle(f"{title} axial profiles ({span}; slices {options.axial_bin * 1e3:g} mm)".strip())
-    fig.tight_layout()
-    _savefig(fig, folder / "axial_profiles.png"); plt.close(fig)
+    a1.set_ylabel("share per slice / uniform")
+    a1.legend()
+    a2.set(ylabel="number fraction in slice", xlabel="x / L", ylim=(0, 1))
+    fig.suptitle(title)
+    _finish(plt, fig, folder / "axial_profiles.png")
     header, cols = ["x_over_L"], [centres]
     for name in present:
         header += [f"share_{name}", f"fraction_{name}"]
         cols += [share[name], fraction[name]]
     _csv(folder / "axial_profiles.csv", header, cols)
 
-    # Lacey index over the whole run, with half and 1.5 times the bin size for the sensitivity
-    if "lacey" in series:
-        t, m, n_bar = series["lacey"][1.0]
-        fig, ax = plt.subplots(figsize=(7, 3.6))
-        header, cols = ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar]
-        for factor, style in ((0.5, ":"), (1.5, "--")):
-            cell = factor * options.lacey_cell
-            other = series["lacey"][factor][1]
-            ax.plot(t, other, lw=0.6, ls=style, color="0.45", label=f"{cell * 1e3:g} mm bins")
-            header.append(f"lacey_index_{cell * 1e3:g}mm")
-            cols.append(other)
-        ax.plot(t, m, lw=0.9, color="C0", label=f"{options.lacey_cell * 1e3:g} mm bins")
-        ax.axhline(0.8, color="r", lw=0.6, ls="--")
-        ax.set_xlabel("t [s]"); ax.set_ylabel("Lacey index M"); ax.set_ylim(-0.1, 1.3)
-        ax.legend(fontsize=8, loc="lower right")
-        ax.set_title(f"{title} mixing of {present[0]} (cubic bins)".strip())
-        fig.tight_layout()
-        _savefig(fig, folder / "lacey.png"); plt.close(fig)
-        _csv(folder / "lacey.csv", header, cols)
 
-    # end slices over the whole run
-    large = names.index(summary["end_slices"]["species"])
-    width = summary["end_slices"]["width"]
-    ends = series["ends"]
+def draw_lacey(plt, folder: Path, lacey: dict, lacey_cell: float, title: str):
+    """lacey.png and .csv: Lacey's index over the whole run, with half and 1.5 times the
+    bin size for the sensitivity to it (``lacey`` maps the factor to (t, M, mean count))."""
+    t, m, n_bar = lacey[1.0]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    header, cols = ["time_s", "lacey_index", "mean_particles_per_bin"], [t, m, n_bar]
+    for factor, style in ((0.5, ":"), (1.5, "--")):
+        cell = factor * lacey_cell
+        other = lacey[factor][1]
+        ax.plot(t, other, lw=0.6, ls=style, color="0.45", label=f"{cell * 1e3:g} mm bins")
+        header.append(f"lacey_index_{cell * 1e3:g}mm")
+        cols.append(other)
+    ax.plot(t, m, lw=0.9, color="C0", label=f"{lacey_cell * 1e3:g} mm bins")
+    ax.axhline(0.8, color="r", lw=0.6, ls="--")
+    ax.set(xlabel="t [s]", ylabel="Lacey index M", ylim=(-0.1, 1.3), title=title)
+    ax.legend(fontsize=8, loc="lower right")
+    _finish(plt, fig, folder / "lacey.png")
+    _csv(folder / "lacey.csv", header, cols)
+
+
+def draw_end_slices(plt, folder: Path, ends: dict, summary: dict, title: str):
+    """end_slices.png and .csv: the large species' number fraction near the end walls."""
+    name, width = summary["end_slices"]["species"], summary["end_slices"]["width"]
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(ends["time"], ends["both_ends"], lw=0.8, label="both end slices")
     ax.plot(ends["time"], ends["overall"], "k--", lw=0.8, label="whole drum")
-    ax.axvspan(t0, t1, color="0.9", zorder=0, label="averaging window")
-    ax.set_xlabel("t [s]"); ax.set_ylabel(f"{names[large]} number fraction"); ax.set_ylim(0, 1); ax.legend()
-    ax.set_title(f"{title} {names[large]} within {width * 1e3:.3g} mm of the end walls".strip())
-    fig.tight_layout()
-    _savefig(fig, folder / "end_slices.png"); plt.close(fig)
+    ax.axvspan(summary["window"]["from"], summary["window"]["to"], color="0.9", zorder=0, label="averaging window")
+    ax.set(xlabel="t [s]", ylabel=f"{name} number fraction", ylim=(0, 1),
+           title=f"{title} {name} within {width * 1e3:.3g} mm of the end walls".strip())
+    ax.legend()
+    _finish(plt, fig, folder / "end_slices.png")
     _csv(folder / "end_slices.csv", ["time_s", "first_end", "second_end", "both_ends", "overall"],
          [ends["time"], ends["first_end"], ends["second_end"], ends["both_ends"], ends["overall"]])
 
-    # angle of repose over the whole run
-    t, angle = series["angle"]
+
+def draw_repose(plt, folder: Path, angle_series, summary: dict, title: str):
+    """repose.png and .csv: the dynamic angle of repose over the whole run."""
+    t, angle = angle_series
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(t, angle, lw=0.8)
-    ax.axvspan(t0, t1, color="0.9", zorder=0)
-    ax.set_xlabel("t [s]"); ax.set_ylabel("dynamic angle of repose [deg]")
+    ax.axvspan(summary["window"]["from"], summary["window"]["to"], color="0.9", zorder=0)
+    ax.set(xlabel="t [s]", ylabel="dynamic angle of repose [deg]")
     a = summary["angle_of_repose"]
     if a["frames"]:
         for key, style in (("p10_deg", ":"), ("p90_deg", ":")):
             ax.axhline(a[key], color="0.4", lw=0.6, ls=style)
         ax.set_title(f"{title} bed surface slope: mean {a['mean_deg']:.1f} deg over the window, "
                      f"10-90 % {a['p10_deg']:.1f}-{a['p90_deg']:.1f} deg".strip(), fontsize=10)
-    fig.tight_layout()
-    _savefig(fig, folder / "repose.png"); plt.close(fig)
+    _finish(plt, fig, folder / "repose.png")
     _csv(folder / "repose.csv", ["time_s", "angle_deg"], [t, angle])
 
-    draw_speed_ratios(plt, folder, summary["regime"]["wall_layer"]["histogram"],
-                      summary["regime"]["wall_layer"]["riding_fraction"], f"{title} wall layer ({span})")
-    draw_circulation(plt, folder, series["end_view"], frame, title)
 
-    # top views (Figs. 6, 7, 10)
-    picked = sorted({int(np.argmin(np.abs(samples.time - ts))) for ts in options.snapshot_times
+def draw_top_views(plt, folder: Path, samples: Samples, snapshot_times, frame, title: str):
+    """top_view_tNNN.NNs.png at the samples nearest the times asked for (the last one if
+    none is in the run), and top_views.png with all of them (the paper's Figs. 6, 7, 10)."""
+    picked = sorted({int(np.argmin(np.abs(samples.time - ts))) for ts in snapshot_times
                      if ts <= samples.time[-1] + 0.5 * max(samples.interval, 1e-12)})
     picked = picked or [samples.n_frames - 1]
     for k in picked:
         fig, ax = plt.subplots(figsize=(7.5, 4.4))
         _top_view(ax, samples, k, frame)
-        fig.tight_layout()
-        _savefig(fig, folder / f"top_view_t{samples.time[k]:07.2f}s.png"); plt.close(fig)
+        _finish(plt, fig, folder / f"top_view_t{samples.time[k]:07.2f}s.png")
     fig, axes = plt.subplots(len(picked), 1, figsize=(7.5, 3.4 * len(picked)), squeeze=False)
-    for ax, k in zip(axes[:, 0], picked):
+    for ax, k in zip(axes[:, 0], picked, strict=True):
         _top_view(ax, samples, k, frame)
     fig.suptitle(f"{title} seen from above".strip())
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (3.4 * len(picked))))
-    _savefig(fig, folder / "top_views.png"); plt.close(fig)
-
-    _atomic_text(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
-    return summary
+    _finish(plt, fig, folder / "top_views.png", rect=(0, 0, 1, 1 - 0.35 / (3.4 * len(picked))))
 
 
 def draw_maps(plt, folder: Path, s_edges, h_edges, maps: dict, frame, options: ReportOptions, title: str,
@@ -322,18 +337,18 @@ def draw_maps(plt, folder: Path, s_edges, h_edges, maps: dict, frame, options: R
     """maps.png and maps_<species>.csv: the time-averaged top views (Figs. 8, 9, 11, 12)."""
     top = max(m.max() for m in maps.values())
     fig, axes = plt.subplots(len(maps), 1, figsize=(7.5, 2.6 * len(maps) + 0.6), squeeze=False)
-    for ax, (name, share) in zip(axes[:, 0], maps.items()):
+    for ax, (name, share) in zip(axes[:, 0], maps.items(), strict=True):
         mesh = ax.pcolormesh(s_edges / frame.length, h_edges * 1e3, share.T, cmap="viridis", vmin=0.0, vmax=top)
         ax.set_title(f"{name}: share of its positions per {options.map_cell * 1e3:g} mm cell")
-        ax.set_xlabel("x / L"); ax.set_ylabel("y [mm]")
+        ax.set(xlabel="x / L", ylabel="y [mm]")
         fig.colorbar(mesh, ax=ax, label="share")
         ss = 0.5 * (s_edges[1:] + s_edges[:-1])
         hh = 0.5 * (h_edges[1:] + h_edges[:-1])
         S, H = np.meshgrid(ss, hh, indexing="ij")
-        _csv(folder / f"maps_{name}.csv", ["x_over_L", "y_m", "share"], [S.ravel() / frame.length, H.ravel(), share.ravel()])
+        _csv(folder / f"maps_{name}.csv", ["x_over_L", "y_m", "share"],
+             [S.ravel() / frame.length, H.ravel(), share.ravel()])
     fig.suptitle(f"{title} time-averaged top view" + (f" ({span})" if span else ""))
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(maps) + 0.6)))
-    _savefig(fig, folder / "maps.png"); plt.close(fig)
+    _finish(plt, fig, folder / "maps.png", rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(maps) + 0.6)))
 
 
 def draw_speed_ratios(plt, folder: Path, shares, riding: float | None, title: str):
@@ -351,11 +366,10 @@ def draw_speed_ratios(plt, folder: Path, shares, riding: float | None, title: st
                     fmt="none", ecolor="k", lw=0.6, label="members' range")
     ax.axvline(analysis.RIDING_RATIO, color="r", lw=0.8, ls="--", label="riding with the wall")
     ax.axvline(0.0, color="k", lw=0.6, ls=":")
-    ax.set_xlabel(r"wall layer: $v_\theta / (\Omega\, r)$  (0 still, 1 with the wall)"); ax.set_ylabel("share")
+    ax.set(xlabel=r"wall layer: $v_\theta / (\Omega\, r)$  (0 still, 1 with the wall)", ylabel="share")
     ax.set_title(f"{title}: riding fraction " + ("—" if riding is None else f"{riding:.2f}"), fontsize=10)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    _savefig(fig, folder / "regime.png"); plt.close(fig)
+    _finish(plt, fig, folder / "regime.png")
     if several:
         _csv(folder / "regime.csv", ["speed_ratio_low", "speed_ratio_high", "mean_share", "min_share", "max_share"],
              [edges[:-1], edges[1:], mean, shares.min(axis=0), shares.max(axis=0)])
@@ -377,13 +391,12 @@ def draw_circulation(plt, folder: Path, end_view, frame, title: str):
     R = 500 * frame.diameter
     t = np.linspace(0, 2 * np.pi, 200)
     ax.plot(R * np.cos(t), R * np.sin(t), "k-", lw=1)
-    ax.set_aspect("equal"); ax.set_xlabel("y [mm] (the wall rises at +y)" if frame.rising_side > 0 else "y [mm]")
-    ax.set_ylabel("z [mm]")
+    ax.set(aspect="equal", xlabel="y [mm] (the wall rises at +y)" if frame.rising_side > 0 else "y [mm]",
+           ylabel="z [mm]")
     fig.colorbar(mesh, ax=ax, label="particles per cell (mean)", shrink=0.8)
     # scale: the wall speed draws an arrow a quarter of the radius long
     ax.set_title(f"{title} end view: density and mean velocity\n(arrow of R/4: the wall speed)".strip(), fontsize=10)
-    fig.tight_layout()
-    _savefig(fig, folder / "circulation.png"); plt.close(fig)
+    _finish(plt, fig, folder / "circulation.png")
     _csv(folder / "circulation.csv", ["y_m", "z_m", "particles_per_cell", "mean_vy", "mean_vz"],
          [H.ravel(), V.ravel(), density.ravel(), mean_h.ravel(), mean_v.ravel()])
 
@@ -403,9 +416,8 @@ def _top_view(ax, samples: Samples, k: int, frame):
                                         edgecolors="k", linewidths=0.3))
     L, R = 1e3 * frame.length, 500 * frame.diameter
     ax.plot([0, L, L, 0, 0], [-R, -R, R, R, -R], "k-", lw=1)
-    ax.set_xlim(-0.02 * L, 1.02 * L); ax.set_ylim(-1.05 * R, 1.05 * R); ax.set_aspect("equal")
-    ax.set_xlabel("x from the end wall [mm]"); ax.set_ylabel("y [mm]")
-    ax.set_title(f"t = {samples.time[k]:.2f} s")
+    ax.set(xlim=(-0.02 * L, 1.02 * L), ylim=(-1.05 * R, 1.05 * R), aspect="equal",
+           xlabel="x from the end wall [mm]", ylabel="y [mm]", title=f"t = {samples.time[k]:.2f} s")
     handles = [plt.Line2D([], [], marker="o", ls="", color=plt.get_cmap("tab10")(j % 10), label=nm)
                for j, nm in enumerate(samples.species_names) if np.any(samples.species == j)]
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)

@@ -4,27 +4,9 @@ docs/bad_inputs.md from these cases."""
 import sys
 
 import pytest
+from conftest import folder_digest, run_in_process, tiny_drum
 
-from coupling.cli import main
-
-BASE = """name = "tiny"
-[time]
-step = 1.0e-5
-duration = 0.001
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 5.0e4
-[drum]
-diameter = 0.05
-length = 0.03
-revolutions_per_second = 0.93
-[fill]
-counts = { N3 = 40 }
-"""
+BASE = tiny_drum()
 
 # (what is wrong, (old, new) edit of BASE, the start of the message)
 CASES = [
@@ -91,7 +73,9 @@ CASES = [
      "fluid: unknown drag law 'magic'; valid: 'stokes', 'schiller-naumann'"),
     ("unknown flow", ("[fill]", '[grid]\nbuilder = "drum"\n[fluid]\nmedium = "air"\nflow = "vortex"\n[fill]'),
      "fluid.flow = 'vortex' is unknown; valid: still, uniform, solid-body, stokes, navier-stokes, file"),
-    ("a grid with folded cells", ("[fill]", '[grid]\nbuilder = "box"\noptions = { lower = [-0.03, -0.03, -0.03], upper = [0.03, 0.03, -0.05] }\n[fill]'),
+    ("a grid with folded cells",
+     ("[fill]", '[grid]\nbuilder = "box"\noptions = { lower = [-0.03, -0.03, -0.03], upper = [0.03, 0.03, -0.05] }\n'
+      '[fill]'),
      "grid: block 'box': cell (0, 0, 0) is folded or degenerate"),
     ("fluid without a grid", ("[fill]", '[fluid]\nmedium = "air"\n[fill]'), "fluid needs a [grid] to live on"),
     ("analysis without samples", ("[fill]", "[analysis]\naverage_from = 5.0\n[fill]"),
@@ -103,17 +87,21 @@ CASES = [
     ("averaging window that ends before it starts",
      ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\naverage_from = 20.0\naverage_to = 10.0\n[fill]"),
      "analysis.average_to = 10 is invalid; allowed: a time after analysis.average_from = 20 s"),
-    ("top-view times as one number", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nsnapshot_times = 5.0\n[fill]"),
+    ("top-view times as one number",
+     ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nsnapshot_times = 5.0\n[fill]"),
      "analysis.snapshot_times = 5.0 is invalid; allowed: a non-empty list of numbers"),
     ("not TOML at all", ("name = \"tiny\"", "name = tiny"), "case.toml: not valid TOML:"),
     ("a zero vector for the drum axis", ("length = 0.03", "length = 0.03\naxis = [0, 0, 0]"),
      "drum.axis = [0, 0, 0] is invalid; allowed: a direction, 3 numbers whose squares add up to a finite number > 0"),
-    ("a zero vector for a plane normal", ("[fill]", '[[walls]]\ntype = "plane"\npoint = [0, 0, -0.02]\nnormal = [0, 0, 0]\n[fill]'),
+    ("a zero vector for a plane normal",
+     ("[fill]", '[[walls]]\ntype = "plane"\npoint = [0, 0, -0.02]\nnormal = [0, 0, 0]\n[fill]'),
      "walls[0].normal = [0, 0, 0] is invalid; allowed: a direction, 3 numbers whose squares add up to a finite "
      "number > 0"),
-    ("analysis cells too small for memory", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nmap_cell = 1e-6\n[fill]"),
+    ("analysis cells too small for memory",
+     ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nmap_cell = 1e-6\n[fill]"),
      "analysis.map_cell = 1e-06 is invalid: 1.5e+09 cells over the drum; allowed: at most 1e+07"),
-    ("Lacey bins smaller than a particle", ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nlacey_cell = 1e-3\n[fill]"),
+    ("Lacey bins smaller than a particle",
+     ("[fill]", "[output]\nsample_interval = 0.01\n[analysis]\nlacey_cell = 1e-3\n[fill]"),
      "analysis.lacey_cell = 0.001 is invalid; allowed: at least 0.00191 m (the smallest diameter / sqrt 3"),
     ("a Verlet skin of many diameters", ("[fill]", "[neighbours]\nskin = 1.0\n[fill]"),
      "neighbours.skin = 1.0 is invalid; allowed: a number > 0 and at most 10 of the largest diameters (0.033 m)"),
@@ -121,14 +109,15 @@ CASES = [
      "species 'N3': restitution = 1e-09 is invalid; allowed: e >= 1e-06 (a damping ratio of at most 500)"),
     ("a stiffness that gives no finite contact period", ("normal_stiffness = 5.0e4", "normal_stiffness = 1e-320"),
      "species: the N3-N3 normal contact has no finite period"),
-    ("a fluid in which the drag has no finite response time", ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\n'
-                                                               'density = 1e300\nviscosity = 1e-300\n[fill]'),
+    ("a fluid in which the drag has no finite response time",
+     ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\ndensity = 1e300\nviscosity = 1e-300\n[fill]'),
      "fluid: the drag on N3 has no finite response time"),
     ("a negative seed", ("[fill]", "[fill]\nseed = -1"), "fill.seed = -1 is invalid; allowed: an integer >= 0"),
     ("a negative lattice gap", ("[fill]", "[fill]\ngap = -0.5"), "fill.gap = -0.5 is invalid; allowed: a number >= 0"),
     ("a drum given in millimetres", ("diameter = 0.05", "diameter = 50"),
      "fill: the lattice over the drum (drum.diameter = 50 m, drum.length = 0.03 m) would have 1.79e+09 sites"),
-    ("a random fill of too many particles", ("[fill]\ncounts = { N3 = 40 }", '[fill]\nmethod = "random"\ncounts = { N3 = 40000 }'),
+    ("a random fill of too many particles",
+     ("[fill]\ncounts = { N3 = 40 }", '[fill]\nmethod = "random"\ncounts = { N3 = 40000 }'),
      "fill: method 'random' places at most 20000 particles and fill.counts asks for 40000"),
     ("a duration of 1e295 s", ("duration = 0.001", "duration = 1e295"),
      "time.duration = 1e+295 is invalid: 1e+300 steps of time.step = 1e-05 s; allowed: at most 1e+10 steps"),
@@ -139,16 +128,22 @@ CASES = [
     ("a release box with no room", ("[fill]\ncounts = { N3 = 40 }",
                                     '[release]\ncounts = { N3 = 2 }\nlower = [0, 0, 0]\nupper = [0.004, 0.004, 0.004]'),
      "release: no room for another 'N3' particle in the box"),
-    ("a grid of too many cells", ("[fill]", '[grid]\nbuilder = "box"\noptions = { shape = [100000, 100000, 100000] }\n[fill]'),
+    ("a grid of too many cells",
+     ("[fill]", '[grid]\nbuilder = "box"\noptions = { shape = [100000, 100000, 100000] }\n[fill]'),
      "grid.options: the integer options of box multiply to 1e+15 cells; allowed: at most 1e+07"),
     ("a cell count as a fraction", ("[fill]", '[grid]\nbuilder = "drum"\noptions = { cells_around = 24.5 }\n[fill]'),
      "grid.options.cells_around = 24.5 is invalid; allowed: an integer"),
-    ("a flow file that is missing", ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\nmedium = "air"\nflow = "file"\nfile = "flow.vtu"\n[fill]'),
+    ("a flow file that is missing",
+     ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\nmedium = "air"\nflow = "file"\nfile = "flow.vtu"\n'
+      '[fill]'),
      "fluid.file = 'flow.vtu' is not a readable file; allowed: a velocity field that meshio reads"),
-    ("a flow file that is not a velocity field", ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\nmedium = "air"\nflow = "file"\nfile = "case.toml"\n[fill]'),
+    ("a flow file that is not a velocity field",
+     ("[fill]", '[grid]\nbuilder = "drum"\nwalls = false\n[fluid]\nmedium = "air"\nflow = "file"\n'
+      'file = "case.toml"\n[fill]'),
      "fluid.file = 'case.toml' cannot be used:"),
     ("a coupling interval beyond the stability limit of the fluid forces",
-     ("[fill]", '[grid]\nbuilder = "drum"\noptions = { length = 0.03, axial_blocks = 1, cells_around = 8, cells_radial = 2, cells_axial = 4 }\nwalls = false\n[fluid]\nmedium = "water"\n' 'interval = 100000\n[fill]'),
+     ("[fill]", '[grid]\nbuilder = "drum"\noptions = { length = 0.03, axial_blocks = 1, cells_around = 8, '
+      'cells_radial = 2, cells_axial = 4 }\nwalls = false\n[fluid]\nmedium = "water"\ninterval = 100000\n[fill]'),
      "fluid.interval: 100000 steps of 1e-05 s (1 s) are at or beyond the stability limit of the drag on N3"),
     ("unknown source of the drum's walls", ("length = 0.03", 'length = 0.03\nwalls = "mesh"'),
      "drum.walls = 'mesh' is unknown; valid: analytic, grid"),
@@ -179,7 +174,8 @@ CASES = [
      ("diameter = 3.3e-3\ndensity = 1140.0\nrestitution = 0.77\nfriction = 0.4\nnormal_stiffness = 5.0e4\n[drum]\n"
       "diameter = 0.05\nlength = 0.03\nrevolutions_per_second = 0.93\n[fill]\ncounts = { N3 = 40 }",
       "diameter = 5.0e-6\ndensity = 2500.0\nrestitution = 0.77\nfriction = 0.4\nnormal_stiffness = 1.0e-4\n"
-      '[grid]\nbuilder = "box"\noptions = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [2, 2, 2] }\n'
+      '[grid]\nbuilder = "box"\noptions = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], '
+      'shape = [2, 2, 2] }\n'
       '[fluid]\nmedium = "water"\n[release]\ncounts = { N3 = 20 }\nlower = [-0.005, -0.005, -0.005]\n'
       'upper = [0.005, 0.005, 0.005]'),
      "time.step: time step 1e-05 s is at or beyond the stability limit of the damping torque on N3 (response time "
@@ -188,30 +184,18 @@ CASES = [
 
 
 @pytest.mark.parametrize("what, edit, message", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_is_one_clear_line(what, edit, message, tmp_path, monkeypatch, capsys):
+def test_bad_input_is_one_clear_line(what, edit, message, tmp_path, bfcdem):
     assert edit[0] in BASE, what
     (tmp_path / "case.toml").write_text(BASE.replace(*edit, 1))
-    monkeypatch.chdir(tmp_path)
-    code = main(["run", "case.toml", "--quiet"])
-    err = capsys.readouterr().err.strip().splitlines()
-    err = [line for line in err if not line.startswith("bfcdem: warning:")]
-    assert code == 2
-    assert len(err) == 1 and err[0].startswith("bfcdem: error: " + message), err
+    run = bfcdem(tmp_path, "run", "case.toml", "--quiet")
+    assert run.code == 2
+    assert len(run.errors) == 1 and run.errors[0].startswith("bfcdem: error: " + message), run.errors
     assert not (tmp_path / "bfcdem-output").exists()       # nothing written
 
 
 def _checkpoint(folder):
     """A real checkpoint of BASE in ``folder``/A (10 steps)."""
-    import os
-    from contextlib import redirect_stdout
-    from io import StringIO
-    cwd = os.getcwd()
-    os.chdir(folder)
-    try:
-        with redirect_stdout(StringIO()):
-            assert main(["run", "case.toml", "--out", "A", "--steps", "10", "--quiet"]) == 0
-    finally:
-        os.chdir(cwd)
+    assert run_in_process(folder, "run", "case.toml", "--out", "A", "--steps", "10", "--quiet").code == 0
 
 
 # (what is wrong, files made first (name: bytes, or None for a folder), the command line,
@@ -240,14 +224,6 @@ COMMANDS = [
 ]
 
 
-def _tree(folder):
-    """Every path below ``folder`` with a digest of its bytes (None for a folder)."""
-    import hashlib
-    from pathlib import Path
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
-            for p in sorted(Path(folder).rglob("*"))}
-
-
 def _make(folder, files):
     (folder / "case.toml").write_text(BASE)
     for name, content in files.items():
@@ -260,16 +236,13 @@ def _make(folder, files):
 
 
 @pytest.mark.parametrize("what, files, argv, message", COMMANDS, ids=[c[0] for c in COMMANDS])
-def test_bad_command_line_is_one_clear_line(what, files, argv, message, tmp_path, monkeypatch, capsys):
+def test_bad_command_line_is_one_clear_line(what, files, argv, message, tmp_path, bfcdem):
     _make(tmp_path, files)
-    before = _tree(tmp_path)
-    monkeypatch.chdir(tmp_path)
-    capsys.readouterr()
-    code = main([*argv, "--quiet"])
-    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("bfcdem: warning:")]
-    assert code == 2
-    assert len(err) == 1 and err[0].startswith("bfcdem: error: " + message), err
-    assert _tree(tmp_path) == before            # nothing written, nothing changed
+    before = folder_digest(tmp_path)
+    run = bfcdem(tmp_path, *argv, "--quiet")
+    assert run.code == 2
+    assert len(run.errors) == 1 and run.errors[0].startswith("bfcdem: error: " + message), run.errors
+    assert folder_digest(tmp_path) == before            # nothing written, nothing changed
 
 
 def test_there_are_at_least_25_and_the_docs_list_them():
@@ -297,7 +270,6 @@ def test_balance_is_for_the_drum_only(tmp_path):
 
 
 def test_overlapping_or_outside_particles_at_the_start():
-    import numpy as np
     from coupling.case import CaseError
     from coupling.runner import check_start
     from particles.species import Species
@@ -315,7 +287,6 @@ def test_overlapping_or_outside_particles_at_the_start():
 
 
 def test_a_particle_escaping_the_drum_stops_the_run():
-    import numpy as np
     from coupling import Drum, Simulation, Species
     from coupling.runner import EscapeGuard
     from particles.dem import SimulationError
@@ -330,11 +301,13 @@ def test_a_particle_escaping_the_drum_stops_the_run():
         sim.run(steps=10)
 
 
+def _error_line(folder, argv) -> str:
+    return [line for line in run_in_process(folder, *argv).err.splitlines() if line.startswith("bfcdem: error:")][0]
+
+
 if __name__ == "__main__":
-    import os
     import tempfile
-    from contextlib import redirect_stderr
-    from io import StringIO
+    from pathlib import Path
     print("# Bad inputs and the messages they get\n")
     print("Each row is a case of `tests/test_bad_inputs.py`: the base case file there with one")
     print("edit. Every one exits with code 2, prints exactly this one line and writes nothing.")
@@ -343,17 +316,8 @@ if __name__ == "__main__":
     print("|---|---|---|")
     for what, (old, new), _ in CASES:
         with tempfile.TemporaryDirectory() as d:
-            with open(os.path.join(d, "case.toml"), "w") as f:
-                f.write(BASE.replace(old, new, 1))
-            cwd = os.getcwd()
-            os.chdir(d)
-            buf = StringIO()
-            try:
-                with redirect_stderr(buf):
-                    main(["run", "case.toml", "--quiet"])
-            finally:
-                os.chdir(cwd)
-        line = [l for l in buf.getvalue().splitlines() if l.startswith("bfcdem: error:")][0]
+            (Path(d) / "case.toml").write_text(BASE.replace(old, new, 1))
+            line = _error_line(d, ["run", "case.toml", "--quiet"])
         edit = f"`{old.strip()}` → `{new.strip()}`".replace("\n", " ").replace("|", "\\|")
         print(f"| {what} | {edit} | {line.replace('|', chr(92) + '|')} |")
     print("\nCommand lines and the files they name: each is run in a folder holding the base case")
@@ -361,18 +325,9 @@ if __name__ == "__main__":
     print("leaves every file and folder there as it was.\n")
     print("| what is wrong | the command | the message |")
     print("|---|---|---|")
-    from pathlib import Path
     for what, files, argv, _ in COMMANDS:
         with tempfile.TemporaryDirectory() as d:
-            cwd = os.getcwd()
             _make(Path(d), files)
-            os.chdir(d)
-            buf = StringIO()
-            try:
-                with redirect_stderr(buf):
-                    main([*argv, "--quiet"])
-            finally:
-                os.chdir(cwd)
-        line = [l for l in buf.getvalue().splitlines() if l.startswith("bfcdem: error:")][0]
+            line = _error_line(d, [*argv, "--quiet"])
         print(f"| {what} | `bfcdem {' '.join(argv)}` | {line.replace('|', chr(92) + '|')} |")
     sys.exit(0)

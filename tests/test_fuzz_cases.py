@@ -21,56 +21,33 @@ The fuzzer does not pick the flows that need a finite-element solve ("stokes",
 import hashlib
 import json
 import math
-import os
 import string
+import tempfile
+import tomllib
 from collections import Counter
-from contextlib import redirect_stderr, redirect_stdout
 from importlib import resources
-from io import StringIO
 from pathlib import Path
 
-import tempfile
-
 import pytest
-import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
 
+from coupling import case as case_module
+from coupling.case import BUILTIN_CASES
+
+from conftest import REPO, SMALL_BEAD, box_grid, box_release, case_text, folder_digest, run_in_process, species_table
+
 # hypothesis keeps a cache of its own; it goes to the temporary folder, not the repository
 set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "bfcdem-hypothesis")
 
-from coupling import case as case_module
-from coupling.case import BUILTIN_CASES
-from coupling.cli import main
-
 SUITE_EXAMPLES = 40
 LONG_EXAMPLES = 600
-REPO = Path(__file__).resolve().parent.parent
 
-GRID_IN_WATER = """name = "box-in-water"
-[time]
-step = 1.0e-5
-duration = 0.01
-[[species]]
-name = "bead"
-diameter = 1.0e-3
-density = 2500.0
-restitution = 0.5
-friction = 0.3
-normal_stiffness = 1.0e3
-[grid]
-builder = "box"
-options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [3, 3, 3] }
-[fluid]
-medium = "water"
-flow = "uniform"
-velocity = [0.0, 0.0, 0.01]
-[release]
-counts = { bead = 10 }
-lower = [-0.005, -0.005, -0.005]
-upper = [0.005, 0.005, 0.005]
-"""
+GRID_IN_WATER = case_text(
+    "box-in-water", species_table("bead", "1.0e-3", "2500.0", "0.5", "0.3", "1.0e3"), box_grid(3),
+    '[fluid]\nmedium = "water"\nflow = "uniform"\nvelocity = [0.0, 0.0, 0.01]\n', box_release("bead", 10),
+    duration="0.01")
 
 PLANES = """name = "planes"
 [time]
@@ -99,18 +76,7 @@ upper = [0.02, 0.02, 0.03]
 velocity = [0.0, 0.0, -0.5]
 """
 
-PIPE = """name = "pipe"
-[time]
-step = 1.0e-5
-duration = 0.01
-[[species]]
-name = "s"
-diameter = 1.0e-3
-density = 1000.0
-restitution = 0.5
-friction = 0.3
-normal_stiffness = 1.0e3
-[grid]
+PIPE = case_text("pipe", SMALL_BEAD, """[grid]
 builder = "pipe"
 options = { radius = 0.01, length = 0.05, cells_around = 8, cells_radial = 2, cells_axial = 4 }
 [fluid]
@@ -121,7 +87,7 @@ velocity = [0.5, 0.0, 0.0]
 counts = { s = 5 }
 lower = [0.01, -0.004, -0.004]
 upper = [0.02, 0.004, 0.004]
-"""
+""", duration="0.01")
 
 
 def seeds() -> dict[str, dict]:
@@ -283,11 +249,6 @@ def case_files(draw):
 
 # ----------------------------------------------------------------------------- checks
 
-def tree(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
-            for p in sorted(folder.rglob("*"))}
-
-
 def repository_digest() -> str:
     """The project's own files (not the environment, caches or test output)."""
     skip = {".git", ".venv", "__pycache__", ".pytest_cache", ".hypothesis", "bfcdem-output", "bfcdem.egg-info"}
@@ -304,27 +265,19 @@ def run_case_file(folder: Path, text: bytes) -> tuple[int, str]:
     own); check the rules; return (exit code, the error line or '')."""
     (folder / "case.toml").write_bytes(text)
     (folder / "notes.txt").write_text("a file of the user's that must stay as it is\n")
-    before = tree(folder)
-    err, out = StringIO(), StringIO()
-    cwd = os.getcwd()
-    os.chdir(folder)
-    try:
-        with redirect_stderr(err), redirect_stdout(out):
-            code = main(["run", "case.toml", "--out", "out", "--steps", "2", "--quiet"])
-    finally:
-        os.chdir(cwd)
-    lines = err.getvalue().splitlines()
-    assert code in (0, 2), (code, err.getvalue())
-    assert all(line.startswith("bfcdem: ") for line in lines), err.getvalue()
-    errors = [line for line in lines if not line.startswith("bfcdem: warning:")]
-    after = tree(folder)
+    before = folder_digest(folder)
+    run = run_in_process(folder, "run", "case.toml", "--out", "out", "--steps", "2", "--quiet")
+    code, errors = run.code, run.errors
+    assert code in (0, 2), (code, run.err)
+    assert all(line.startswith("bfcdem: ") for line in run.err.splitlines()), run.err
+    after = folder_digest(folder)
     new = {k for k in after if k not in before}
     assert {k: after[k] for k in before} == before, "an existing file changed"
     if code == 2:
-        assert len(errors) == 1 and errors[0].startswith("bfcdem: error: "), err.getvalue()
+        assert len(errors) == 1 and errors[0].startswith("bfcdem: error: "), run.err
         assert not new, f"exit 2 but written: {sorted(new)}"
         return 2, errors[0]
-    assert not errors, err.getvalue()
+    assert not errors, run.err
     assert all(k == "out" or k.startswith("out/") for k in new), sorted(new)
     return 0, ""
 

@@ -42,7 +42,7 @@ class DrumFrame:
     angular_velocity: float
 
     @classmethod
-    def of(cls, samples: Samples) -> "DrumFrame":
+    def of(cls, samples: Samples) -> DrumFrame:
         d = samples.drum
         if d is None:
             raise ValueError("the drum analysis needs a run with a [drum]; this run has none")

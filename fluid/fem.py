@@ -35,16 +35,15 @@ Q2 velocity's vertex dofs are its values there.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from skfem import (Basis, BilinearForm, ElementHex1, ElementHex2, ElementVector, FacetBasis,
-                   Functional, MeshHex)
+from skfem import Basis, BilinearForm, ElementHex1, ElementHex2, ElementVector, FacetBasis, Functional, MeshHex
 from skfem.helpers import ddot, div, dot, grad, mul
 
 from .properties import Fluid
@@ -144,7 +143,7 @@ def grid_hex_mesh(grid, merge_tolerance: float = 1e-6) -> GridMesh:
     vertices[labels] = points
 
     block_vertices, cells = {}, []
-    for block, offset in zip(blocks, offsets):
+    for block, offset in zip(blocks, offsets, strict=True):
         shape = block.nodes.shape[:3]
         index = labels[offset:offset + int(np.prod(shape))].reshape(shape)
         index.setflags(write=False)
@@ -158,7 +157,8 @@ def grid_hex_mesh(grid, merge_tolerance: float = 1e-6) -> GridMesh:
     mesh = MeshHex(np.ascontiguousarray(vertices.T), np.ascontiguousarray(t))
 
     boundary_facets = mesh.boundary_facets()
-    facet_of = {tuple(sorted(f)): int(i) for i, f in zip(boundary_facets, mesh.facets[:, boundary_facets].T)}
+    facet_of = {tuple(sorted(f)): int(i)
+                for i, f in zip(boundary_facets, mesh.facets[:, boundary_facets].T, strict=True)}
     patches, tagged = [], set()
     for block in blocks:
         index = block_vertices[block.name]

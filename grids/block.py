@@ -13,10 +13,10 @@ one-sided at the faces, ``numpy.gradient(..., edge_order=2)``), and are read-onl
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -210,7 +210,7 @@ class Block:
     @cached_property
     def basis_matrix(self) -> np.ndarray:
         """C = ∂ξ/∂x = (∂x/∂ξ)⁻¹, (ni, nj, nk, 3, 3) with C[..., i, j] = ∂ξ_i/∂x_j."""
-        self.jacobian  # validates
+        _ = self.jacobian  # validates: raises on a folded cell
         c = np.linalg.inv(self.dx_dxi)
         c.setflags(write=False)
         return c
@@ -272,7 +272,7 @@ class Block:
         index = -1 if side else 0
         return np.take(self.nodes, index, axis=axis)
 
-    def with_faces(self, **faces: Face) -> "Block":
+    def with_faces(self, **faces: Face) -> Block:
         """A new block with some faces replaced."""
         new = dict(self.faces)
         new.update(faces)

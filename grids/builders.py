@@ -50,6 +50,13 @@ def _section_faces(section_block, wall: Face, end_min: Face, end_max: Face) -> d
     return faces
 
 
+def _along_x(x0: float, x1: float):
+    """The sweep position (p, q, t) -> x of a section carried along +x from x0 to x1."""
+    def position(p, q, t):
+        return x0 + (x1 - x0) * t, p, q
+    return position
+
+
 def drum(diameter: float = DRUM_DIAMETER, length: float = DRUM_LENGTH, axial_blocks: int = 4,
          cells_around: int = 48, cells_radial: int = 6, cells_axial: int = 72,
          angular_velocity: float = DRUM_ANGULAR_VELOCITY, *, core_fraction: float = 0.4,
@@ -78,7 +85,7 @@ def drum(diameter: float = DRUM_DIAMETER, length: float = DRUM_LENGTH, axial_blo
         end_min = wall if s == 0 else Face("connection")
         end_max = wall if s == axial_blocks - 1 else Face("connection")
         for sb in section:
-            nodes = sweep(sb.nodes, per_block, lambda p, q, t: (x0 + (x1 - x0) * t, p, q))
+            nodes = sweep(sb.nodes, per_block, _along_x(x0, x1))
             blocks.append(Block(f"s{s}.{sb.name}", nodes, _section_faces(sb, wall, end_min, end_max),
                                 group=f"s{s}"))
     return MultiBlockGrid(blocks, name="drum")
@@ -100,7 +107,7 @@ def pipe(radius: float = 0.01, length: float = 0.1, cells_around: int = 32, cell
         end_min = Face("inlet") if s == 0 else Face("connection")
         end_max = Face("outlet") if s == axial_blocks - 1 else Face("connection")
         for sb in section:
-            nodes = sweep(sb.nodes, per_block, lambda p, q, t: (x0 + (x1 - x0) * t, p, q))
+            nodes = sweep(sb.nodes, per_block, _along_x(x0, x1))
             blocks.append(Block(f"s{s}.{sb.name}", nodes, _section_faces(sb, Face("wall"), end_min, end_max),
                                 group=f"s{s}"))
     return MultiBlockGrid(blocks, name="pipe")
@@ -130,7 +137,8 @@ def pipe_bend(radius: float = 0.01, bend_radius: float = 0.03, angle: float = 0.
     segments = []
     if inlet_length > 0:
         segments.append(("inlet", n_leg, lambda p, q, t: (rb + q + 0 * t, -inlet_length * (1 - t) + 0 * p, p + 0 * t)))
-    segments.append(("bend", n_bend, lambda p, q, t: ((rb + q) * np.cos(angle * t), (rb + q) * np.sin(angle * t), p + 0 * t)))
+    segments.append(("bend", n_bend, lambda p, q, t: ((rb + q) * np.cos(angle * t), (rb + q) * np.sin(angle * t),
+                                                      p + 0 * t)))
     if outlet_length > 0:
         segments.append(("outlet", n_leg, lambda p, q, t: (
             (rb + q) * er[0] + outlet_length * t * ephi[0],
@@ -172,11 +180,15 @@ def t_junction(radius: float = 0.01, main_length: float = 0.04, branch_length: f
     def add(prefix, section, position, end_min, end_max, cut_sign_of):
         for sb in section:
             sign = cut_sign_of(sb)
-            blocks.append(Block(f"{prefix}.{sb.name}", sweep(sb.nodes, arm, lambda p, q, t: position(p, q, t, sign)),
-                                _section_faces(sb, wall, end_min, end_max), group=prefix))
+            nodes = sweep(sb.nodes, arm, lambda p, q, t, sign=sign: position(p, q, t, sign))
+            blocks.append(Block(f"{prefix}.{sb.name}", nodes, _section_faces(sb, wall, end_min, end_max), group=prefix))
 
-    upper_q = lambda sb: 1.0 if sb.nodes[..., 1].mean() > 0 else 0.0  # block above q = 0
-    side_p = lambda sb: 1.0 if sb.nodes[..., 0].mean() > 0 else -1.0  # block right of p = 0
+    def upper_q(sb):  # block above q = 0
+        return 1.0 if sb.nodes[..., 1].mean() > 0 else 0.0
+
+    def side_p(sb):  # block right of p = 0
+        return 1.0 if sb.nodes[..., 0].mean() > 0 else -1.0
+
     lm, lb = main_length, branch_length
     # main arms: section (p, q) -> (y, z); sweep +x
     add("left", main_section,

@@ -12,9 +12,9 @@ solid-body rotation is exactly 2Ω at every node.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -82,23 +82,27 @@ class NodeFields:
     def __post_init__(self):
         if len(self.velocity) != len(self.grid.blocks) or len(self.vorticity) != len(self.grid.blocks):
             raise ValueError("one velocity and one vorticity array per block are needed")
-        vel = tuple(_readonly(_check_node_vectors(b, u, "fluid velocity")) for b, u in zip(self.grid.blocks, self.velocity))
-        vor = tuple(_readonly(_check_node_vectors(b, w, "vorticity")) for b, w in zip(self.grid.blocks, self.vorticity))
+        blocks = self.grid.blocks
+        vel = tuple(_readonly(_check_node_vectors(b, u, "fluid velocity"))
+                    for b, u in zip(blocks, self.velocity, strict=True))
+        vor = tuple(_readonly(_check_node_vectors(b, w, "vorticity"))
+                    for b, w in zip(blocks, self.vorticity, strict=True))
         object.__setattr__(self, "velocity", vel)
         object.__setattr__(self, "vorticity", vor)
 
     @classmethod
     def from_arrays(cls, grid: MultiBlockGrid, velocity: Sequence[np.ndarray],
-                    vorticity: Sequence[np.ndarray] | None = None) -> "NodeFields":
+                    vorticity: Sequence[np.ndarray] | None = None) -> NodeFields:
         """From node velocities per block; the vorticity is differenced from them unless given."""
         velocity = list(velocity)
         if vorticity is None:
-            vorticity = [_node_vorticity(b, u) for b, u in zip(grid.blocks, velocity)]
+            # not strict: a count of arrays that is not one per block gets the constructor's message
+            vorticity = [_node_vorticity(b, u) for b, u in zip(grid.blocks, velocity, strict=False)]
         return cls(grid, tuple(velocity), tuple(vorticity))
 
     @classmethod
     def from_function(cls, grid: MultiBlockGrid, fluid_velocity: Callable[[np.ndarray], np.ndarray],
-                      vorticity: Callable[[np.ndarray], np.ndarray] | None = None) -> "NodeFields":
+                      vorticity: Callable[[np.ndarray], np.ndarray] | None = None) -> NodeFields:
         """From a callable u_f(x) -> (N, 3) evaluated at the nodes. The vorticity is
         differenced from the node velocities unless an analytic ω(x) is given."""
         vel = [np.asarray(fluid_velocity(b.nodes.reshape(-1, 3)), float).reshape(b.nodes.shape) for b in grid.blocks]
@@ -109,11 +113,12 @@ class NodeFields:
 
     @cached_property
     def contravariant_velocity(self) -> tuple[np.ndarray, ...]:
-        return tuple(_readonly(contravariant_velocity(b, u)) for b, u in zip(self.grid.blocks, self.velocity))
+        return tuple(_readonly(contravariant_velocity(b, u))
+                     for b, u in zip(self.grid.blocks, self.velocity, strict=True))
 
     @cached_property
     def mapped_vorticity(self) -> tuple[np.ndarray, ...]:
-        return tuple(_readonly(mapped_vorticity(b, w)) for b, w in zip(self.grid.blocks, self.vorticity))
+        return tuple(_readonly(mapped_vorticity(b, w)) for b, w in zip(self.grid.blocks, self.vorticity, strict=True))
 
     @property
     def basis_matrix(self) -> tuple[np.ndarray, ...]:

@@ -113,7 +113,8 @@ def read(path) -> tuple[MultiBlockGrid, NodeFields | None]:
     grid = MultiBlockGrid(blocks, name=meta["name"])
     fields = None
     if meta["fields"]:
-        vel = [mesh.point_data["fluid_velocity"][r].reshape(*b.shape, 3) for r, b in zip(rows, grid.blocks)]
-        vor = [mesh.point_data["vorticity"][r].reshape(*b.shape, 3) for r, b in zip(rows, grid.blocks)]
+        pairs = list(zip(rows, grid.blocks, strict=True))
+        vel = [mesh.point_data["fluid_velocity"][r].reshape(*b.shape, 3) for r, b in pairs]
+        vor = [mesh.point_data["vorticity"][r].reshape(*b.shape, 3) for r, b in pairs]
         fields = NodeFields(grid, tuple(vel), tuple(vor))
     return grid, fields

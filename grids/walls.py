@@ -99,7 +99,10 @@ def boundary_triangles(grid: MultiBlockGrid, kinds=("wall",)) -> WallTriangles:
         z = np.zeros((0, 3))
         return WallTriangles(np.zeros((0, 3, 3)), z, z, z, np.zeros(0, np.int64), np.zeros(0, np.int64),
                              grid.block_names, "+".join(kinds))
-    cat = lambda xs: np.ascontiguousarray(np.concatenate(xs), dtype=xs[0].dtype)
+
+    def cat(xs):
+        return np.ascontiguousarray(np.concatenate(xs), dtype=xs[0].dtype)
+
     return WallTriangles(cat(verts), cat(vel), cat(omega), cat(origin), cat(blk), cat(fc),
                          grid.block_names, "+".join(kinds))
 

@@ -76,6 +76,11 @@ def box_release(species: str, count: int) -> str:
 
 # ----------------------------------------------------------------------- running it
 
+def error_lines(stderr: str) -> list[str]:
+    """The lines of bfcdem's stderr, warnings left out."""
+    return [line for line in stderr.splitlines() if not line.startswith("bfcdem: warning:")]
+
+
 @dataclass(frozen=True)
 class Outcome:
     """What a run of ``bfcdem`` in this process gave."""
@@ -87,7 +92,7 @@ class Outcome:
     @property
     def errors(self) -> list[str]:
         """The lines of stderr, warnings left out."""
-        return [line for line in self.err.splitlines() if not line.startswith("bfcdem: warning:")]
+        return error_lines(self.err)
 
 
 def run_in_process(folder, *argv: str) -> Outcome:

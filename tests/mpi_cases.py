@@ -39,7 +39,10 @@ def drum_case():
     st = fill_drum(drum, sp, [300, 300], method="lattice", seed=7, gap=0.01, jitter=0.004)
     rng = np.random.default_rng(7)
     st.velocity[:] = rng.normal(0, 0.3, st.velocity.shape)      # agitated: crossings all the time
-    layout_for = lambda n: SlabLayout.drum(drum, n)
+
+    def layout_for(ranks):
+        return SlabLayout.drum(drum, ranks)
+
     return sp, [drum], st, 1e-5, layout_for, (0.0, 0.0, -9.81)
 
 
@@ -56,47 +59,40 @@ def belt_case():
                                     velocity=[v, v])
     g = 9.81
     gravity = (-0.3 * g, -0.3 * g, -0.9 * g)
-    layout_for = lambda n: SlabLayout.equal(-4e-3, 4e-3, n)
+
+    def layout_for(ranks):
+        return SlabLayout.equal(-4e-3, 4e-3, ranks)
+
     return sp, walls, st, 2e-6, layout_for, gravity
 
 
 CASES = {"drum": drum_case, "belt": belt_case}
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("case", choices=sorted(CASES))
-    ap.add_argument("out")
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--serial", action="store_true", help="plain serial DEM (no MPI layer)")
-    ap.add_argument("--balance", action="store_true", help="count-balanced sub-blocks")
-    args = ap.parse_args()
-    comm = MPI.COMM_WORLD
-    sp, walls, st, dt, layout_for, gravity = CASES[args.case]()
-    ids0 = np.sort(st.ids)
-    if args.serial:
-        dem = DEM(sp, st, walls=walls, dt=dt, gravity=gravity)
-        contacts = 0
-        for _ in range(args.steps):
-            dem.step(1)
-            contacts += dem.n_contacts
-        v, w = dem.synchronized_velocities()
-        s = dem.state
-        o = np.argsort(s.ids)
-        final = dict(ids=s.ids[o], position=s.position[o], velocity=v[o], angular_velocity=w[o])
-        records = dem.contact_records()
-        np.savez(args.out, migrations=0, contacts=contacts, contact_count=dem.contact_count(),
-                 pair_keys=records[0], pair_hist=records[1],
-                 wall_keys=records[2], wall_hist=records[3], **final)
-        return
-    layout = layout_for(comm.Get_size())
-    if args.balance:
-        layout = dataclasses.replace(layout, balance=True)
-    dem = ParallelDEM(sp, st, layout, walls=walls, dt=dt, gravity=gravity)
+def run_serial(case, steps, out):
+    """The plain serial DEM: the reference every parallel run is compared with."""
+    sp, walls, st, dt, _, gravity = case
+    dem = DEM(sp, st, walls=walls, dt=dt, gravity=gravity)
+    contacts = 0
+    for _ in range(steps):
+        dem.step(1)
+        contacts += dem.n_contacts
+    v, w = dem.synchronized_velocities()
+    s = dem.state
+    o = np.argsort(s.ids)
+    pair_keys, pair_hist, wall_keys, wall_hist = dem.contact_records()
+    np.savez(out, migrations=0, contacts=contacts, contact_count=dem.contact_count(),
+             pair_keys=pair_keys, pair_hist=pair_hist, wall_keys=wall_keys, wall_hist=wall_hist,
+             ids=s.ids[o], position=s.position[o], velocity=v[o], angular_velocity=w[o])
+
+
+def step_checking_ids(dem, comm, steps, ids0):
+    """Step one at a time; every step rank 0 checks that the owned ids over all ranks
+    are those of the start. Returns (migrations, contacts) summed over the ranks."""
     migrations = 0
     contacts = 0
     prev_owned = None
-    for step in range(args.steps):
+    for step in range(steps):
         dem.step(1)
         contacts += dem.n_contacts      # boundary pairs are counted on both sides
         owned_ids = np.sort(dem.state.ids[: dem.n_owned])
@@ -108,22 +104,45 @@ def main():
         if prev_owned is not None:
             migrations += int(np.setdiff1d(owned_ids, prev_owned).size)
         prev_owned = owned_ids
-    migrations = comm.allreduce(migrations)
-    contacts = comm.allreduce(contacts)
-    out = dem.gather()
+    return comm.allreduce(migrations), comm.allreduce(contacts)
+
+
+def run_parallel(case, steps, out, balance):
+    sp, walls, st, dt, layout_for, gravity = case
+    comm = MPI.COMM_WORLD
+    ids0 = np.sort(st.ids)
+    layout = layout_for(comm.Get_size())
+    if balance:
+        layout = dataclasses.replace(layout, balance=True)
+    dem = ParallelDEM(sp, st, layout, walls=walls, dt=dt, gravity=gravity)
+    migrations, contacts = step_checking_ids(dem, comm, steps, ids0)
+    final = dem.gather()
     owned_counts = comm.gather(dem.n_owned)
     contact_count = comm.allreduce(dem.contact_count())     # each pair once over the ranks
-    recs = dem.contact_records()
-    all_recs = comm.gather(recs, root=0)
+    all_recs = comm.gather(dem.contact_records(), root=0)
     if comm.Get_rank() == 0:
-        pk = np.concatenate([r[0] for r in all_recs]); ph = np.concatenate([r[1] for r in all_recs])
-        wk = np.concatenate([r[2] for r in all_recs]); wh = np.concatenate([r[3] for r in all_recs])
-        np.savez(args.out, ids=out.ids, position=out.position, velocity=out.velocity,
-                 angular_velocity=out.angular_velocity, migrations=migrations, contacts=contacts,
+        pk, ph, wk, wh = (np.concatenate([r[k] for r in all_recs]) for k in range(4))
+        np.savez(out, ids=final.ids, position=final.position, velocity=final.velocity,
+                 angular_velocity=final.angular_velocity, migrations=migrations, contacts=contacts,
                  contact_count=contact_count,
                  pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
                  compiled_mpi=dem._mpi is not None, cuts=np.array(dem.layout.cuts),
                  equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("out")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--serial", action="store_true", help="plain serial DEM (no MPI layer)")
+    ap.add_argument("--balance", action="store_true", help="count-balanced sub-blocks")
+    args = ap.parse_args()
+    case = CASES[args.case]()
+    if args.serial:
+        run_serial(case, args.steps, args.out)
+    else:
+        run_parallel(case, args.steps, args.out, args.balance)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ docs/bad_inputs.md from these cases."""
 import sys
 
 import pytest
+
 from conftest import folder_digest, run_in_process, tiny_drum
 
 BASE = tiny_drum()

@@ -132,7 +132,7 @@ def test_result_independent_of_memory_order_and_rebuilds():
         b.step(10)
         b.rebuild()
     assert b.rebuilds > a.rebuilds
-    for x, y in zip(sorted_state(a), sorted_state(b)):
+    for x, y in zip(sorted_state(a), sorted_state(b), strict=True):
         assert np.array_equal(x, y)
 
 
@@ -166,7 +166,8 @@ def test_time_step_beyond_stability_is_an_error():
 def test_paper_mixture_step_runs_with_warning():
     sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
     st = ParticleState.from_species(sp, [0], [[0, 0, 0]])
-    with pytest.warns(ContactResolutionWarning, match=r"only 4\.\d steps per n3-n3 contact.*restitution of a collision will be between 0\.7\d\d and 0\.8\d\d"):
+    with pytest.warns(ContactResolutionWarning, match=r"only 4\.\d steps per n3-n3 contact.*restitution of a "
+                                                      r"collision will be between 0\.7\d\d and 0\.8\d\d"):
         DEM(sp, st, dt=1e-5)
 
 

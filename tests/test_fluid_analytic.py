@@ -4,15 +4,23 @@ import numpy as np
 import pytest
 
 import grids.builders as gb
-from fluid import (CouetteFlow, LinearShearFlow, PoiseuilleFlow, SolidBodyRotation, UniformFlow,
-                   velocity_at_nodes, vorticity_at_nodes)
+from fluid import (
+    CouetteFlow,
+    LinearShearFlow,
+    PoiseuilleFlow,
+    SolidBodyRotation,
+    UniformFlow,
+    velocity_at_nodes,
+    vorticity_at_nodes,
+)
 
 
 def velocity_gradient(flow, x, h=1e-6):
     """∂u_a/∂x_b by central differences, (N, 3, 3)."""
     grad = np.empty((len(x), 3, 3))
     for b in range(3):
-        step = np.zeros(3); step[b] = h
+        step = np.zeros(3)
+        step[b] = h
         grad[:, :, b] = (flow.velocity(x + step) - flow.velocity(x - step)) / (2 * h)
     return grad
 

@@ -6,9 +6,8 @@ import pytest
 from skfem import Basis, ElementHex1, ElementHex2, ElementVector, Functional, MeshHex, asm
 
 import grids.builders as gb
+from fluid import AIR, Fluid, LinearShearFlow, PoiseuilleFlow, SolidBodyRotation, fem
 from grids import Face
-from fluid import AIR, Fluid, LinearShearFlow, PoiseuilleFlow, SolidBodyRotation
-from fluid import fem
 
 
 @Functional

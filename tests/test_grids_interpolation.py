@@ -146,7 +146,7 @@ def test_node_vorticity_chain_rule():
     skew = np.array([[0, -om[2], om[1]], [om[2], 0, -om[0]], [-om[1], om[0], 0]])
     assert np.abs(grad - skew).max() < 1e-12 * np.abs(om).max()
     f = NodeFields.from_function(g, lambda x: np.cross(om, x))
-    for w, gam, c in zip(f.vorticity, f.mapped_vorticity, f.basis_matrix):
+    for w, gam, c in zip(f.vorticity, f.mapped_vorticity, f.basis_matrix, strict=True):
         assert np.abs(w - 2 * om).max() < 1e-11
         assert np.allclose(gam, np.einsum("...ij,j->...i", c, 2 * om), rtol=0, atol=1e-9)
 

@@ -50,7 +50,7 @@ def test_every_interior_point_finds_its_block_and_cell(grid):
     loc = s.locate(pts)
     assert not loc.outside.any()
     assert (loc.block == src).mean() > 0.99  # the rest lie on shared faces of two blocks
-    x = np.array([trilinear(grid.blocks[b], c, l) for b, c, l in zip(loc.block, loc.cell, loc.local)])
+    x = np.array([trilinear(grid.blocks[b], c, s) for b, c, s in zip(loc.block, loc.cell, loc.local, strict=True)])
     assert np.abs(x - pts).max() < 1e-14
 
 
@@ -64,7 +64,7 @@ def test_points_within_round_off_of_block_faces_are_inside(grid):
     loc = s.locate(pts)
     # points on wall/inlet/outlet faces nudged outward by round-off still count as inside
     assert not loc.outside.any()
-    x = np.array([trilinear(grid.blocks[b], c, l) for b, c, l in zip(loc.block, loc.cell, loc.local)])
+    x = np.array([trilinear(grid.blocks[b], c, s) for b, c, s in zip(loc.block, loc.cell, loc.local, strict=True)])
     assert np.abs(x - pts).max() < 1e-14 * scale
 
 
@@ -190,5 +190,5 @@ def test_the_answer_does_not_depend_on_the_cached_guess(grid):
         u, w, inside = sampler.sample(pts, cache)
         answers.append((cache.block.copy(), cache.cell.copy(), cache.local.copy(), u, w, inside))
     for other in answers[1:]:
-        for a, b in zip(answers[0], other):
+        for a, b in zip(answers[0], other, strict=True):
             assert np.array_equal(a, b, equal_nan=True)

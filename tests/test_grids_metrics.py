@@ -90,7 +90,7 @@ def test_drum_connectivity_and_walls(curved):
     g = grids.drum()
     assert len(g.blocks) == 20 and set(g.groups) == {"s0", "s1", "s2", "s3"}
     omega = 0.93 * 2 * np.pi
-    for b, fname, face in g.faces_of_kind("wall"):
+    for _, _, face in g.faces_of_kind("wall"):
         assert np.allclose(face.angular_velocity, [omega, 0, 0])
     # every connection is reciprocal and its index map sends shared nodes onto shared nodes
     for (bn, fn), c in g.connections.items():
@@ -113,7 +113,10 @@ def test_builder_volumes_match_the_polygonal_sections(curved):
     # T-junction: three mitred pipes of radius ρ enclose V(ρ) = πρ²(2 L + L_b) − 8ρ³/3; the
     # polygonal section lies between the discs of radius R cos(π/n) and R
     rt, lm, lb = 0.01, 0.04, 0.04
-    vol = lambda rho: np.pi * rho**2 * (2 * lm + lb) - 8 / 3 * rho**3
+
+    def vol(rho):
+        return np.pi * rho**2 * (2 * lm + lb) - 8 / 3 * rho**3
+
     tj = curved["tjunction"]
     assert vol(rt * np.cos(np.pi / n)) < tj.volume < vol(rt)
     assert len(tj.blocks) == 24

@@ -74,12 +74,12 @@ def test_io_round_trip(tmp_path):
     path = grids.io.write(tmp_path / "tee.vtu", g, f)
     g2, f2 = grids.io.read(path)
     assert [b.name for b in g2.blocks] == [b.name for b in g.blocks]
-    for a, b in zip(g.blocks, g2.blocks):
+    for a, b in zip(g.blocks, g2.blocks, strict=True):
         assert np.array_equal(a.nodes, b.nodes) and a.group == b.group
         assert dict(a.faces) == dict(b.faces)
     assert g2.connections.keys() == g.connections.keys()
     for name in ("velocity", "vorticity", "contravariant_velocity", "mapped_vorticity", "basis_matrix"):
-        for a, b in zip(getattr(f, name), getattr(f2, name)):
+        for a, b in zip(getattr(f, name), getattr(f2, name), strict=True):
             assert np.array_equal(a, b), name
 
 

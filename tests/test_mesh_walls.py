@@ -5,6 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
+from test_contact_closed_form import closed_form
 
 import grids
 from particles import walls as W
@@ -13,7 +14,6 @@ from particles.species import Species
 from particles.state import ParticleState
 from particles.timestep import ContactResolutionWarning
 from particles.walls import Drum, Plane, Triangles
-from test_contact_closed_form import closed_form
 
 R = 1.65e-3                  # N3 nylon sphere
 RHO = 1140.0
@@ -258,5 +258,5 @@ def test_mesh_drum_run_is_independent_of_particle_order():
         assert dem.n_wall_contacts > 0
         order = np.argsort(dem.state.ids)
         finals.append((dem.state.position[order], dem.state.velocity[order], dem.state.angular_velocity[order]))
-    for a, b in zip(*finals):
+    for a, b in zip(*finals, strict=True):
         np.testing.assert_array_equal(a, b)

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SMALL_BEAD, case_text, error_lines, run_cli, tiny_drum
+
 pytestmark = pytest.mark.mpi
 
 HERE = Path(__file__).resolve().parent
@@ -110,42 +112,15 @@ def test_error_on_one_rank_aborts_the_job(tmp_path):
     assert "rank 1 fails" in r.stderr
 
 
-CASE = """
-name = "tiny"
-[time]
-step = 1.0e-5
-duration = 0.01
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 5.0e4
-[drum]
-diameter = 0.05
-length = 0.09
-revolutions_per_second = 0.93
-[fill]
-counts = { N3 = 200 }
-[output]
-snapshots = 2
-[parallel]
-sub_blocks = 4
-"""
-
-
-def cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
+CASE = tiny_drum("[output]\nsnapshots = 2\n[parallel]\nsub_blocks = 4\n", duration="0.01", length="0.09", count=200)
 
 
 def test_cli_np_matches_the_serial_run(tmp_path):
     from coupling.output import read_snapshot
     (tmp_path / "tiny.toml").write_text(CASE)
-    r1 = cli("run", "tiny.toml", "--out", "serial", "--quiet", cwd=tmp_path)
+    r1 = run_cli("run", "tiny.toml", "--out", "serial", "--quiet", cwd=tmp_path)
     assert r1.returncode == 0, r1.stderr
-    r2 = cli("run", "tiny.toml", "--np", "2", "--out", "two", "--quiet", cwd=tmp_path)
+    r2 = run_cli("run", "tiny.toml", "--np", "2", "--out", "two", "--quiet", cwd=tmp_path)
     assert r2.returncode == 0, r2.stderr
     assert "on 2 ranks" in r2.stdout
     a = read_snapshot(sorted((tmp_path / "serial").glob("particles_*.vtu"))[-1])
@@ -157,7 +132,7 @@ def test_cli_np_matches_the_serial_run(tmp_path):
 
 def test_cli_layout_that_does_not_fit_is_a_clear_error(tmp_path):
     (tmp_path / "tiny.toml").write_text(CASE)
-    r = cli("run", "tiny.toml", "--np", "5", "--quiet", cwd=tmp_path)
+    r = run_cli("run", "tiny.toml", "--np", "5", "--quiet", cwd=tmp_path)
     assert r.returncode == 2
     assert r.stderr.strip() == ("bfcdem: error: parallel.sub_blocks: 5 ranks for 4 sub-blocks: each rank "
                                 "needs at least one sub-block; allowed: 1 to 4 ranks")
@@ -168,27 +143,15 @@ def test_an_error_in_the_ranks_prints_one_line_and_exits_2(tmp_path):
     """A case that every rank refuses while building (more particles than the drum
     holds): one line, from rank 0, exit code 2, no abort line, nothing written."""
     (tmp_path / "over.toml").write_text(CASE.replace("N3 = 200", "N3 = 400000"))
-    r = cli("run", "over.toml", "--np", "2", "--quiet", cwd=tmp_path)
+    r = run_cli("run", "over.toml", "--np", "2", "--quiet", cwd=tmp_path)
     assert r.returncode == 2
-    lines = [l for l in r.stderr.splitlines() if not l.startswith("bfcdem: warning:")]
+    lines = error_lines(r.stderr)
     assert lines == ["bfcdem: error: fill: the drum holds only 3375 lattice super-cells of edge 0.00347 m; "
                      "the particles asked for need 400000"], r.stderr
     assert not (tmp_path / "bfcdem-output").exists()
 
 
-PIPE_ESCAPE = """name = "pipe-escape"
-[time]
-step = 1.0e-5
-duration = 0.01
-gravity = [0.0, 0.0, 0.0]
-[[species]]
-name = "s"
-diameter = 1.0e-3
-density = 1000.0
-restitution = 0.5
-friction = 0.3
-normal_stiffness = 1.0e3
-[grid]
+PIPE_ESCAPE = case_text("pipe-escape", SMALL_BEAD, """[grid]
 builder = "pipe"
 options = { radius = 0.01, length = 0.1, cells_around = 8, cells_radial = 2, cells_axial = 8, axial_blocks = 2 }
 walls = false
@@ -197,7 +160,7 @@ counts = { s = 2 }
 lower = [0.045, -0.002, 0.0]
 upper = [0.055, 0.002, 0.001]
 velocity = [0.0, 0.0, -2.0]
-"""
+""", duration="0.01", gravity="[0.0, 0.0, 0.0]")
 
 
 def test_a_guard_stops_every_rank_with_one_message_and_a_failed_checkpoint(tmp_path):
@@ -206,9 +169,9 @@ def test_a_guard_stops_every_rank_with_one_message_and_a_failed_checkpoint(tmp_p
     gathers the failed state and exits 1, without an abort."""
     from coupling.checkpoint import read_checkpoint
     (tmp_path / "pipe.toml").write_text(PIPE_ESCAPE)
-    r = cli("run", "pipe.toml", "--np", "2", "--out", "out", "--quiet", cwd=tmp_path)
+    r = run_cli("run", "pipe.toml", "--np", "2", "--out", "out", "--quiet", cwd=tmp_path)
     assert r.returncode == 1
-    lines = [l for l in r.stderr.splitlines() if not l.startswith("bfcdem: warning:")]
+    lines = error_lines(r.stderr)
     assert len(lines) == 1 and lines[0].startswith("bfcdem: error: step 600: particle id 0 at ["), r.stderr
     assert "has left the grid, not through an inlet or outlet" in lines[0]
     failed = read_checkpoint(tmp_path / "out" / "checkpoint-failed.npz")
@@ -224,7 +187,7 @@ def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
     finals = {}
     for ranks in (1, 2, 4):
         out = tmp_path / f"r{ranks}"
-        r = cli("run", str(example), "--np", str(ranks), "--steps", "4000", "--out", str(out), "--quiet",
+        r = run_cli("run", str(example), "--np", str(ranks), "--steps", "4000", "--out", str(out), "--quiet",
                 cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         finals[ranks] = read_snapshot(sorted(out.glob("particles_*.vtu"))[-1])
@@ -242,15 +205,15 @@ def test_output_rank_writes_the_same_snapshots(tmp_path):
     bitwise those of a plain 2-rank run."""
     from coupling.output import read_snapshot
     (tmp_path / "tiny.toml").write_text(CASE)
-    r1 = cli("run", "tiny.toml", "--np", "3", "--output-rank", "--out", "orank", "--quiet", cwd=tmp_path)
+    r1 = run_cli("run", "tiny.toml", "--np", "3", "--output-rank", "--out", "orank", "--quiet", cwd=tmp_path)
     assert r1.returncode == 0, r1.stderr
     assert "2 compute ranks and an output rank" in r1.stdout
-    r2 = cli("run", "tiny.toml", "--np", "2", "--out", "plain", "--quiet", cwd=tmp_path)
+    r2 = run_cli("run", "tiny.toml", "--np", "2", "--out", "plain", "--quiet", cwd=tmp_path)
     assert r2.returncode == 0, r2.stderr
     a = sorted((tmp_path / "orank").glob("particles_*.vtu"))
     b = sorted((tmp_path / "plain").glob("particles_*.vtu"))
     assert len(a) == len(b) == 3
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         sa, sb = read_snapshot(x), read_snapshot(y)
         for key in ("id", "position", "velocity", "angular_velocity"):
             assert np.array_equal(sa[key], sb[key]), key

@@ -178,26 +178,33 @@ def test_a_guard_stops_every_rank_with_one_message_and_a_failed_checkpoint(tmp_p
     assert failed["meta"]["step"] == 600 and len(failed["particle_ids"]) == 2
 
 
-def test_bend_grid_split_over_ranks_matches_one_rank(tmp_path):
-    """The bend example (BFC grid walls, Stokes flow, fluid forces) on 1, 2 and 4 ranks
-    gives bitwise the same particles: a particle that changes rank is located in the grid
-    afresh, and location answers independently of where its search started."""
+def bend_final_snapshot(ranks, folder):
+    """The last snapshot of the bend example's first 4000 steps on ``ranks`` ranks."""
     from coupling.output import read_snapshot
     example = HERE.parent / "examples" / "bend_transport.toml"
-    finals = {}
-    for ranks in (1, 2, 4):
-        out = tmp_path / f"r{ranks}"
-        r = run_cli("run", str(example), "--np", str(ranks), "--steps", "4000", "--out", str(out), "--quiet",
-                cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
-        finals[ranks] = read_snapshot(sorted(out.glob("particles_*.vtu"))[-1])
-    ref = finals[1]
+    out = folder / f"r{ranks}"
+    r = run_cli("run", str(example), "--np", str(ranks), "--steps", "4000", "--out", str(out), "--quiet", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    return read_snapshot(sorted(out.glob("particles_*.vtu"))[-1])
+
+
+@pytest.fixture(scope="module")
+def bend_on_one_rank(tmp_path_factory):
+    return bend_final_snapshot(1, tmp_path_factory.mktemp("bend"))
+
+
+# 4 ranks (oversubscribed here, the longest run of the file) checks nothing that 2 do not
+@pytest.mark.parametrize("ranks", [2, pytest.param(4, marks=pytest.mark.slow)])
+def test_bend_grid_split_over_ranks_matches_one_rank(bend_on_one_rank, ranks, tmp_path):
+    """The bend example (BFC grid walls, Stokes flow, fluid forces) on 2 and 4 ranks
+    gives bitwise the particles of 1 rank: a particle that changes rank is located in the
+    grid afresh, and location answers independently of where its search started."""
+    ref = bend_on_one_rank
+    got = bend_final_snapshot(ranks, tmp_path)
     scale = np.abs(ref["position"]).max()
-    for ranks in (2, 4):
-        got = finals[ranks]
-        assert np.array_equal(got["id"], ref["id"])
-        assert np.array_equal(got["position"], ref["position"]), np.abs(got["position"] - ref["position"]).max() / scale
-        assert np.array_equal(got["velocity"], ref["velocity"])
+    assert np.array_equal(got["id"], ref["id"])
+    assert np.array_equal(got["position"], ref["position"]), np.abs(got["position"] - ref["position"]).max() / scale
+    assert np.array_equal(got["velocity"], ref["velocity"])
 
 
 def test_output_rank_writes_the_same_snapshots(tmp_path):

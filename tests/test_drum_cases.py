@@ -2,8 +2,6 @@
 rank, on two, and with an output rank — and the results page drawn from such runs."""
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +9,8 @@ import pytest
 
 from coupling.cli import main
 from coupling.samples import read_samples
+
+from conftest import run_cli
 
 HERE = Path(__file__).resolve().parent
 STEPS = 3000            # 0.03 s: four samples 0.01 s apart
@@ -21,8 +21,7 @@ TABLES = ("maps_N6.csv", "maps_A3.csv", "axial_profiles.csv", "lacey.csv", "end_
 
 def mpi_run(args, n, tmp_path):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    r = subprocess.run([sys.executable, "-m", "coupling.cli", *args, "--np", str(n)], capture_output=True,
-                       text=True, timeout=600, cwd=tmp_path, env=env)
+    r = run_cli(*args, "--np", str(n), cwd=tmp_path, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     return r
 

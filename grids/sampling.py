@@ -92,6 +92,22 @@ def _map_component(coef, d, a, b, c):
 
 
 @numba.njit(cache=True, inline="always")
+def _adjugate(a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    """adj(A) of a 3×3 matrix, row-major: A⁻¹ = adj(A) / det A."""
+    return (a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11,
+            a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12,
+            a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10)
+
+
+@numba.njit(cache=True, inline="always")
+def _scaled_product(adj, v0, v1, v2, scale):
+    """(adj · v) scale, row by row (with scale = 1 / det A: A⁻¹ v)."""
+    return ((adj[0] * v0 + adj[1] * v1 + adj[2] * v2) * scale,
+            (adj[3] * v0 + adj[4] * v1 + adj[5] * v2) * scale,
+            (adj[6] * v0 + adj[7] * v1 + adj[8] * v2) * scale)
+
+
+@numba.njit(cache=True, inline="always")
 def _newton(coef, x0, x1, x2, s):
     """Solve the cell's trilinear map x(s) = x_p for s (in place). Returns True when
     converged; stops early (False) when the iterate is clearly outside the cell."""
@@ -110,22 +126,12 @@ def _newton(coef, x0, x1, x2, s):
         j02 = coef[3, 0] + coef[5, 0] * a + coef[6, 0] * b + coef[7, 0] * a * b
         j12 = coef[3, 1] + coef[5, 1] * a + coef[6, 1] * b + coef[7, 1] * a * b
         j22 = coef[3, 2] + coef[5, 2] * a + coef[6, 2] * b + coef[7, 2] * a * b
-        c00 = j11 * j22 - j12 * j21
-        c01 = j02 * j21 - j01 * j22
-        c02 = j01 * j12 - j02 * j11
-        det = j00 * c00 + j10 * c01 + j20 * c02
+        adj = _adjugate(j00, j01, j02, j10, j11, j12, j20, j21, j22)
+        det = j00 * adj[0] + j10 * adj[1] + j20 * adj[2]    # expanded down the first column
         if det == 0.0:
             return False
-        inv = 1.0 / det
-        c10 = j12 * j20 - j10 * j22
-        c11 = j00 * j22 - j02 * j20
-        c12 = j02 * j10 - j00 * j12
-        c20 = j10 * j21 - j11 * j20
-        c21 = j01 * j20 - j00 * j21
-        c22 = j00 * j11 - j01 * j10
-        d0 = -(c00 * f0 + c01 * f1 + c02 * f2) * inv
-        d1 = -(c10 * f0 + c11 * f1 + c12 * f2) * inv
-        d2 = -(c20 * f0 + c21 * f1 + c22 * f2) * inv
+        r0, r1, r2 = _scaled_product(adj, f0, f1, f2, 1.0 / det)
+        d0, d1, d2 = -r0, -r1, -r2
         s[0] = a + d0
         s[1] = b + d1
         s[2] = c + d2
@@ -310,22 +316,10 @@ def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
     m00, m01, m02 = _trilinear(rec, 9, n, w), _trilinear(rec, 10, n, w), _trilinear(rec, 11, n, w)
     m10, m11, m12 = _trilinear(rec, 12, n, w), _trilinear(rec, 13, n, w), _trilinear(rec, 14, n, w)
     m20, m21, m22 = _trilinear(rec, 15, n, w), _trilinear(rec, 16, n, w), _trilinear(rec, 17, n, w)
-    i00 = m11 * m22 - m12 * m21
-    i01 = m02 * m21 - m01 * m22
-    i02 = m01 * m12 - m02 * m11
-    i10 = m12 * m20 - m10 * m22
-    i11 = m00 * m22 - m02 * m20
-    i12 = m02 * m10 - m00 * m12
-    i20 = m10 * m21 - m11 * m20
-    i21 = m01 * m20 - m00 * m21
-    i22 = m00 * m11 - m01 * m10
-    inv = 1.0 / (m00 * i00 + m01 * i10 + m02 * i20)
-    out_u[p, 0] = (i00 * u0 + i01 * u1 + i02 * u2) * inv
-    out_u[p, 1] = (i10 * u0 + i11 * u1 + i12 * u2) * inv
-    out_u[p, 2] = (i20 * u0 + i21 * u1 + i22 * u2) * inv
-    out_w[p, 0] = (i00 * g0 + i01 * g1 + i02 * g2) * inv
-    out_w[p, 1] = (i10 * g0 + i11 * g1 + i12 * g2) * inv
-    out_w[p, 2] = (i20 * g0 + i21 * g1 + i22 * g2) * inv
+    adj = _adjugate(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+    inv = 1.0 / (m00 * adj[0] + m01 * adj[3] + m02 * adj[6])   # expanded along the first row
+    out_u[p, 0], out_u[p, 1], out_u[p, 2] = _scaled_product(adj, u0, u1, u2, inv)
+    out_w[p, 0], out_w[p, 1], out_w[p, 2] = _scaled_product(adj, g0, g1, g2, inv)
 
 
 @numba.njit(cache=True, inline="always")

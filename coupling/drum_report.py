@@ -126,68 +126,23 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
            "counts": counts, "cells": {"map": options.map_cell, "lacey": options.lacey_cell,
                                        "axial": options.axial_bin}}
     present = [n for n in names if counts[n] > 0]
-    # maps: difference between species, and the same species' two half-windows (sampling noise)
-    series["maps"] = analysis.top_view_maps(window, options.map_cell)
-    maps = series["maps"][2]
-    half = 0.5 * (t0 + t1)
-    _, _, first = analysis.top_view_maps(window.window(None, half), options.map_cell)
-    _, _, second = analysis.top_view_maps(window.window(half, None), options.map_cell)
-    out["maps"] = {"difference_between_species": (analysis.map_difference(maps[present[0]], maps[present[1]])
-                                                  if len(present) >= 2 else None),
-                   "difference_between_half_windows": {n: analysis.map_difference(first[n], second[n])
-                                                       for n in present if n in first and n in second}}
-    noise = [v for v in out["maps"]["difference_between_half_windows"].values()]
-    between = out["maps"]["difference_between_species"]
-    # the species' difference in units of the half-window difference (the sampling noise)
-    out["maps"]["noise_ratio"] = (between / float(np.mean(noise)) if between is not None and noise
-                                  and np.mean(noise) > 0 else None)
+    series["maps"], out["maps"] = _maps(window, options.map_cell, present, 0.5 * (t0 + t1))
     series["axial"] = analysis.axial_profiles(window, options.axial_bin)
     _, share, fraction = series["axial"]
     out["axial"] = {n: {"share_cv": float(np.std(share[n]) / np.mean(share[n])),
                         "fraction_min": float(np.nanmin(fraction[n])), "fraction_max": float(np.nanmax(fraction[n]))}
                     for n in share}
     if len(present) >= 2:
-        which = names.index(present[0])
-        series["lacey"] = {factor: analysis.lacey_index(samples, factor * options.lacey_cell, species=which)
+        series["lacey"] = {factor: analysis.lacey_index(samples, factor * options.lacey_cell,
+                                                        species=names.index(present[0]))
                            for factor in LACEY_BIN_FACTORS}
-        t, m, n_bar = series["lacey"][1.0]
-        out["lacey"] = {"species": present[0], "first": _finite(lambda x: x[0], m[:1]),
-                        "mean_particles_per_bin": float(np.mean(n_bar)),
-                        "window_mean": _finite(np.mean, m[in_window]), "window_min": _finite(np.min, m[in_window])}
-        out["lacey"]["window_mean_by_bin"] = {
-            f"{factor * options.lacey_cell * 1e3:g} mm": _finite(np.mean, series["lacey"][factor][1][in_window])
-            for factor in LACEY_BIN_FACTORS}
-        out["lacey"]["max"] = _finite(np.max, m)
-        out["lacey"]["time_of_max"] = float(t[int(np.nanargmax(m))]) if np.isfinite(m).any() else None
-        reached = np.flatnonzero(m >= 0.8)
-        out["lacey"]["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
-        later = t >= 20.0 - 1e-9
-        out["lacey"]["min_from_20s"] = _finite(np.min, m[later])
-        # a single frame's index of a few hundred particles jumps by about 0.1: the lowest
-        # one-second mean is the index's low point without that noise
-        smooth = running_mean(m, max(1, int(round(1.0 / samples.interval))) if samples.interval > 0 else 1)
-        out["lacey"]["lowest_1s_mean_in_window"] = (float(np.nanmin(smooth[in_window]))
-                                                    if np.isfinite(smooth[in_window]).any() else None)
+        out["lacey"] = _lacey_summary(series["lacey"], present[0], options.lacey_cell, in_window, samples.interval)
     large = _large_species(samples)
     width = options.end_slice_diameters * 2.0 * float(samples.radius[samples.species == large].max())
     series["ends"] = analysis.end_slice_fraction(samples, width, large)
-    ends = {k: v[in_window] for k, v in series["ends"].items()}
-    pooled = float(ends["species_in_ends"].sum() / max(ends["in_ends"].sum(), 1))
-    overall = float(np.mean(ends["overall"]))
-    out["end_slices"] = {"species": names[large], "width": width, "fraction_in_end_slices": pooled,
-                         "overall_fraction": overall, "ratio": pooled / overall if overall > 0 else None,
-                         "first_end": float(np.nanmean(ends["first_end"])),
-                         "second_end": float(np.nanmean(ends["second_end"]))}
+    out["end_slices"] = _end_slices_summary(series["ends"], in_window, names[large], width)
     series["angle"] = analysis.angle_of_repose(samples)
-    angle = series["angle"][1][in_window]
-    finite = angle[np.isfinite(angle)]
-    # a slumping bed swings between the angle an avalanche leaves and the one that starts
-    # the next: the 10th and 90th percentiles bound that swing
-    out["angle_of_repose"] = {"mean_deg": float(np.mean(finite)) if len(finite) else None,
-                              "std_deg": float(np.std(finite)) if len(finite) else None,
-                              "p10_deg": float(np.percentile(finite, 10)) if len(finite) else None,
-                              "p90_deg": float(np.percentile(finite, 90)) if len(finite) else None,
-                              "frames": int(len(finite))}
+    out["angle_of_repose"] = _angle_summary(series["angle"][1][in_window])
     out["cross_section"] = {n: {region: {"distance_from_axis": d, "toward_rising_wall": h}
                                 for region, (d, h) in where.items()}
                             for n, where in analysis.cross_section_position(window, width).items()}
@@ -195,6 +150,69 @@ def analyse(samples: Samples, options: ReportOptions) -> tuple[dict, dict]:
     series["end_view"] = analysis.end_view(window, options.map_cell)
     out["notes"] = list(options.notes)
     return out, series
+
+
+def _maps(window: Samples, cell: float, present: list[str], half: float) -> tuple:
+    """The window's top-view maps, and how they differ: between the species, and each
+    species' between the two half-windows (the sampling noise)."""
+    maps_series = analysis.top_view_maps(window, cell)
+    maps = maps_series[2]
+    _, _, first = analysis.top_view_maps(window.window(None, half), cell)
+    _, _, second = analysis.top_view_maps(window.window(half, None), cell)
+    between = analysis.map_difference(maps[present[0]], maps[present[1]]) if len(present) >= 2 else None
+    halves = {n: analysis.map_difference(first[n], second[n]) for n in present if n in first and n in second}
+    summary = {"difference_between_species": between, "difference_between_half_windows": halves}
+    noise = list(halves.values())
+    # the species' difference in units of the half-window difference (the sampling noise)
+    summary["noise_ratio"] = (between / float(np.mean(noise)) if between is not None and noise
+                              and np.mean(noise) > 0 else None)
+    return maps_series, summary
+
+
+def _lacey_summary(lacey: dict, species: str, lacey_cell: float, in_window, interval: float) -> dict:
+    """The Lacey index's figures: at the start, over the window (per bin size), its
+    maximum, when it first reaches 0.8, and its low points."""
+    t, m, n_bar = lacey[1.0]
+    out = {"species": species, "first": _finite(lambda x: x[0], m[:1]),
+           "mean_particles_per_bin": float(np.mean(n_bar)),
+           "window_mean": _finite(np.mean, m[in_window]), "window_min": _finite(np.min, m[in_window])}
+    out["window_mean_by_bin"] = {f"{factor * lacey_cell * 1e3:g} mm": _finite(np.mean, lacey[factor][1][in_window])
+                                 for factor in LACEY_BIN_FACTORS}
+    out["max"] = _finite(np.max, m)
+    out["time_of_max"] = float(t[int(np.nanargmax(m))]) if np.isfinite(m).any() else None
+    reached = np.flatnonzero(m >= 0.8)
+    out["first_time_at_0.8"] = float(t[reached[0]]) if len(reached) else None
+    out["min_from_20s"] = _finite(np.min, m[t >= 20.0 - 1e-9])
+    # a single frame's index of a few hundred particles jumps by about 0.1: the lowest
+    # one-second mean is the index's low point without that noise
+    smooth = running_mean(m, max(1, int(round(1.0 / interval))) if interval > 0 else 1)
+    out["lowest_1s_mean_in_window"] = (float(np.nanmin(smooth[in_window]))
+                                       if np.isfinite(smooth[in_window]).any() else None)
+    return out
+
+
+def _end_slices_summary(ends_series: dict, in_window, species: str, width: float) -> dict:
+    """The large species' fraction in the end slices over the window, pooled and per end."""
+    ends = {k: v[in_window] for k, v in ends_series.items()}
+    pooled = float(ends["species_in_ends"].sum() / max(ends["in_ends"].sum(), 1))
+    overall = float(np.mean(ends["overall"]))
+    return {"species": species, "width": width, "fraction_in_end_slices": pooled,
+            "overall_fraction": overall, "ratio": pooled / overall if overall > 0 else None,
+            "first_end": float(np.nanmean(ends["first_end"])),
+            "second_end": float(np.nanmean(ends["second_end"]))}
+
+
+def _angle_summary(angle: np.ndarray) -> dict:
+    """The angle of repose over the window's frames where the bed surface has one.
+
+    A slumping bed swings between the angle an avalanche leaves and the one that starts
+    the next: the 10th and 90th percentiles bound that swing."""
+    finite = angle[np.isfinite(angle)]
+    return {"mean_deg": float(np.mean(finite)) if len(finite) else None,
+            "std_deg": float(np.std(finite)) if len(finite) else None,
+            "p10_deg": float(np.percentile(finite, 10)) if len(finite) else None,
+            "p90_deg": float(np.percentile(finite, 90)) if len(finite) else None,
+            "frames": int(len(finite))}
 
 
 def write_report(samples: Samples, folder, options: ReportOptions | None = None, title: str = "") -> dict:

@@ -20,6 +20,7 @@ import numpy as np
 import grids
 from coupling import fill_drum
 from particles import walls as W
+from particles.bundles import WallList
 from particles.dem import DEM
 from particles.species import Species
 from particles.timestep import ContactResolutionWarning
@@ -49,24 +50,19 @@ def best_of(f, repeats):
 
 def time_wall(name, wall, dem):
     """The times of build_wall_list and wall_forces for one wall on dem's state, as a row."""
-    st, tab = dem.state, dem.tables
+    st = dem.state
     ws = W.WallSet(wall)
     args_b = (st.position, st.radius, ws.element_type, ws.element_params, dem.skin, 40 * st.n)
     W.build_wall_list(*args_b)                       # compile
     t_build, (rs, el, over) = best_of(lambda: W.build_wall_list(*args_b), 5)
     assert not over
     el = el[: rs[-1]].copy()
-    hist = np.zeros((len(el), 3))
-    touch = np.zeros(len(el), np.uint8)
-    fa = np.zeros((st.n, 3), np.int64)
-    ta = np.zeros((st.n, 3), np.int64)
+    walls = WallList(rs, el, np.zeros((len(el), 3)), np.zeros(len(el), np.uint8), ws.element_type,
+                     ws.element_params)
+    sums = dem.sums._replace(force=np.zeros((st.n, 3), np.int64), torque=np.zeros((st.n, 3), np.int64))
 
     def call():
-        return W.wall_forces(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.inertia, st.species, rs, el, hist, touch,
-            ws.element_type, ws.element_params, tab.wall_kn, tab.wall_kt, tab.wall_cn, tab.wall_ct,
-            tab.wall_mu, tab.wall_mu_roll, dem.dt, fa, ta, 1.0 / dem.force_quantum, 1.0 / dem.torque_quantum,
-            dem.force_limit, False, np.zeros((0, 3)), np.zeros(0))
+        return W.wall_forces(dem.bodies, sums, walls, dem.wall_law, dem.dt)
 
     call()
     t_forces, (n_contacts, _) = best_of(call, 20)

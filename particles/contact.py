@@ -292,7 +292,7 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
             roll = mu_roll[sa, sb]
             if roll > 0.0 and fn > 0.0:
                 ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
-                m = rolling_torque(n, (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1],
-                                       omega[a, 2] - omega[b, 2]), fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+                w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
+                m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
                 _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
     return n_contacts, n_bad

@@ -45,6 +45,9 @@ A case file maps one to one onto the script API's constructors::
     balance = true                # the cuts follow the particles, equal counts per rank
                                   # (default; false keeps the paper's fixed equal blocks)
 
+    [contact]
+    law = "linear"                # the contact law by name (particles.laws; default linear)
+
 Every key is checked: an unknown key names the nearest valid one, a wrong type or
 value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
 """
@@ -57,6 +60,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from particles.laws import DEFAULT_LAW, LAWS
 from particles.species import Species
 from particles.walls import Drum, Plane
 
@@ -154,7 +158,7 @@ def _typed(where, value, kind):
 
 SCHEMA = {"name": "str", "description": "str", "time": "table", "species": "list", "drum": "table",
           "walls": "list", "fill": "table", "output": "table", "neighbours": "table", "parallel": "table",
-          "grid": "table", "fluid": "table", "release": "table", "analysis": "table"}
+          "grid": "table", "fluid": "table", "release": "table", "analysis": "table", "contact": "table"}
 TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "gravity": "vec3"}
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
@@ -172,6 +176,7 @@ OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_inter
 ANALYSIS = {"average_from": "number", "average_to": "number", "map_cell": "positive", "lacey_cell": "positive",
             "axial_bin": "positive", "end_slice_diameters": "positive", "snapshot_times": "numbers"}
 NEIGHBOURS = {"skin": "positive"}
+CONTACT = {"law": "str"}
 PARALLEL = {"sub_blocks": "int", "balance": "bool"}
 GRID = {"builder": "str", "options": "dict", "walls": "bool"}
 GRID_BUILDERS = ("box", "drum", "pipe", "pipe_bend", "t_junction")
@@ -209,6 +214,7 @@ class Case:
     analysis: dict = field(default_factory=dict)
     description: str = ""
     drum_walls: str = "analytic"
+    contact_law: str = DEFAULT_LAW
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -251,13 +257,14 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"neighbours.skin = {nb['skin']!r} is invalid; allowed: a number > 0 and at most "
                         f"{MAX_SKIN_DIAMETERS} of the largest diameters ({MAX_SKIN_DIAMETERS * d_max:g} m)")
     sub_blocks, balance = _parse_parallel(top, drum)
+    contact_law = _parse_contact(top)
     if drum is not None:
         _check_drum_walls(drum, drum_walls, grid)
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, **intervals,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
                 analysis=analysis, description=_typed("description", top.get("description", ""), "str"),
-                drum_walls=drum_walls, source=data)
+                drum_walls=drum_walls, contact_law=contact_law, source=data)
 
 
 def _parse_species(top: dict) -> list[Species]:
@@ -398,6 +405,14 @@ def _parse_analysis(top: dict, sample_every: int, drum: Drum | None, species: li
                         f"analysis.average_from = {analysis.get('average_from', 20.0):g} s")
     _check_analysis_sizes(analysis, drum, min(s.diameter for s in species))
     return analysis
+
+
+def _parse_contact(top: dict) -> str:
+    """[contact]: the contact law by its name in the registry (``particles.laws``)."""
+    law = _table(top.get("contact", {}), "contact", CONTACT).get("law", DEFAULT_LAW)
+    if law not in LAWS:
+        raise CaseError(f"contact.law = {law!r} is unknown; valid: {', '.join(LAWS)}")
+    return law
 
 
 def _parse_parallel(top: dict, drum: Drum | None) -> tuple[int, bool | None]:

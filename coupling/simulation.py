@@ -25,6 +25,7 @@ import numpy as np
 
 from particles.comm import any_rank
 from particles.dem import DEM, Contacts
+from particles.laws import DEFAULT_LAW, law_named
 from particles.species import Species
 from particles.state import ParticleState
 
@@ -49,6 +50,7 @@ class Simulation:
     layout : a ``particles.parallel.SlabLayout`` to run domain-decomposed over MPI
         (every rank builds the same Simulation; each integrates its own sub-block)
     comm : the MPI communicator (default COMM_WORLD) when ``layout`` is given
+    law : the contact law's name in ``particles.laws.LAWS`` (default ``"linear"``, the paper's)
 
     Attributes
     ----------
@@ -58,8 +60,10 @@ class Simulation:
     """
 
     def __init__(self, species: list[Species], walls: Iterable = (), dt: float = 1e-5,
-                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, layout=None, comm=None):
+                 gravity=(0.0, 0.0, -9.81), skin: float | None = None, layout=None, comm=None,
+                 law: str = DEFAULT_LAW):
         self.species = list(species)
+        self.law = law_named(law).name
         self._names = {s.name: k for k, s in enumerate(self.species)}
         self.walls = list(walls)
         self.dt = dt
@@ -226,10 +230,10 @@ class Simulation:
             if self.layout is not None:
                 from particles.parallel import ParallelDEM
                 self.dem = ParallelDEM(self.species, state, self.layout, walls=self.walls, dt=self.dt,
-                                       gravity=self.gravity, skin=self.skin, comm=self.comm)
+                                       gravity=self.gravity, skin=self.skin, comm=self.comm, law=self.law)
             else:
                 self.dem = DEM(self.species, state, walls=self.walls, dt=self.dt, gravity=self.gravity,
-                               skin=self.skin)
+                               skin=self.skin, law=self.law)
             self._pending = []
             if self.coupling is not None:
                 self.coupling.attach(self.dem)

@@ -46,6 +46,8 @@ CASES = [
      "drum.diameter = -0.05 is invalid; allowed: a number > 0"),
     ("zero Verlet skin", ("[fill]", "[neighbours]\nskin = 0.0\n[fill]"),
      "neighbours.skin = 0.0 is invalid; allowed: a number > 0"),
+    ("unknown contact law", ("[fill]", '[contact]\nlaw = "hooke"\n[fill]'),
+     "contact.law = 'hooke' is unknown; valid: linear"),
     ("fill of an unknown species", ("counts = { N3 = 40 }", "counts = { N4 = 40 }"),
      "fill.counts: unknown key 'N4' (did you mean 'N3'?)"),
     ("negative count", ("counts = { N3 = 40 }", "counts = { N3 = -4 }"),

@@ -146,3 +146,22 @@ def test_rolling_resistance_between_particles_is_equal_and_opposite():
     after = (dem.state.inertia[:, None] * w).sum(axis=0)
     assert np.abs(w[:, 1] - [50.0, -20.0]).max() > 1e-3            # the torque acted
     assert after == pytest.approx(before, abs=1e-6 * np.abs(before).max())
+
+
+def test_contact_law_is_chosen_by_name_and_an_unknown_name_is_refused():
+    from particles.laws import LAWS
+
+    sp = [Species("a", 2 * R, RHO, 0.77, 0.4, KN)]
+    st = ParticleState.from_species(sp, [0, 0], np.array([[0.0, 0.0, R], [2 * R - 1e-5, 0.0, R]]))
+    with pytest.raises(ValueError, match=r"contact law 'hertz' is unknown; allowed: linear"):
+        DEM(sp, st, walls=[Plane((0, 0, 0), (0, 0, 1))], dt=1e-6, law="hertz")
+    named = DEM(sp, ParticleState.from_species(sp, [0, 0], st.position), walls=[Plane((0, 0, 0), (0, 0, 1))],
+                dt=1e-6, law="linear")
+    default = DEM(sp, ParticleState.from_species(sp, [0, 0], st.position), walls=[Plane((0, 0, 0), (0, 0, 1))],
+                  dt=1e-6)
+    assert named.pair_law.law == LAWS["linear"].code == default.pair_law.law
+    assert named.n_contacts == 1
+    named.step(50)
+    default.step(50)
+    assert np.array_equal(named.state.position, default.state.position)
+    assert not np.array_equal(named.state.position, st.position)       # they have pushed apart

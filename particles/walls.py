@@ -62,7 +62,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .contact import add_fixed, check_law, contact_force, record_contact, rolling_torque, row3, tangential_torque
+from .contact import (
+    add_fixed,
+    check_law,
+    contact_force,
+    contact_outcome,
+    record_contact,
+    rolling_torque,
+    row3,
+    tangential_torque,
+)
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -323,20 +332,16 @@ def build_wall_list_brute_force(position, radius, element_type, element_params, 
     row_start = np.empty(n + 1, np.int64)
     element = np.empty(capacity, np.int64)
     pos = 0
-    overflow = False
     for i in range(n):
         row_start[i] = pos
         for e in range(n_el):
-            gap = element_gap(element_type[e], element_params, e,
-                              position[i, 0], position[i, 1], position[i, 2])[0]
-            if gap < radius[i] + skin:
-                if pos >= capacity:
-                    overflow = True
-                    break
-                element[pos] = e
-                pos += 1
+            if element_gap(element_type[e], element_params, e, position[i, 0], position[i, 1], position[i, 2])[0] \
+                    < radius[i] + skin:
+                if pos < capacity:
+                    element[pos] = e
+                pos += 1     # counted beyond the capacity too: the lists are then incomplete
     row_start[n] = pos
-    return row_start, element, overflow
+    return row_start, element, pos > capacity
 
 
 @njit(cache=True)
@@ -675,11 +680,9 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             f, ft, fn = contact_force(law, (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
                                       report is None)
             n_contacts += 1
-            if report is not None:
-                record_contact(report, k, overlap, f)
-                continue
-            if fn > sums.force_limit:
-                n_bad += 1
+            add, bad = contact_outcome(report, k, overlap, f, fn, sums.force_limit)
+            n_bad += bad
+            if not add:
                 continue
             add_fixed(sums.force, i, f, sums.inv_force_quantum)
             add_fixed(sums.torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)

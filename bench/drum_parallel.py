@@ -44,12 +44,11 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
     import time
 
     import drum_uniform as du
-    from mpi4py import MPI
 
-    from particles.comm import install_abort_hook
+    from particles.comm import install_abort_hook, max_over_ranks, world
     from particles.parallel import ParallelDEM, SlabLayout
     install_abort_hook()
-    comm = MPI.COMM_WORLD
+    comm = world()
     state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)      # settled by the parent
     best = np.inf
     for _ in range(repeats):
@@ -60,7 +59,7 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
         t0 = time.perf_counter()
         dem.step(steps)
         comm.Barrier()
-        best = min(best, comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+        best = min(best, max_over_ranks(comm, time.perf_counter() - t0))
     owned = comm.gather(dem.n_owned)
     if comm.Get_rank() == 0:
         print(f"RESULT {best!r} {','.join(map(str, owned))}", flush=True)

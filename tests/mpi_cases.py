@@ -14,12 +14,10 @@ import warnings
 
 import numpy as np
 
-from particles.comm import install_abort_hook, pin_threads
+from particles.comm import install_abort_hook, pin_threads, world
 
 pin_threads()
 install_abort_hook()
-
-from mpi4py import MPI  # noqa: E402
 
 from coupling.fill import fill_drum  # noqa: E402
 from particles.dem import DEM  # noqa: E402
@@ -109,7 +107,7 @@ def step_checking_ids(dem, comm, steps, ids0):
 
 def run_parallel(case, steps, out, balance):
     sp, walls, st, dt, layout_for, gravity = case
-    comm = MPI.COMM_WORLD
+    comm = world()
     ids0 = np.sort(st.ids)
     layout = layout_for(comm.Get_size())
     if balance:

@@ -101,11 +101,11 @@ def test_error_on_one_rank_aborts_the_job(tmp_path):
     script.write_text(
         "from particles.comm import install_abort_hook\n"
         "install_abort_hook()\n"
-        "from mpi4py import MPI\n"
+        "from particles.comm import world\n"
         "import time\n"
-        "if MPI.COMM_WORLD.Get_rank() == 1:\n"
+        "if world().Get_rank() == 1:\n"
         "    raise RuntimeError('rank 1 fails')\n"
-        "MPI.COMM_WORLD.Barrier()\n")
+        "world().Barrier()\n")
     r = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        timeout=120, cwd=HERE.parent)
     assert r.returncode != 0

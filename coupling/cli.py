@@ -15,8 +15,8 @@ import argparse
 import os
 import signal
 import sys
-from pathlib import Path
 import warnings
+from pathlib import Path
 
 from particles.comm import launched_ranks
 
@@ -313,7 +313,7 @@ def warn_if_oversubscribed(n_ranks: int) -> None:
     if n_ranks > cores:
         warnings.warn(f"--np {n_ranks} is more than the {cores} cores of this machine: the ranks take turns "
                       f"on the cores and wait for each other every step, so the run will be many times slower "
-                      f"than on {cores} rank{'s' if cores > 1 else ''}")
+                      f"than on {cores} rank{'s' if cores > 1 else ''}", stacklevel=2)
 
 
 def finish(code: int):

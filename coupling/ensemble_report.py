@@ -86,11 +86,14 @@ def _lacey_figure(plt, folder: Path, members, title: str) -> dict | None:
     ax.fill_between(t, low, high, color="C0", alpha=0.25, lw=0, label="95 % interval of the mean")
     ax.plot(t, mean, lw=1.0, color="C0", label=f"mean of {len(curves)} seeds")
     ax.axhline(0.8, color="r", lw=0.6, ls="--")
-    ax.set_ylim(-0.1, 1.3); ax.set_xlabel("t [s]"); ax.set_ylabel("Lacey index M")
+    ax.set_ylim(-0.1, 1.3)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Lacey index M")
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title(f"{title} Lacey index over {len(curves)} seeds".strip(), fontsize=10)
     fig.tight_layout()
-    _savefig(fig, folder / "lacey.png"); plt.close(fig)
+    _savefig(fig, folder / "lacey.png")
+    plt.close(fig)
     _csv(folder / "lacey.csv", ["time_s", "mean", "low95", "high95"] + [f"member_{k}" for k in range(len(curves))],
          [t, mean, low, high, *curves])
     summary = members[0][0]
@@ -130,8 +133,8 @@ def _circulation_figure(plt, folder: Path, members, frame, title: str):
     density = counts.mean(axis=0)
     # velocities weighted by each member's counts, so that empty cells do not dilute them
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean_h, mean_v = (np.sum([np.nan_to_num(v[k]) * c for v, c in zip(views, counts)], axis=0) / counts.sum(axis=0)
-                          for k in (3, 4))
+        mean_h, mean_v = (np.sum([np.nan_to_num(v[k]) * c for v, c in zip(views, counts, strict=True)], axis=0)
+                          / counts.sum(axis=0) for k in (3, 4))
     drum_report.draw_circulation(plt, folder, (h_edges, v_edges, density, mean_h, mean_v), frame,
                                  f"{title} {len(views)} seeds:".strip())
 

@@ -50,7 +50,7 @@ def fill_drum(drum: Drum, species: list[Species], counts: list[int], method: str
         raise ValueError(f"fill arrangement {arrangement!r} is unknown; valid: {', '.join(ARRANGEMENTS)}")
     if len(counts) != len(species):
         raise ValueError(f"fill counts has {len(counts)} entries for {len(species)} species")
-    for s, c in zip(species, counts):
+    for s, c in zip(species, counts, strict=True):
         if not (isinstance(c, (int, np.integer)) and c >= 0):
             raise ValueError(f"count of species {s.name!r} = {c!r} is invalid; allowed: an integer >= 0")
     if method == "random" and sum(counts) > MAX_RANDOM_PARTICLES:
@@ -155,7 +155,9 @@ def _random_fill(species, counts, R, H, rng, gap):
                     d = np.linalg.norm(np.asarray(placed) - p, axis=1)
                     if np.any(d < np.asarray(radii) + r):
                         continue
-                placed.append(p); radii.append(r); labels.append(s)
+                placed.append(p)
+                radii.append(r)
+                labels.append(s)
                 break
             else:
                 raise ValueError(f"could not place all particles of species {species[s].name!r} "

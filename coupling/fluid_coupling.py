@@ -78,7 +78,7 @@ def settling_scale(case, model) -> float:
                for s in case.species)
 
 
-def check_coupling_step(case, coupling: "FluidCoupling", dem, slip_scales: dict) -> float:
+def check_coupling_step(case, coupling: FluidCoupling, dem, slip_scales: dict) -> float:
     """Check the case's time step and coupling interval against the response times of
     the fluid forces (``particles.timestep.check_fluid_time_step``) at the fastest slip
     the case can reach: its fluid, walls and release speeds plus a fall (the terminal
@@ -179,7 +179,7 @@ class FluidCoupling:
             return NodeFields.from_arrays(self.grid, [v[b.name] for b in self.grid.blocks])
         return NodeFields.from_arrays(self.grid, list(v))
 
-    def attach(self, dem) -> "FluidCoupling":
+    def attach(self, dem) -> FluidCoupling:
         """Add this coupling's forces to ``dem`` from the next step on."""
         if self.interval is None:
             self.interval = default_interval(dem.species, self.model.fluid, dem.dt)

@@ -35,7 +35,7 @@ def drum_picture(path):
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(9, 4.2), constrained_layout=True,
                                  gridspec_kw={"width_ratios": [1, 1.7]})
     section = [b for b in g.blocks if b.group == "s0"]
-    for b, c in zip(section, _colours(len(section))):
+    for b, c in zip(section, _colours(len(section)), strict=True):
         _draw_lines(a0, b.nodes[:, :, 0, 1:], c)
     th = np.linspace(0, 2 * np.pi, 400)
     a0.plot(0.025 * np.cos(th), 0.025 * np.sin(th), "k--", lw=0.5)
@@ -67,9 +67,9 @@ def _surface_picture(g, title, path, elev=25, azim=-60):
     groups = list(g.groups)
     face_cols = [cols[groups.index(g.blocks[b].group)] for b in tris.block]
     kinds = [g.blocks[b].faces[("imin", "imax", "jmin", "jmax", "kmin", "kmax")[f]].kind
-             for b, f in zip(tris.block, tris.face)]
+             for b, f in zip(tris.block, tris.face, strict=True)]
     alpha = [0.25 if k == "wall" else 0.8 for k in kinds]
-    col = [(*c[:3], a) for c, a in zip(face_cols, alpha)]
+    col = [(*c[:3], a) for c, a in zip(face_cols, alpha, strict=True)]
     ax.add_collection3d(Poly3DCollection(tris.vertices, facecolors=col, edgecolors=(0, 0, 0, 0.35), linewidths=0.2))
     lo, hi = g.bounds
     centre, span = 0.5 * (lo + hi), (hi - lo).max() / 2

@@ -155,7 +155,8 @@ def check_travel(case, scales: dict[str, float]) -> None:
     d_min = min(s.diameter for s in case.species)
     if not math.isfinite(speed):
         scale = next(k for k, v in moving.items() if not math.isfinite(v))
-        key = {"walls": "the walls' speeds", "free fall": "time.gravity", "fluid": "fluid", "release": "release.velocity"}
+        key = {"walls": "the walls' speeds", "free fall": "time.gravity", "fluid": "fluid",
+               "release": "release.velocity"}
         raise CaseError(f"{key[scale]}: the {scale} speed of this case is not finite ({moving[scale]}); allowed: "
                         f"values for which it is")
     if not speed * case.dt <= MAX_TRAVEL_PER_STEP * d_min:

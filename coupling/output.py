@@ -129,14 +129,18 @@ def bed_png(path: Path, state: dict, species_names: list[str], drum=None, title:
                                offset_transform=ax.transData, facecolors=colors[order],
                                edgecolors="k", linewidths=0.2)
         ax.add_collection(ec)
-        ax.set_xlabel(labels[0]); ax.set_ylabel(labels[1]); ax.set_aspect("equal")
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_aspect("equal")
     if drum is not None:
         R, H = 500 * drum.diameter, 500 * drum.length
         t = np.linspace(0, 2 * np.pi, 200)
         ax_end.plot(R * np.cos(t), R * np.sin(t), "k-", lw=1)
         ax_top.plot([-H, H, H, -H, -H], [-R, -R, R, R, -R], "k-", lw=1)
-        ax_end.set_xlim(-1.05 * R, 1.05 * R); ax_end.set_ylim(-1.05 * R, 1.05 * R)
-        ax_top.set_xlim(-1.03 * H, 1.03 * H); ax_top.set_ylim(-1.05 * R, 1.05 * R)
+        ax_end.set_xlim(-1.05 * R, 1.05 * R)
+        ax_end.set_ylim(-1.05 * R, 1.05 * R)
+        ax_top.set_xlim(-1.03 * H, 1.03 * H)
+        ax_top.set_ylim(-1.05 * R, 1.05 * R)
     else:
         for ax in (ax_end, ax_top):
             ax.autoscale_view()

@@ -127,7 +127,8 @@ def ensemble_lines(pooled: dict) -> list[str]:
     r = pooled["regime"]
     lines.append(f"wall layer riding with the wall: {_with_interval(r['wall_layer']['riding_fraction'])}; "
                  f"speed ratio {_with_interval(r['wall_layer']['mean_speed_ratio'])}; bed rotation ratio "
-                 f"{_with_interval(r['rotation_ratio'])}; carry angle {_with_interval(r['carry_angle_deg'], '.1f')} deg")
+                 f"{_with_interval(r['rotation_ratio'])}; carry angle "
+                 f"{_with_interval(r['carry_angle_deg'], '.1f')} deg")
     if "lacey" in pooled:
         la = pooled["lacey"]
         lines.append(f"Lacey index of {la['species']}: window mean {_with_interval(la['window_mean'])}, "

@@ -107,7 +107,7 @@ def _timing(runs: Path, folders: dict) -> list[str]:
         return []
     compute = sum(r["wall_clock_s"] for r in records)
     ends = [dt.datetime.strptime(r["finished"], "%Y-%m-%d %H:%M:%S") for r in records]
-    starts = [e - dt.timedelta(seconds=r["wall_clock_s"]) for e, r in zip(ends, records)]
+    starts = [e - dt.timedelta(seconds=r["wall_clock_s"]) for e, r in zip(ends, records, strict=True)]
     span = (max(ends) - min(starts)).total_seconds()
     by_length = {}
     for r in records:
@@ -179,7 +179,8 @@ def _conclusion(pooled: dict, folders: dict, img: Path) -> list[str]:
             f"{most(('regime', 'wall_layer', 'riding_fraction'))}, rotation ratio at most "
             f"{most(('regime', 'rotation_ratio'))}).  More grip lifts the bed as a sheet "
             "along the rising wall, but the sheet still slides: the strongest, "
-            f"`{best.name}`, gives a riding fraction of {_ci(_get(best_s, 'regime', 'wall_layer', 'riding_fraction'), '.3f', fraction=True)} "
+            f"`{best.name}`, gives a riding fraction of "
+            f"{_ci(_get(best_s, 'regime', 'wall_layer', 'riding_fraction'), '.3f', fraction=True)} "
             f"and a rotation ratio of {_ci(_get(best_s, 'regime', 'rotation_ratio'), '.3f')} (1 would be turning with "
             "the drum).  The sweep's table below is therefore the result; `drum-case1-high-grip` and "
             "`drum-case2-high-grip` carry that strongest set to 40 s, as the nearest approach, not as a calibration "
@@ -211,9 +212,11 @@ def _screen(pooled: dict, folders: dict, img: Path) -> list[str]:
     for point, s in rows:
         lines.append(
             f"| {calibration.KT_RATIOS[point.kt]:.2f} ({point.kt}) | {point.wall_friction:g} | {point.rolling:g} | "
-            f"{'yes' if point.paper_values_only else 'no'} | {_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'), fraction=True)} | "
+            f"{'yes' if point.paper_values_only else 'no'} | "
+            f"{_ci(_get(s, 'regime', 'wall_layer', 'riding_fraction'), fraction=True)} | "
             f"{_ci(_get(s, 'regime', 'rotation_ratio'))} | {_ci(_get(s, 'regime', 'bed_angle_deg'), '.1f')} | "
-            f"{_ci(_get(s, 'regime', 'carry_angle_deg'), '.0f')} | {_ci(_get(s, 'regime', 'mobile_fraction'), fraction=True)} | "
+            f"{_ci(_get(s, 'regime', 'carry_angle_deg'), '.0f')} | "
+            f"{_ci(_get(s, 'regime', 'mobile_fraction'), fraction=True)} | "
             f"{_ci(_get(s, 'lacey', 'window_mean'))} | {_yes(calibration.circulates(s))} |")
     lines += [""]
     first = next(name for name in pooled if name.startswith("screen/"))
@@ -242,7 +245,8 @@ def _case1_row(name: str, s: dict) -> str:
     stays = smooth.get("lowest_1s_mean")
     band = smooth.get("lowest_1s_low95")
     ratio = _mean(s, "maps", "noise_ratio")
-    return (f"| {name} | {_ci(_get(s, 'lacey', 'window_mean'))} | {_verdict(mean is not None and mean >= 0.8 and low is not None and low >= 0.75)} | "
+    return (f"| {name} | {_ci(_get(s, 'lacey', 'window_mean'))} | "
+            f"{_verdict(mean is not None and mean >= 0.8 and low is not None and low >= 0.75)} | "
             f"{'—' if stays is None else f'{stays:.2f}'} / {'—' if band is None else f'{band:.2f}'} | "
             f"{_verdict(stays is not None and stays >= 0.8 and band is not None and band >= 0.75)} | "
             f"{_ci(_get(s, 'maps', 'noise_ratio'))} | {_verdict(ratio is not None and ratio <= 2.0)} | "
@@ -367,5 +371,6 @@ def _axial_and_uniform(pooled: dict, folders: dict, img: Path) -> list[str]:
                   f"{_ci(_get(s, 'regime', 'bed_angle_deg'), '.1f')}°, against {bound:.1f}°, the highest angle at "
                   "which a wall of friction 0.4 in this drum holds a block (sin θ = μ_w (cos θ + Ω²R/g), "
                   "`calibration.block_angle`): the wall friction, not the contact law, sets where the bed stops.", ""]
-        lines += _figure(folders["uniform"] / "ensemble", "circulation.png", img, "uniform", "end view of the uniform bed")
+        lines += _figure(folders["uniform"] / "ensemble", "circulation.png", img, "uniform",
+                         "end view of the uniform bed")
     return lines

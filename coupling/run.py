@@ -89,7 +89,7 @@ def first_difference(a, b, where: str = "") -> str | None:
                 return inner
         return None
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        for k, (x, y) in enumerate(zip(a, b)):
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
             inner = first_difference(x, y, f"{where}[{k}]")
             if inner is not None:
                 return inner
@@ -303,7 +303,7 @@ class Snapshots:
         if self.writer is not None:
             self.writer.write(sim.time, state)
             if self.keep_tracks:
-                for pid, x in zip(state["ids"], state["position"]):
+                for pid, x in zip(state["ids"], state["position"], strict=True):
                     self.tracks.setdefault(int(pid), []).append(x.copy())
 
 

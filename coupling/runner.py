@@ -225,7 +225,8 @@ def _check_wall_overlaps(state, walls):
     if len(bad):
         p = int(bad[0])
         wall = wall_set.walls[wall_set.element_wall[element[p]]]
-        raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} (radius {state.radius[p]:.3g} m) "
+        raise CaseError(f"particle {int(state.ids[p])} at {state.position[p].tolist()} "
+                        f"(radius {state.radius[p]:.3g} m) "
                         f"overlaps the wall {getattr(wall, 'name', type(wall).__name__)!r} by {overlap[p]:.3g} m at "
                         f"the start (it lies in or behind it); allowed: {START_OVERLAP_TOLERANCE:.0%} of its diameter")
 
@@ -241,21 +242,25 @@ def trajectories_png(path, tracks: dict, grid=None, title: str = ""):
     if grid is not None:
         import grids
         tri = grids.wall_triangles(grid).vertices
-        for ax, (a, b) in zip(axes, ((0, 1), (0, 2))):
+        for ax, (a, b) in zip(axes, ((0, 1), (0, 2)), strict=True):
             ax.scatter(tri[:, :, a].ravel() * 1e3, tri[:, :, b].ravel() * 1e3, s=0.2, c="0.8")
     cmap = plt.get_cmap("viridis")
-    for k, (pid, pts) in enumerate(sorted(tracks.items())):
+    for k, (_pid, pts) in enumerate(sorted(tracks.items())):
         p = np.asarray(pts) * 1e3
-        for ax, (a, b) in zip(axes, ((0, 1), (0, 2))):
+        for ax, (a, b) in zip(axes, ((0, 1), (0, 2)), strict=True):
             ax.plot(p[:, a], p[:, b], "-", lw=0.8, color=cmap(k / max(1, len(tracks) - 1)))
             ax.plot(p[-1, a], p[-1, b], "o", ms=2, color=cmap(k / max(1, len(tracks) - 1)))
-    for ax, labels in zip(axes, (("x [mm]", "y [mm]"), ("x [mm]", "z [mm]"))):
-        ax.set_xlabel(labels[0]); ax.set_ylabel(labels[1]); ax.set_aspect("equal")
-    axes[0].set_title("top view"); axes[1].set_title("side view")
+    for ax, labels in zip(axes, (("x [mm]", "y [mm]"), ("x [mm]", "z [mm]")), strict=True):
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_aspect("equal")
+    axes[0].set_title("top view")
+    axes[1].set_title("side view")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    from .output import _atomic
     from pathlib import Path
+
+    from .output import _atomic
     _atomic(Path(path), lambda p: fig.savefig(p, dpi=110, format="png"))
     plt.close(fig)

@@ -111,7 +111,7 @@ class Samples:
     def n_frames(self) -> int:
         return len(self.time)
 
-    def window(self, start: float | None = None, end: float | None = None) -> "Samples":
+    def window(self, start: float | None = None, end: float | None = None) -> Samples:
         """The frames with start <= t <= end."""
         keep = np.ones(len(self.time), bool)
         if start is not None:
@@ -141,9 +141,9 @@ def read_samples(*folders) -> Samples:
                      np.concatenate([d["velocity"] for d in loaded])))
     runs.sort(key=lambda r: r[1][0])
     # the particles of all the folders (a restart after an outlet holds fewer)
-    ids, species, radius = {}, {}, {}
+    species, radius = {}, {}
     for meta, *_ in runs:
-        for pid, sp, r in zip(meta["ids"], meta["species"], meta["radius"]):
+        for pid, sp, r in zip(meta["ids"], meta["species"], meta["radius"], strict=False):
             if pid in species and species[pid] != sp:
                 raise ValueError(f"these folders disagree on the species of particle {pid}; "
                                  "give one run and its restarts")
@@ -159,7 +159,9 @@ def read_samples(*folders) -> Samples:
         full_v = np.full((len(t), len(all_ids), 3), np.nan, np.float32)
         full_p[:, cols] = p
         full_v[:, cols] = v
-        times.append(t); positions.append(full_p); velocities.append(full_v)
+        times.append(t)
+        positions.append(full_p)
+        velocities.append(full_v)
     meta = runs[0][0]
     return Samples(np.concatenate(times), all_ids, np.array([species[i] for i in all_ids], np.int64),
                    np.array([radius[i] for i in all_ids]), np.concatenate(positions), np.concatenate(velocities),

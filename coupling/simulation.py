@@ -19,7 +19,7 @@ the order of the particles' global ids.
 from __future__ import annotations
 
 import time
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -218,7 +218,7 @@ class Simulation:
         return [] if self.exit_recorder is None else list(self.exit_recorder.exits)
 
     # -- the engine ----------------------------------------------------------------
-    def start(self) -> "Simulation":
+    def start(self) -> Simulation:
         """Build the engine now (the first :meth:`run` does it otherwise): the time step
         is checked, the forces of the initial state computed and the fluid attached."""
         if self.dem is None:
@@ -238,7 +238,7 @@ class Simulation:
     _start = start      # (the name of older callers)
 
     # -- running -----------------------------------------------------------------
-    def every(self, steps: int, callback: Callable[["Simulation"], None]) -> None:
+    def every(self, steps: int, callback: Callable[[Simulation], None]) -> None:
         """Call ``callback(sim)`` every ``steps`` steps during :meth:`run`."""
         if not (isinstance(steps, int) and steps > 0):
             raise ValueError(f"every: steps = {steps!r} is invalid; allowed: an integer > 0")
@@ -256,7 +256,7 @@ class Simulation:
         return any_rank(self.dem.comm if self.layout is not None else None, self._stop_requested)
 
     def run(self, steps: int | None = None, duration: float | None = None,
-            progress: Callable[[int, int, float], None] | None = None) -> "Simulation":
+            progress: Callable[[int, int, float], None] | None = None) -> Simulation:
         """Advance by ``steps`` steps or by ``duration`` seconds of simulated time."""
         if (steps is None) == (duration is None):
             raise ValueError("run: give exactly one of steps or duration")

@@ -42,7 +42,9 @@ def release_in_box(species: list[Species], counts: list[int], lower, upper, seed
             for _ in range(max_tries):
                 p = rng.uniform(lower + r, upper - r)
                 if not placed or np.all(np.linalg.norm(np.asarray(placed) - p, axis=1) > np.asarray(radii) + r):
-                    placed.append(p); radii.append(r); labels.append(s)
+                    placed.append(p)
+                    radii.append(r)
+                    labels.append(s)
                     break
             else:
                 raise ValueError(f"no room for another {species[s].name!r} particle in the box "

@@ -8,10 +8,24 @@
 Every source hands back the velocity at each block's nodes as
 ``{block name: (ni, nj, nk, 3) array}``.
 """
-from .analytic import (CouetteFlow, LinearShearFlow, PoiseuilleFlow, SolidBodyRotation,
-                       UniformFlow, velocity_at_nodes, vorticity_at_nodes)
-from .fem import (FlowSolution, grid_hex_mesh, navier_stokes_flow, poiseuille_inlets,
-                  solve_navier_stokes, solve_stokes, stokes_flow)
+from .analytic import (
+    CouetteFlow,
+    LinearShearFlow,
+    PoiseuilleFlow,
+    SolidBodyRotation,
+    UniformFlow,
+    velocity_at_nodes,
+    vorticity_at_nodes,
+)
+from .fem import (
+    FlowSolution,
+    grid_hex_mesh,
+    navier_stokes_flow,
+    poiseuille_inlets,
+    solve_navier_stokes,
+    solve_stokes,
+    stokes_flow,
+)
 from .imported import ImportedField, OutsideDataError, import_velocity, read_velocity_field
 from .properties import AIR, WATER, Fluid, air_at
 

@@ -6,11 +6,11 @@ generation by cubic splines and transfinite interpolation, node fields (contrava
 velocity U = C·u_f, mapped vorticity Γ = C·ω), point location and batched
 interpolation at particles in mapped space, wall triangles for the DEM, meshio I/O.
 """
-from .block import FACE_KINDS, FACE_NAMES, Block, Face, GridError
-from .multiblock import Connection, MultiBlockGrid
 from . import builders, fields, generation, walls
+from .block import FACE_KINDS, FACE_NAMES, Block, Face, GridError
 from .builders import box, drum, pipe, pipe_bend, t_junction
 from .fields import NodeFields
+from .multiblock import Connection, MultiBlockGrid
 from .sampling import Location, LocationCache, ParticleSampler
 from .walls import WallTriangles, boundary_triangles, wall_triangles
 

@@ -1,7 +1,6 @@
 """The script API, case files and the command line."""
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -132,8 +131,9 @@ def test_cli_bad_case_is_one_line_exit_2(tmp_path):
 @pytest.mark.parametrize("counts, arrangement", [([12000, 12000], "mixed"), ([300, 300], "axial"),
                                                   ([0, 500], "layered")])
 def test_lattice_fill_packs_mixtures_without_overlap(counts, arrangement):
-    from coupling import Drum, fill_drum
     from scipy.spatial import cKDTree
+
+    from coupling import Drum, fill_drum
     drum = Drum(0.05, 0.09)
     sp = [Species("small", diameter=1e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4),
           Species("large", diameter=2e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4)]
@@ -152,7 +152,8 @@ def test_log_lines_unless_quiet(tmp_path):
     (tmp_path / "tiny.toml").write_text(CASE.replace("snapshots = 4", "snapshots = 4\nlog_interval = 0.001"))
     loud = run_cli("run", "tiny.toml", "--out", "loud", cwd=tmp_path)
     assert loud.returncode == 0, loud.stderr
-    lines = [l for l in (loud.stdout + loud.stderr).replace("\r", "\n").splitlines() if "kinetic energy" in l]
+    lines = [line for line in (loud.stdout + loud.stderr).replace("\r", "\n").splitlines()
+             if "kinetic energy" in line]
     assert len(lines) == 4                               # 0.004 s of run, one line per 0.001 s
     assert lines[-1].startswith("bfcdem: t = 0.004 s, step 400, ")
     quiet = run_cli("run", "tiny.toml", "--out", "quiet", "--quiet", cwd=tmp_path)
@@ -184,7 +185,7 @@ def test_built_in_cases(name, counts):
     from coupling import fill_drum, load_case
     case = load_case(name)
     names = [s.name for s in case.species]
-    assert dict(zip(names, case.fill["counts"])) == counts
+    assert dict(zip(names, case.fill["counts"], strict=True)) == counts
     assert case.sub_blocks == 4
     if name != "drum-default" and name != "drum-uniform":
         # Table 1 of the paper

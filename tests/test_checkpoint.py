@@ -44,7 +44,7 @@ def test_restart_continues_bitwise(tmp_path):
     assert again.step_count == 20000
     again.step(20000)
     assert again.time == straight.time
-    for a, b in zip(by_id(again), by_id(straight)):
+    for a, b in zip(by_id(again), by_id(straight), strict=True):
         assert np.array_equal(a, b)
 
 

@@ -134,8 +134,8 @@ def test_bend_transport_carries_the_beads_round_the_bend(tmp_path):
     first, last = read_snapshot(snaps[0]), read_snapshot(snaps[-1])
     assert len(first["id"]) == 30
     # 0.3 s in a 0.08 m/s mean flow along +y: every bead has been carried downstream
-    start = dict(zip(first["id"], first["position"]))
-    moved = np.array([p[1] - start[i][1] for i, p in zip(last["id"], last["position"])])
+    start = dict(zip(first["id"], first["position"], strict=True))
+    moved = np.array([p[1] - start[i][1] for i, p in zip(last["id"], last["position"], strict=True)])
     assert len(moved) + sum(1 for _ in open(out / "exits.csv")) - 1 == 30     # none lost
     assert np.all(moved > 5e-3)
     # the beads stay inside the pipe: the centreline of the inlet leg is x = 0.03, z = 0

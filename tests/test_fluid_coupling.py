@@ -66,7 +66,7 @@ def test_stokes_approach_to_terminal_velocity():
     dt = tau / 4000
     dem = DEM(sp, ParticleState.from_species(sp, [0], [[0, 0, 0]]), dt=dt)
     FluidCoupling(still_box(0.1), fluid.UniformFlow((0, 0, 0)), model, interval=1).attach(dem)
-    for k in range(1, 5):
+    for _ in range(4):
         dem.step(4000)
         v, _ = dem.synchronized_velocities()
         assert -v[0, 2] == pytest.approx(vt * (1 - math.exp(-dem.time / tau)), rel=1e-4)

@@ -87,8 +87,10 @@ def test_schiller_naumann_is_continuous_at_reynolds_1000():
 
 
 def random_relative_motion(rng, n, speed, spin):
-    u_r = rng.normal(size=(n, 3)); u_r *= speed / np.linalg.norm(u_r, axis=1)[:, None]
-    omega = rng.normal(size=(n, 3)); omega *= spin / np.linalg.norm(omega, axis=1)[:, None]
+    u_r = rng.normal(size=(n, 3))
+    u_r *= speed / np.linalg.norm(u_r, axis=1)[:, None]
+    omega = rng.normal(size=(n, 3))
+    omega *= spin / np.linalg.norm(omega, axis=1)[:, None]
     return u_r, omega
 
 
@@ -174,9 +176,12 @@ def test_buoyancy_is_the_displaced_fluid_weight():
 
 def test_kernel_adds_to_the_output_arrays():
     model = ff.FluidForceModel(WATER, drag="stokes", lift="none", torque="stokes")
-    u_f = np.array([[1e-3, 0, 0]]); zeros = np.zeros((1, 3))
-    r = np.array([1e-4]); m = np.array([1e-8])
-    force = np.full((1, 3), 5.0); torque = np.full((1, 3), 7.0)
+    u_f = np.array([[1e-3, 0, 0]])
+    zeros = np.zeros((1, 3))
+    r = np.array([1e-4])
+    m = np.array([1e-8])
+    force = np.full((1, 3), 5.0)
+    torque = np.full((1, 3), 7.0)
     model.add_to(u_f, np.array([[0, 0, 2.0]]), zeros, zeros, r, m, GRAVITY, force, torque)
     assert force[0, 0] == pytest.approx(5.0 + 3 * math.pi * WATER.viscosity * 2e-4 * 1e-3)
     assert torque[0, 2] == pytest.approx(7.0 + 8 * math.pi * WATER.viscosity * 1e-12)
@@ -272,7 +277,8 @@ def test_spin_down_in_quiescent_fluid_is_exponential():
     zeros = np.zeros((1, 3))
 
     def rate(angular_velocity):
-        force = np.zeros((1, 3)); torque = np.zeros((1, 3))
+        force = np.zeros((1, 3))
+        torque = np.zeros((1, 3))
         kernel(zeros, zeros, zeros, np.ascontiguousarray(angular_velocity), radius, mass,
                fluid.density, fluid.viscosity, np.zeros(3), force, torque)
         assert np.all(force == 0)
@@ -301,7 +307,8 @@ def test_the_cached_kernel_can_be_called_from_other_njit_code_with_law_codes():
 
     rng = np.random.default_rng(5)
     u_f, w_f, v, w = (rng.normal(size=(6, 3)) for _ in range(4))
-    r = np.full(6, 1e-3); m = np.full(6, 1e-5)
+    r = np.full(6, 1e-3)
+    m = np.full(6, 1e-5)
     direct = (np.zeros((6, 3)), np.zeros((6, 3)))
     factory = (np.zeros((6, 3)), np.zeros((6, 3)))
     time_loop_step(u_f, w_f, v, w, r, m, WATER.density, WATER.viscosity, GRAVITY, *direct)

@@ -59,7 +59,7 @@ def run_in(folder, monkeypatch, capsys, *argv):
     capsys.readouterr()
     code = main(list(argv))
     out = capsys.readouterr()
-    return code, out.out, [l for l in out.err.splitlines() if not l.startswith("bfcdem: warning:")]
+    return code, out.out, [line for line in out.err.splitlines() if not line.startswith("bfcdem: warning:")]
 
 
 @pytest.mark.parametrize("torque, limit, mode", [("dennis-singh-ingham", "2.08e-06", "damping torque"),
@@ -161,9 +161,8 @@ def test_torque_slope_is_the_derivative_of_h_times_re():
 def test_the_built_in_drum_cases_pass_the_fluid_check_without_a_warning():
     """Millimetre grains in air: tau is seconds, the hold 50 steps of 10 us."""
     from coupling.case import load_case
-    from coupling.fluid_coupling import check_coupling_step
+    from coupling.fluid_coupling import FluidCoupling, check_coupling_step
     from coupling.runner import _slip_scales, flow_of, fluid_of, make_grid
-    from coupling.fluid_coupling import FluidCoupling
     from particles.fluid_forces import FluidForceModel
 
     class Dem:
@@ -307,6 +306,7 @@ def test_contact_count_is_pairs_plus_wall_contacts():
 
 def test_np_beyond_the_cores_warns_once(tmp_path, monkeypatch, capsys):
     import os
+
     import coupling.cli as cli
     cores = len(os.sched_getaffinity(0))
     (tmp_path / "case.toml").write_text(TINY_DRUM + f"[parallel]\nsub_blocks = {cores + 1}\n")

@@ -1,12 +1,11 @@
 """The script API, case files and the command line."""
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from coupling import CaseError, Simulation, Species, parse_case
 from coupling.output import read_snapshot
+
+from conftest import run_cli, tiny_drum
 
 
 def test_readme_two_sphere_collision():
@@ -43,27 +42,7 @@ def test_unknown_species_name_lists_valid_ones():
         sim.add_particles("glas", positions=[[0, 0, 0]])
 
 
-CASE = """
-name = "tiny"
-[time]
-step = 1.0e-5
-duration = 0.004
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 5.0e4
-[drum]
-diameter = 0.05
-length = 0.03
-revolutions_per_second = 0.93
-[fill]
-counts = { N3 = 40 }
-[output]
-snapshots = 4
-"""
+CASE = tiny_drum("[output]\nsnapshots = 4\n", duration="0.004")
 
 
 def _parse(text):
@@ -90,11 +69,6 @@ def test_case_errors_name_the_key(edit, message):
     text = CASE.replace(*edit)
     with pytest.raises(CaseError, match=message):
         _parse(text)
-
-
-def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
 
 
 def test_cli_runs_a_case_file_and_writes_paraview_files(tmp_path):

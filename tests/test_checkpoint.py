@@ -12,6 +12,8 @@ from particles.species import Species
 from particles.timestep import ContactResolutionWarning
 from particles.walls import Drum
 
+from conftest import case_text, drum_table, fill_table, species_table
+
 
 def make(st):
     # soft springs: a bed of lasting contacts, so that many springs cross the restart
@@ -61,34 +63,10 @@ def test_a_torn_write_leaves_the_last_checkpoint(tmp_path):
         read_checkpoint(tmp_path / "broken.npz")
 
 
-CASE = """
-name = "ck"
-[time]
-step = 1.0e-5
-duration = {duration}
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 500.0
-[drum]
-diameter = 0.05
-length = 0.03
-revolutions_per_second = 0.93
-[fill]
-counts = {{ N3 = 150 }}
-[output]
-snapshots = 4
-"""
-
-
-def cli(*args, cwd, **kw):
-    import subprocess
-    import sys
-    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=300, **kw)
+def ck_case(duration: str) -> str:
+    """The case "ck": 150 N3 beads on soft springs (500 N/m) in the short drum, 4 snapshots."""
+    return case_text("ck", species_table("N3", "3.3e-3", "1140.0", "0.77", "0.4", "500.0"), drum_table(),
+                     fill_table(150), "[output]\nsnapshots = 4\n", duration=duration)
 
 
 def last_snapshot(folder):
@@ -100,8 +78,8 @@ def same(a, b):
     return all(np.array_equal(a[k], b[k]) for k in ("id", "position", "velocity", "angular_velocity"))
 
 
-def test_cli_restart_continues_bitwise(tmp_path):
-    (tmp_path / "ck.toml").write_text(CASE.format(duration=0.05))
+def test_cli_restart_continues_bitwise(tmp_path, cli):
+    (tmp_path / "ck.toml").write_text(ck_case("0.05"))
     assert cli("run", "ck.toml", "--out", "A", "--quiet", cwd=tmp_path).returncode == 0
     assert cli("run", "ck.toml", "--out", "B", "--steps", "2500", "--quiet", cwd=tmp_path).returncode == 0
     r = cli("run", "--restart", "B/checkpoint.npz", "--out", "C", "--quiet", cwd=tmp_path)
@@ -131,8 +109,8 @@ def stop_with_sigterm(tmp_path, extra, sig=None):
     assert "Abort" not in err and "BAD TERMINATION" not in out + err, err
 
 
-def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
-    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0))
+def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path, cli):
+    (tmp_path / "ck.toml").write_text(ck_case("2.0"))
     stop_with_sigterm(tmp_path, [])
     r = cli("run", "--restart", "T/checkpoint.npz", "--out", "R", "--quiet", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -141,7 +119,7 @@ def test_sigterm_writes_a_checkpoint_that_restarts(tmp_path):
     assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / "R"))
 
 
-def test_restart_from_a_bad_file_is_one_line(tmp_path):
+def test_restart_from_a_bad_file_is_one_line(tmp_path, cli):
     (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
     r = cli("run", "--restart", "junk.npz", "--quiet", cwd=tmp_path)
     assert r.returncode == 2
@@ -150,10 +128,10 @@ def test_restart_from_a_bad_file_is_one_line(tmp_path):
 
 
 @pytest.mark.mpi
-def test_restart_onto_a_different_number_of_ranks(tmp_path):
+def test_restart_onto_a_different_number_of_ranks(tmp_path, cli):
     """Checkpoints written on 2 ranks continue on 1 and on 2, one written on 1 continues
     on 2: all end bitwise at the straight run's final state."""
-    (tmp_path / "ck.toml").write_text(CASE.format(duration=0.05) + "[parallel]\nsub_blocks = 2\n")
+    (tmp_path / "ck.toml").write_text(ck_case("0.05") + "[parallel]\nsub_blocks = 2\n")
     assert cli("run", "ck.toml", "--out", "S", "--quiet", cwd=tmp_path).returncode == 0
     for write_np, read_np in ((2, 1), (1, 2), (2, 2)):
         half = f"half{write_np}"
@@ -168,14 +146,14 @@ def test_restart_onto_a_different_number_of_ranks(tmp_path):
         assert same(last_snapshot(tmp_path / "S"), last_snapshot(tmp_path / rest)), (write_np, read_np)
 
 
-def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path):
+def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path, cli):
     """Checkpoints every 100 steps; the run is killed outright (no handler can run) at
     two moments while it writes them: the checkpoint left is whole and restarts."""
     import signal
     import subprocess
     import sys
     import time
-    text = CASE.format(duration=2.0).replace("snapshots = 4", "snapshots = 4\ncheckpoint_interval = 0.001")
+    text = ck_case("2.0").replace("snapshots = 4", "snapshots = 4\ncheckpoint_interval = 0.001")
     (tmp_path / "ck.toml").write_text(text)
     for k, wait in enumerate((0.3, 0.9)):
         out = tmp_path / f"K{k}"
@@ -196,12 +174,12 @@ def test_sigkill_leaves_the_last_checkpoint_readable_and_restartable(tmp_path):
 
 
 @pytest.mark.mpi
-def test_ctrl_c_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
+def test_ctrl_c_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path, cli):
     """``bfcdem run --np 2`` stopped by SIGINT (Ctrl-C): every rank stops at the same
     step, the checkpoint is written, exit code 130 and no abort line; the restart on 2
     ranks ends where the straight run ends."""
     import signal
-    (tmp_path / "ck.toml").write_text(CASE.format(duration=2.0) + "[parallel]\nsub_blocks = 2\n")
+    (tmp_path / "ck.toml").write_text(ck_case("2.0") + "[parallel]\nsub_blocks = 2\n")
     stop_with_sigterm(tmp_path, ["--np", "2"], signal.SIGINT)
     stopped_at = read_checkpoint(tmp_path / "T" / "checkpoint.npz")["meta"]["step"]
     assert 0 < stopped_at < 200000
@@ -213,13 +191,13 @@ def test_ctrl_c_to_a_two_rank_run_writes_a_checkpoint_that_restarts(tmp_path):
 
 
 @pytest.mark.mpi
-def test_a_run_with_an_output_rank_checkpoints_stops_and_restarts(tmp_path):
+def test_a_run_with_an_output_rank_checkpoints_stops_and_restarts(tmp_path, cli):
     """``--output-rank``: the compute ranks write the checkpoints (the output rank flushes
     its samples first); SIGTERM stops the job with a checkpoint, the output rank writes
     what it has and ends; the restart, with an output rank again, ends where the straight
     run ends, and the samples of the two parts join without a gap."""
     from coupling.samples import read_samples
-    text = (CASE.format(duration=2.0) + "[parallel]\nsub_blocks = 2\n").replace(
+    text = (ck_case("2.0") + "[parallel]\nsub_blocks = 2\n").replace(
         "snapshots = 4", "snapshots = 4\nsample_interval = 0.01")
     (tmp_path / "ck.toml").write_text(text)
     stop_with_sigterm(tmp_path, ["--np", "3", "--output-rank"])

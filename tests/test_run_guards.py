@@ -6,70 +6,26 @@ import warnings
 import numpy as np
 import pytest
 
-from coupling.cli import main
+from conftest import SMALL_BEAD, box_grid, box_release, case_text, species_table, tiny_drum
 
 # The blown-up case as a new user wrote it: 5 um glass beads in still water in a 2 cm
 # box, at the step of the drum cases; the drag response time is 3.5 us.
-FINE_IN_WATER = """name = "fine-in-water"
-[time]
-step = 1.0e-5
-duration = 0.01
-[[species]]
-name = "fine"
-diameter = 5.0e-6
-density = 2500.0
-restitution = 0.5
-friction = 0.3
-normal_stiffness = 1.0e-4
-[grid]
-builder = "box"
-options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [4, 4, 4] }
-[fluid]
-medium = "water"
-flow = "still"
-[release]
-counts = { fine = 20 }
-lower = [-0.005, -0.005, -0.005]
-upper = [0.005, 0.005, 0.005]
-"""
+FINE_IN_WATER = case_text("fine-in-water", species_table("fine", "5.0e-6", "2500.0", "0.5", "0.3", "1.0e-4"),
+                          box_grid(4), '[fluid]\nmedium = "water"\nflow = "still"\n', box_release("fine", 20),
+                          duration="0.01")
 
-
-TINY_DRUM = """name = "tiny"
-[time]
-step = 1.0e-5
-duration = 0.002
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 5.0e4
-[drum]
-diameter = 0.05
-length = 0.03
-revolutions_per_second = 0.93
-[fill]
-counts = { N3 = 40 }
-"""
-
-
-def run_in(folder, monkeypatch, capsys, *argv):
-    monkeypatch.chdir(folder)
-    capsys.readouterr()
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, [line for line in out.err.splitlines() if not line.startswith("bfcdem: warning:")]
+TINY_DRUM = tiny_drum(duration="0.002")
 
 
 @pytest.mark.parametrize("torque, limit, mode", [("dennis-singh-ingham", "2.08e-06", "damping torque"),
                                                  ("none", "6.93e-06", "drag")])
-def test_the_blown_up_case_is_refused_before_the_first_step(torque, limit, mode, tmp_path, monkeypatch, capsys):
+def test_the_blown_up_case_is_refused_before_the_first_step(torque, limit, mode, tmp_path, bfcdem):
     """Refused with the largest allowed step: 2 tau of the fastest fluid law (the
     rotational response rho d^2/(60 mu) when the damping torque acts, else the drag's
     rho d^2/(18 mu) = 3.47 us; water: mu = 1.0016e-3 Pa s)."""
     (tmp_path / "case.toml").write_text(FINE_IN_WATER.replace('flow = "still"', f'flow = "still"\ntorque = "{torque}"'))
-    code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--quiet")
+    r = bfcdem(tmp_path, "run", "case.toml", "--quiet")
+    code, err = r.code, r.errors
     assert code == 2
     assert len(err) == 1 and err[0].startswith(f"bfcdem: error: time.step: time step 1e-05 s is at or beyond "
                                                f"the stability limit of the {mode} on fine"), err
@@ -178,40 +134,21 @@ def test_the_built_in_drum_cases_pass_the_fluid_check_without_a_warning():
             check_coupling_step(case, coupling, Dem, _slip_scales(case, grid, coupling))
 
 
-ESCAPE = """name = "escape"
-[time]
-step = 1.0e-5
-duration = 0.01
-gravity = [0.0, 0.0, 0.0]
-[[species]]
-name = "s"
-diameter = 1.0e-3
-density = 1000.0
-restitution = 0.5
-friction = 0.3
-normal_stiffness = 1.0e3
-[grid]
-builder = "box"
-options = { lower = [-0.01, -0.01, -0.01], upper = [0.01, 0.01, 0.01], shape = [2, 2, 2] }
-walls = false
-[release]
-counts = { s = 1 }
-lower = [-0.001, -0.001, 0.0]
-upper = [0.001, 0.001, 0.001]
-velocity = [0.0, 0.0, -2.0]
-"""
+ESCAPE = case_text("escape", SMALL_BEAD, box_grid(2), "walls = false\n",
+                   "[release]\ncounts = { s = 1 }\nlower = [-0.001, -0.001, 0.0]\nupper = [0.001, 0.001, 0.001]\n"
+                   "velocity = [0.0, 0.0, -2.0]\n", duration="0.01", gravity="[0.0, 0.0, 0.0]")
 
 
 @pytest.mark.parametrize("fluid, step", [("", 600), ('[fluid]\nmedium = "air"\n', 550)])
-def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(fluid, step, tmp_path, monkeypatch,
-                                                                               capsys):
+def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(fluid, step, tmp_path, bfcdem):
     """The grid does not bound the particles (walls = false) and nothing else holds the
     bead thrown down at 2 m/s: it leaves through the box's floor after about 560 steps.
     Without a fluid the check runs every 100 steps; with one, the coupling finds it at
     its next evaluation (every 50 steps here)."""
     from coupling.checkpoint import read_checkpoint
     (tmp_path / "case.toml").write_text(ESCAPE.replace("[release]", fluid + "[release]"))
-    code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--out", "out", "--quiet")
+    r = bfcdem(tmp_path, "run", "case.toml", "--out", "out", "--quiet")
+    code, err = r.code, r.errors
     assert code == 1
     assert len(err) == 1 and err[0].startswith(f"bfcdem: error: step {step}: particle id 0 at ["), err
     assert "has left the grid, not through an inlet or outlet" in err[0]
@@ -220,9 +157,10 @@ def test_a_particle_leaving_a_grid_case_stops_the_run_with_a_failed_checkpoint(f
     assert failed["particle_position"][0, 2] < -0.01
 
 
-def test_a_case_whose_particles_would_cross_a_diameter_in_a_step_is_refused(tmp_path, monkeypatch, capsys):
+def test_a_case_whose_particles_would_cross_a_diameter_in_a_step_is_refused(tmp_path, bfcdem):
     (tmp_path / "case.toml").write_text(ESCAPE.replace("velocity = [0.0, 0.0, -2.0]", "velocity = [0.0, 0.0, -230.0]"))
-    code, _, err = run_in(tmp_path, monkeypatch, capsys, "run", "case.toml", "--quiet")
+    r = bfcdem(tmp_path, "run", "case.toml", "--quiet")
+    code, err = r.code, r.errors
     assert code == 2
     assert err == ["bfcdem: error: time.step: at the fastest speed this case can give a particle, 230 m/s (release "
                    "230), it travels 0.0023 m in a step of 1e-05 s, more than 10% of the smallest diameter (0.001 m), "
@@ -277,14 +215,13 @@ def test_a_sparse_bed_gets_coarser_cells_not_a_grid_beyond_memory():
     assert list_pairs(row_start, neighbour).tolist() == brute_force_pairs(pos, radius, 1.5e-6).tolist() == [[1, 2]]
 
 
-def test_the_progress_bar_and_the_log_line_show_the_same_contacts(tmp_path, monkeypatch, capsys):
+def test_the_progress_bar_and_the_log_line_show_the_same_contacts(tmp_path, bfcdem):
     """At the last step both print the contacts in force: pairs plus wall contacts."""
     import re
-    text = TINY_DRUM.replace("duration = 0.002", "duration = 0.3") + "[output]\nlog_interval = 0.3\n"
-    (tmp_path / "case.toml").write_text(text)
-    monkeypatch.chdir(tmp_path)
-    assert main(["run", "case.toml", "--out", "out"]) == 0
-    err = capsys.readouterr().err.replace("\r", "\n")
+    (tmp_path / "case.toml").write_text(tiny_drum("[output]\nlog_interval = 0.3\n", duration="0.3"))
+    r = bfcdem(tmp_path, "run", "case.toml", "--out", "out")
+    assert r.code == 0
+    err = r.err.replace("\r", "\n")
     logged = [int(m) for m in re.findall(r"kinetic energy \S+ J, (\d+) contacts", err)]
     shown = [int(m) for m in re.findall(r"t=0.300 s, (\d+) contacts", err)]
     assert logged and shown and shown[-1] == logged[-1] > 20      # a bed resting on the wall
@@ -304,16 +241,16 @@ def test_contact_count_is_pairs_plus_wall_contacts():
     assert dem.contact_count() == dem.n_contacts + dem.n_wall_contacts
 
 
-def test_np_beyond_the_cores_warns_once(tmp_path, monkeypatch, capsys):
+def test_np_beyond_the_cores_warns_once(tmp_path, monkeypatch, bfcdem):
     import os
 
     import coupling.cli as cli
     cores = len(os.sched_getaffinity(0))
     (tmp_path / "case.toml").write_text(TINY_DRUM + f"[parallel]\nsub_blocks = {cores + 1}\n")
     monkeypatch.setattr(cli, "launch", lambda argv, n: 0)
-    monkeypatch.chdir(tmp_path)
-    assert main(["run", "case.toml", "--np", str(cores + 1), "--quiet"]) == 0
-    err = capsys.readouterr().err.strip().splitlines()
+    r = bfcdem(tmp_path, "run", "case.toml", "--np", str(cores + 1), "--quiet")
+    assert r.code == 0
+    err = r.err.strip().splitlines()
     assert err == [f"bfcdem: warning: --np {cores + 1} is more than the {cores} cores of this machine: the ranks "
                    f"take turns on the cores and wait for each other every step, so the run will be many times "
                    f"slower than on {cores} rank{'s' if cores > 1 else ''}"]

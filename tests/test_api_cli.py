@@ -1,13 +1,11 @@
 """The script API, case files and the command line."""
-import subprocess
-import sys
-import textwrap
-
 import numpy as np
 import pytest
 
 from coupling import CaseError, Simulation, Species, parse_case
 from coupling.output import read_snapshot
+
+from conftest import run_cli, tiny_drum
 
 
 def test_readme_two_sphere_collision():
@@ -44,27 +42,7 @@ def test_unknown_species_name_lists_valid_ones():
         sim.add_particles("glas", positions=[[0, 0, 0]])
 
 
-CASE = """
-name = "tiny"
-[time]
-step = 1.0e-5
-duration = 0.004
-[[species]]
-name = "N3"
-diameter = 3.3e-3
-density = 1140.0
-restitution = 0.77
-friction = 0.4
-normal_stiffness = 5.0e4
-[drum]
-diameter = 0.05
-length = 0.03
-revolutions_per_second = 0.93
-[fill]
-counts = { N3 = 40 }
-[output]
-snapshots = 4
-"""
+CASE = tiny_drum("[output]\nsnapshots = 4\n", duration="0.004")
 
 
 def _parse(text):
@@ -91,11 +69,6 @@ def test_case_errors_name_the_key(edit, message):
     text = CASE.replace(*edit)
     with pytest.raises(CaseError, match=message):
         _parse(text)
-
-
-def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
 
 
 def test_cli_runs_a_case_file_and_writes_paraview_files(tmp_path):
@@ -132,8 +105,9 @@ def test_cli_bad_case_is_one_line_exit_2(tmp_path):
 @pytest.mark.parametrize("counts, arrangement", [([12000, 12000], "mixed"), ([300, 300], "axial"),
                                                   ([0, 500], "layered")])
 def test_lattice_fill_packs_mixtures_without_overlap(counts, arrangement):
-    from coupling import Drum, fill_drum
     from scipy.spatial import cKDTree
+
+    from coupling import Drum, fill_drum
     drum = Drum(0.05, 0.09)
     sp = [Species("small", diameter=1e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4),
           Species("large", diameter=2e-3, density=1140.0, restitution=0.77, friction=0.4, normal_stiffness=5e4)]
@@ -152,7 +126,8 @@ def test_log_lines_unless_quiet(tmp_path):
     (tmp_path / "tiny.toml").write_text(CASE.replace("snapshots = 4", "snapshots = 4\nlog_interval = 0.001"))
     loud = run_cli("run", "tiny.toml", "--out", "loud", cwd=tmp_path)
     assert loud.returncode == 0, loud.stderr
-    lines = [l for l in (loud.stdout + loud.stderr).replace("\r", "\n").splitlines() if "kinetic energy" in l]
+    lines = [line for line in (loud.stdout + loud.stderr).replace("\r", "\n").splitlines()
+             if "kinetic energy" in line]
     assert len(lines) == 4                               # 0.004 s of run, one line per 0.001 s
     assert lines[-1].startswith("bfcdem: t = 0.004 s, step 400, ")
     quiet = run_cli("run", "tiny.toml", "--out", "quiet", "--quiet", cwd=tmp_path)
@@ -184,7 +159,7 @@ def test_built_in_cases(name, counts):
     from coupling import fill_drum, load_case
     case = load_case(name)
     names = [s.name for s in case.species]
-    assert dict(zip(names, case.fill["counts"])) == counts
+    assert dict(zip(names, case.fill["counts"], strict=True)) == counts
     assert case.sub_blocks == 4
     if name != "drum-default" and name != "drum-uniform":
         # Table 1 of the paper

@@ -219,6 +219,13 @@ def record_contact(report, k, overlap, f):
 
 
 @njit(cache=True)
+def relax_spring(history, k):
+    history[k, 0] = 0.0
+    history[k, 1] = 0.0
+    history[k, 2] = 0.0
+
+
+@njit(cache=True)
 def contact_outcome(report, k, overlap, f, fn, force_limit):
     """What becomes of a contact just evaluated: (add it to the sums, count it as a
     blow-up).  A report takes it instead; a force beyond the limit is counted, not
@@ -277,9 +284,7 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
                 a, b = j, i
                 dx, dy, dz = -dx, -dy, -dz
             if not touching[k]:            # a contact just begun: a relaxed spring
-                history[k, 0] = 0.0
-                history[k, 1] = 0.0
-                history[k, 2] = 0.0
+                relax_spring(history, k)
                 if report is None:
                     touching[k] = 1
             dist = math.sqrt(d2)

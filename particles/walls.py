@@ -68,6 +68,7 @@ from .contact import (
     contact_force,
     contact_outcome,
     record_contact,
+    relax_spring,
     rolling_torque,
     row3,
     tangential_torque,
@@ -665,9 +666,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
                     touching[k] = 0
                 continue
             if not touching[k]:            # a contact just begun: a relaxed spring
-                history[k, 0] = 0.0
-                history[k, 1] = 0.0
-                history[k, 2] = 0.0
+                relax_spring(history, k)
                 if report is None:
                     touching[k] = 1
             e = element[k]

@@ -626,6 +626,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
     element_type, P = walls.element_type, walls.element_params
     law, kn, kt, cn, ct, mu, mu_roll = table
     check_law(law)
+    force, torque = sums.force, sums.torque
     geometry, region, accept, drop = _wall_scratch(row_start)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
     n_contacts = 0
@@ -683,13 +684,13 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             n_bad += bad
             if not add:
                 continue
-            add_fixed(sums.force, i, f, sums.inv_force_quantum)
-            add_fixed(sums.torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)
+            add_fixed(force, i, f, sums.inv_force_quantum)
+            add_fixed(torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)
             if mu_roll[s] > 0.0 and fn > 0.0:
                 # relative to the wall's own rotation Ω
                 mr = rolling_torque(n, (omega[i, 0] - P[e, 3], omega[i, 1] - P[e, 4], omega[i, 2] - P[e, 5]), fn,
                                     mu_roll[s], r, inertia[i], dt)
-                add_fixed(sums.torque, i, mr, sums.inv_torque_quantum)
+                add_fixed(torque, i, mr, sums.inv_torque_quantum)
     return n_contacts, n_bad
 
 

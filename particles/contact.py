@@ -226,19 +226,6 @@ def relax_spring(history, k):
 
 
 @njit(cache=True)
-def contact_outcome(report, k, overlap, f, fn, force_limit):
-    """What becomes of a contact just evaluated: (add it to the sums, count it as a
-    blow-up).  A report takes it instead; a force beyond the limit is counted, not
-    added."""
-    if report is not None:
-        record_contact(report, k, overlap, f)
-        return False, 0
-    if fn > force_limit:
-        return False, 1
-    return True, 0
-
-
-@njit(cache=True)
 def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
     """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
     every row i to the sums.  (A parallel step splits each row in two, the pairs with
@@ -298,9 +285,11 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
             f, ft, fn = contact_force(law, (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb]), n, overlap,
                                       v, history, k, dt, report is None)
             n_contacts += 1
-            add, bad = contact_outcome(report, k, overlap, f, fn, sums.force_limit)
-            n_bad += bad
-            if not add:
+            if report is not None:         # (a branch numba removes from the step's version)
+                record_contact(report, k, overlap, f)
+                continue
+            if fn > sums.force_limit:
+                n_bad += 1
                 continue
             _add_opposite(force, a, b, f, sums.inv_force_quantum)
             add_fixed(torque, a, tangential_torque(n, ft, la), sums.inv_torque_quantum)

@@ -66,7 +66,6 @@ from .contact import (
     add_fixed,
     check_law,
     contact_force,
-    contact_outcome,
     record_contact,
     relax_spring,
     rolling_torque,
@@ -680,9 +679,11 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             f, ft, fn = contact_force(law, (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
                                       report is None)
             n_contacts += 1
-            add, bad = contact_outcome(report, k, overlap, f, fn, sums.force_limit)
-            n_bad += bad
-            if not add:
+            if report is not None:         # (a branch numba removes from the step's version)
+                record_contact(report, k, overlap, f)
+                continue
+            if fn > sums.force_limit:
+                n_bad += 1
                 continue
             add_fixed(force, i, f, sums.inv_force_quantum)
             add_fixed(torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)

@@ -33,8 +33,6 @@ import math
 import numpy as np
 from numba import njit
 
-from .laws import LINEAR
-
 #: a force above this many times k_n·d_max (half a diameter of overlap) is a blow-up
 FORCE_LIMIT_OVERLAPS = 0.5
 #: headroom: contacts that may sum on one particle before an int64 could overflow
@@ -117,16 +115,10 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
 @njit(cache=True)
 def contact_force(law, coefficients, n, overlap, v, hist, h, dt, update):
     """The force of one contact under the law with registry code ``law``
-    (``particles.laws``).  The kernels check the code once, on entry
-    (:func:`check_law`), so that no exit path is left in their loops; with the linear
-    law the only one registered, its branch is all there is."""
+    (``particles.laws``; a ``LawTable`` only ever holds a registered code, given by
+    ``ContactTables.law_tables``).  With the linear law the only one registered, its
+    branch is all there is."""
     return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
-
-
-@njit(cache=True)
-def check_law(law):
-    if law != LINEAR:
-        raise ValueError("unknown contact law code")
 
 
 @njit(cache=True)
@@ -247,7 +239,6 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
     neighbour, reach, history, touching = pairs.neighbour, pairs.reach, pairs.history, pairs.touching
     force, torque = sums.force, sums.torque
     law, kn, kt, cn, ct, mu, mu_roll = table
-    check_law(law)
     n_contacts = 0
     n_bad = 0
     for i in range(first.shape[0]):

@@ -64,7 +64,6 @@ from numba import njit
 
 from .contact import (
     add_fixed,
-    check_law,
     contact_force,
     record_contact,
     relax_spring,
@@ -624,7 +623,6 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
     row_start, element, history, touching = walls.row_start, walls.element, walls.history, walls.touching
     element_type, P = walls.element_type, walls.element_params
     law, kn, kt, cn, ct, mu, mu_roll = table
-    check_law(law)
     force, torque = sums.force, sums.torque
     geometry, region, accept, drop = _wall_scratch(row_start)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))

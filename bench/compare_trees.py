@@ -19,7 +19,6 @@ of the paired ratio.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import shutil
 import statistics
@@ -112,6 +111,7 @@ def main(argv=None):
         ap.error("--ranks, --rounds, --steps and --n must be positive")
     sys.path.insert(0, str(HERE))
     import drum_uniform as du
+    from table import write_rows
     soft = 20000 if args.n >= 100000 else 30000
     du.dense_bed(args.n, False, soft, print)
     bed = RESULTS / "cache" / f"dense_uni_{args.n}_{soft}.npz"
@@ -130,13 +130,7 @@ def main(argv=None):
                       f"mean speed {speed:.5f} m/s", flush=True)
         ratios = [a / b for a, b in zip(times["A"], times["B"], strict=True)]
         print(f"ranks={p}: A {spread(times['A'])} s; B {spread(times['B'])} s; A/B paired {spread(ratios)}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    print(f"wrote {out}")
+    write_rows(args.out, rows)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import drum_uniform as du  # noqa: E402
-from mesh_wall import write_rows  # noqa: E402
+from table import write_rows  # noqa: E402
 
 import fluid  # noqa: E402
 import grids  # noqa: E402

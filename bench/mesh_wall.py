@@ -9,13 +9,13 @@ at two resolutions.  Writes bench/results/mesh_wall.csv.
     python bench/mesh_wall.py [--particles 30000] [--settle 3000]
 """
 import argparse
-import csv
 import math
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from table import write_rows
 
 import grids
 from coupling import fill_drum
@@ -26,17 +26,6 @@ from particles.species import Species
 from particles.timestep import ContactResolutionWarning
 
 D, L = 0.05, 0.09
-
-
-def write_rows(path, rows):
-    """rows (dicts with the same keys) as a CSV table at path; its folder is made."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"wrote {path}")
 
 
 def best_of(f, repeats):

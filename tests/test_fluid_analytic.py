@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import grids.builders as gb
-from fluid import (
+from fluid.analytic import (
     CouetteFlow,
     LinearShearFlow,
     PoiseuilleFlow,

@@ -239,8 +239,6 @@ class Simulation:
                 self.coupling.attach(self.dem)
         return self
 
-    _start = start      # (the name of older callers)
-
     # -- running -----------------------------------------------------------------
     def every(self, steps: int, callback: Callable[[Simulation], None]) -> None:
         """Call ``callback(sim)`` every ``steps`` steps during :meth:`run`."""

@@ -46,7 +46,7 @@ def relax(dt, interval, steps, tau_target=None):
     tau = bead.density * bead.diameter**2 / (18 * WATER.viscosity)
     sim = Simulation([bead], dt=dt, gravity=(0, 0, 0))
     sim.add_particles("bead", positions=[[0, 0, 0]], velocities=[[1e-3, 0, 0]])
-    sim._start()
+    sim.start()
     grid = grids.builders.box((-1, -1, -1), (1, 1, 1), (2, 2, 2))
     model = FluidForceModel(WATER, drag="stokes", lift="none", torque="none", buoyancy=False)
     FluidCoupling(grid, UniformFlow((0, 0, 0)), model, interval=interval).attach(sim.dem)

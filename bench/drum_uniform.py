@@ -14,15 +14,18 @@ stiff steps), whose timed bed still bounces.
 
 Each row records the contacts per particle (pair and wall) and the mean speed at the
 start and the end of the timed steps, so that a reader can check that two codes timed
-the same state.
+the same state.  ``--walls mesh`` times the LIGGGHTS anchor's STL drum as a static
+triangle mesh turning with the drum, on a bed settled in that mesh.  Dense rows go to
+bench/results/drum_dense.csv (a run replaces the rows of its sizes and walls).
 
 ``--mixture`` runs a 50/50 (by number) mixture of 1 mm and 2 mm particles instead.
 
-    python bench/drum_uniform.py --n 10000,30000,100000
+    python bench/drum_uniform.py --n 10000,30000,100000 [--walls mesh]
     python bench/drum_uniform.py --mixture --n 10000,30000
 
-Writes bench/results/drum_uniform.csv (or drum_mixture.csv) and a PNG of time against
-N.  Settled beds are cached in bench/results/cache/ (delete it to settle again).
+Writes bench/results/drum_dense.csv (drum_uniform_soft.csv with ``--protocol soft``,
+drum_mixture.csv with ``--mixture``) and a PNG of time against N.  Settled beds are
+cached in bench/results/cache/ (delete it to settle again).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ import argparse
 import csv
 import math
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -43,9 +47,11 @@ from coupling.fill import fill_drum
 from particles.dem import DEM
 from particles.species import Species
 from particles.state import ParticleState
-from particles.walls import Drum
+from particles.walls import Drum, Triangles
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: the LIGGGHTS anchor's drum mesh generator (64 segments around, 15 along, graded end caps)
+ANCHOR_STL = Path(__file__).resolve().parents[2] / "shared" / "anchors" / "liggghts" / "gen_drum_stl.py"
 DRUM = Drum(diameter=0.050, length=0.090, axis=(1.0, 0.0, 0.0), angular_velocity=0.93 * 2 * math.pi)
 KN_SOFT, DT_SOFT = 200.0, 1.0e-5
 KN, DT = 5.0e4, 5.0e-7
@@ -86,25 +92,54 @@ def settled_bed(n: int, mixture: bool, soft_steps: int, log) -> ParticleState:
     return state
 
 
+def drum_mesh() -> Triangles:
+    """The anchor's STL drum as a static triangle mesh whose surface turns with the drum
+    (LIGGGHTS's ``surface_ang_vel``): each triangle oriented to face the drum's inside,
+    its wall velocity Ω × (x − centre) about the drum's axis."""
+    import meshio
+
+    stl = RESULTS / "cache" / "drum.stl"
+    if not stl.exists():
+        if not ANCHOR_STL.exists():
+            raise SystemExit(f"--walls mesh needs the anchor's {ANCHOR_STL} to write the drum's STL")
+        stl.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, str(ANCHOR_STL), str(stl), "0.050", "0.090", "64", "15"], check=True,
+                       capture_output=True)
+    mesh = meshio.read(stl)
+    tri = np.ascontiguousarray(mesh.points[mesh.cells_dict["triangle"]], dtype=np.float64)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    centroid = tri.mean(axis=1)
+    inward = np.einsum("ij,ij->i", normal, np.asarray(DRUM.centre) - centroid) > 0
+    tri[~inward] = tri[~inward][:, [0, 2, 1]]
+    spin = np.broadcast_to(DRUM.angular_velocity * np.asarray(DRUM.axis, float), tri[:, 0].shape)
+    return Triangles(tri, angular_velocity=spin, origin=np.zeros_like(spin), name="drum mesh")
+
+
+def drum_walls(walls: str) -> list:
+    return [DRUM] if walls == "analytic" else [drum_mesh()]
+
+
 #: the dense protocol (the anchor's run.sh dense_settle)
 STAGES, STAGE_STEPS, STIFF_STEPS = 16, 1500, 4000
 
 
-def restaged(dem: DEM, species, dt: float) -> DEM:
+def restaged(dem: DEM, species, dt: float, walls=None) -> DEM:
     """The bed of ``dem`` under other springs and another time step, its tangential
     springs carried over (as LIGGGHTS keeps its history when the coefficients change)."""
     state = dem.state_dict()
     v, w = dem.synchronized_velocities()
     state.update(particle_velocity=v, particle_angular_velocity=w, synchronized=True, dt=dt,
                  force_acc=np.zeros_like(state["force_acc"]), torque_acc=np.zeros_like(state["torque_acc"]))
-    new = DEM(species, dem.owned_snapshot(), walls=[DRUM], dt=dt)
+    new = DEM(species, dem.owned_snapshot(), walls=[DRUM] if walls is None else walls, dt=dt)
     new.load_state(state)
     new.compute_forces()
     return new
 
 
-def dense_bed(n: int, mixture: bool, soft_steps: int, log) -> ParticleState:
-    cache = RESULTS / "cache" / f"dense_{'mix' if mixture else 'uni'}_{n}_{soft_steps}.npz"
+def dense_bed(n: int, mixture: bool, soft_steps: int, log, walls: str = "analytic") -> ParticleState:
+    """The bed settled by the dense protocol in the drum's analytic walls or its mesh."""
+    mesh = "_mesh" if walls == "mesh" else ""
+    cache = RESULTS / "cache" / f"dense_{'mix' if mixture else 'uni'}_{n}_{soft_steps}{mesh}.npz"
     if cache.exists():
         data = np.load(cache)
         return ParticleState(**{k: data[k] for k in data.files})
@@ -112,17 +147,18 @@ def dense_bed(n: int, mixture: bool, soft_steps: int, log) -> ParticleState:
     state = fill_drum(DRUM, species_for(KN_SOFT, mixture), counts, method="lattice", arrangement="mixed",
                       seed=12345, gap=0.10, jitter=0.04)
     t0 = time.perf_counter()
-    dem = DEM(species_for(KN_SOFT, mixture), state, walls=[DRUM], dt=DT_SOFT)
+    wall_list = drum_walls(walls)
+    dem = DEM(species_for(KN_SOFT, mixture), state, walls=wall_list, dt=DT_SOFT)
     dem.step(soft_steps)
     for i in range(1, STAGES + 1):
         kn = KN_SOFT * (KN / KN_SOFT) ** (i / STAGES)
-        dem = restaged(dem, species_for(kn, mixture), DT * math.sqrt(KN / kn))
+        dem = restaged(dem, species_for(kn, mixture), DT * math.sqrt(KN / kn), wall_list)
         dem.step(STAGE_STEPS)
-    dem = restaged(dem, species_for(KN, mixture), DT)
+    dem = restaged(dem, species_for(KN, mixture), DT, wall_list)
     dem.step(STIFF_STEPS)
     state = dem.owned_snapshot()
-    log(f"  settled N={n} (dense) in {time.perf_counter() - t0:.1f} s: {dem.n_contacts / n:.3f} pair contacts "
-        f"per particle")
+    log(f"  settled N={n} (dense, {walls} walls) in {time.perf_counter() - t0:.1f} s: "
+        f"{dem.n_contacts / n:.3f} pair contacts per particle")
     cache.parent.mkdir(parents=True, exist_ok=True)
     np.savez(cache, **{k: getattr(state, k) for k in
                        ("position", "velocity", "angular_velocity", "radius", "mass", "inertia",
@@ -138,11 +174,11 @@ def bed_figures(dem: DEM) -> dict:
                 mean_speed=float(np.mean(np.linalg.norm(v[:n], axis=1))))
 
 
-def time_bed(state: ParticleState, mixture: bool, steps: int, repeats: int):
+def time_bed(state: ParticleState, mixture: bool, steps: int, repeats: int, walls: str = "analytic"):
     best = math.inf
     for _ in range(repeats):
         st = state.take(np.arange(state.n))
-        dem = DEM(species_for(KN, mixture), st, walls=[DRUM], dt=DT)
+        dem = DEM(species_for(KN, mixture), st, walls=drum_walls(walls), dt=DT)
         dem.step(5)     # compile and warm caches outside the timing
         start = bed_figures(dem)
         t0 = time.perf_counter()
@@ -160,6 +196,9 @@ def main(argv=None):
     ap.add_argument("--soft-steps", type=int, default=None,
                     help="settling steps with soft springs (default 30000, 20000 for N >= 100000)")
     ap.add_argument("--mixture", action="store_true", help="50/50 mixture of 1 mm and 2 mm particles")
+    ap.add_argument("--walls", choices=("analytic", "mesh"), default="analytic",
+                    help="the drum's analytic cylinder, or the anchor's STL as a static mesh turning with it "
+                         "(dense protocol only)")
     ap.add_argument("--protocol", choices=("dense", "soft"), default="dense",
                     help="settling protocol: dense (stiffening springs, the default) or soft (the older one)")
     ap.add_argument("--out", default=None, help="CSV path")
@@ -172,7 +211,10 @@ def main(argv=None):
         ap.error(f"--n must list positive particle counts; got {args.n!r}")
     if args.steps <= 0:
         ap.error(f"--steps must be > 0; got {args.steps}")
-    name = ("drum_mixture" if args.mixture else "drum_uniform") + ("_soft" if args.protocol == "soft" else "")
+    if args.walls == "mesh" and args.protocol == "soft":
+        ap.error("--walls mesh is timed on dense beds only; allowed: --protocol dense")
+    name = "drum_mixture" if args.mixture else "drum_dense"
+    name = "drum_uniform_soft" if args.protocol == "soft" and not args.mixture else name
     out = Path(args.out) if args.out else RESULTS / f"{name}.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
     def log(text):
@@ -180,12 +222,14 @@ def main(argv=None):
     rows = []
     for n in ns:
         soft = args.soft_steps if args.soft_steps is not None else (20000 if n >= 100000 else 30000)
-        bed = dense_bed if args.protocol == "dense" else settled_bed
-        state = bed(n, args.mixture, soft, log)
-        seconds, dem, start = time_bed(state, args.mixture, args.steps, args.repeats)
+        if args.protocol == "dense":
+            state = dense_bed(n, args.mixture, soft, log, args.walls)
+        else:
+            state = settled_bed(n, args.mixture, soft, log)
+        seconds, dem, start = time_bed(state, args.mixture, args.steps, args.repeats, args.walls)
         end = bed_figures(dem)
         rate = n * args.steps / seconds
-        row = dict(n=n, ranks=1, walls="analytic", steps=args.steps, seconds=round(seconds, 4),
+        row = dict(n=n, ranks=1, walls=args.walls, steps=args.steps, seconds=round(seconds, 4),
                    particle_steps_per_s=f"{rate:.4g}",
                    contacts_per_particle=round(end["contacts_per_particle"], 4),
                    wall_contacts_per_particle=round(end["wall_contacts_per_particle"], 4),
@@ -197,12 +241,27 @@ def main(argv=None):
             f"{row['bytes_per_particle']} B/particle  contacts/particle {row['contacts_per_particle_start']} -> "
             f"{row['contacts_per_particle']} (wall {row['wall_contacts_per_particle']})  mean speed "
             f"{row['mean_speed_start']} -> {row['mean_speed_end']} m/s  rebuilds {dem.rebuilds}")
+    rows = merged(out, rows)
     with open(out, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, out.with_suffix(".png"), name)
+    plot([r for r in rows if r["walls"] == args.walls], out.with_suffix(".png"), name)
     log(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+def merged(path: Path, rows: list[dict]) -> list[dict]:
+    """The table at ``path`` with ``rows`` in place of its rows of the same (n, ranks,
+    walls): runs of the analytic drum and of its mesh, or of other sizes, add up."""
+    def key(r):
+        return int(r["n"]), int(r["ranks"]), r["walls"]
+
+    new = {key(r) for r in rows}
+    old = []
+    if path.exists():
+        with open(path, newline="") as f:
+            old = [r for r in csv.DictReader(f) if list(r) == list(rows[0]) and key(r) not in new]
+    return sorted(old + rows, key=key)
 
 
 def plot(rows, path, title):

@@ -99,6 +99,49 @@ def check_coupling_step(case, coupling: FluidCoupling, dem, slip_scales: dict) -
     return slip_scales["fluid"]
 
 
+def flow_scales(coupling: FluidCoupling, positions: np.ndarray) -> tuple[float, float]:
+    """(fastest fluid speed [m/s], largest vorticity [1/s]) of the coupling's flow: over
+    the grid's nodes, or, without a grid, at ``positions`` (the particles now)."""
+    if coupling.fields is not None:
+        speed = max(float(np.linalg.norm(u, axis=-1).max()) for u in coupling.fields.velocity)
+        vorticity = max(float(np.linalg.norm(w, axis=-1).max()) for w in coupling.fields.vorticity)
+        return speed, vorticity
+    flow = coupling._velocity
+    if len(positions) == 0 or not _is_analytic(flow):
+        return 0.0, 0.0
+    return (float(np.linalg.norm(flow.velocity(positions), axis=-1).max()),
+            float(np.linalg.norm(flow.vorticity(positions), axis=-1).max()))
+
+
+def check_script_step(sim, coupling: FluidCoupling) -> None:
+    """A script's time step and coupling interval against the fluid forces' response
+    times, as :func:`check_coupling_step` does for a case file, at the fastest slip a
+    script's set-up shows: the flow's speed, the walls', the particles' own at the start
+    and the fastest terminal speed (a ValueError naming the limit).  Collective on MPI
+    ranks: every rank checks the same scales."""
+    from particles.comm import max_over_ranks
+    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes, settling_speed
+
+    from .guards import wall_speed
+    dem, model = sim.dem, coupling.model
+    medium = model.fluid
+    comm = getattr(dem, "comm", None)
+    st = dem.state
+    m = dem.n_owned
+    speed, vorticity = flow_scales(coupling, st.position[:m])
+    own = float(np.linalg.norm(st.velocity[:m], axis=1).max(initial=0.0))
+    g = math.hypot(*sim.gravity)
+    settling = max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
+                   for s in sim.species)
+    slip = max_over_ranks(comm, speed + own) + wall_speed(sim.walls, sim.grid) + settling
+    modes = fluid_modes(sim.species, medium.density, medium.viscosity, model.drag, model.torque, slip,
+                        0.5 * max_over_ranks(comm, vorticity))
+    try:
+        check_fluid_time_step(modes, dem.dt, coupling.interval or default_interval(sim.species, medium, dem.dt))
+    except FluidTimeStepError as exc:
+        raise ValueError(f"add_fluid: {exc}") from None
+
+
 def _is_analytic(flow) -> bool:
     return hasattr(flow, "velocity") and hasattr(flow, "vorticity") and callable(flow.velocity)
 

@@ -128,7 +128,7 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
         # (added after the start: a time step the contacts refuse is told before a flow solve)
         coupling = sim.add_fluid(medium, flow_of(f, grid, medium), drag=f["drag"], lift=f["lift"],
                                  torque=f["torque"], buoyancy=f["buoyancy"], interval=f.get("interval"),
-                                 method=f["method"])
+                                 method=f["method"], check_step=False)     # checked below, with the case's scales
         slip = _slip_scales(case, grid, coupling)
         settling = settling_scale(case, coupling.model)
         check_travel(case, speed_scales(case, sim.dem, grid, slip["fluid"], settling))

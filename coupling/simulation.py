@@ -29,7 +29,7 @@ from particles.laws import DEFAULT_LAW, law_named
 from particles.species import Species
 from particles.state import ParticleState
 
-from .fluid_coupling import FluidCoupling, medium_of
+from .fluid_coupling import FluidCoupling, check_script_step, medium_of
 
 
 class RunInterrupted(RuntimeError):
@@ -158,7 +158,7 @@ class Simulation:
 
     def add_fluid(self, fluid, flow="still", *, drag: str = "schiller-naumann",
                   lift: str = "oesterle-bui-dinh", torque: str = "dennis-singh-ingham", buoyancy: bool = True,
-                  interval: int | None = None, method: str | None = None) -> FluidCoupling:
+                  interval: int | None = None, method: str | None = None, check_step: bool = True) -> FluidCoupling:
         """Add a fluid that pushes the particles (one-way coupling); returns the coupling.
 
         fluid : ``"air"``, ``"water"`` or a ``fluid.Fluid(density, viscosity)``
@@ -173,6 +173,10 @@ class Simulation:
         method : ``"mapped"`` (default with a grid) or ``"physical"`` interpolation on the
             grid, or ``"exact"``: the analytic flow's own values (default without a grid,
             where the fluid fills all space)
+        check_step : check the time step and interval against the fluid forces' response
+            times when the engine starts (``fluid_coupling.check_script_step``: at the
+            flow's, the walls' and the particles' speeds plus the fastest terminal speed);
+            a case file's run checks them itself, with the case's own scales
 
         Before the first step the fluid acts from the first step on; later, from the next.
         """
@@ -189,9 +193,15 @@ class Simulation:
             method = "exact" if self.grid is None else "mapped"
         model = FluidForceModel(medium_of(fluid), drag=drag, lift=lift, torque=torque, buoyancy=buoyancy)
         self.coupling = FluidCoupling(self.grid, flow, model, interval=interval, method=method)
+        self._check_fluid_step = bool(check_step)
         if self.dem is not None:
-            self.coupling.attach(self.dem)
+            self._attach_fluid()
         return self.coupling
+
+    def _attach_fluid(self):
+        if self._check_fluid_step:
+            check_script_step(self, self.coupling)
+        self.coupling.attach(self.dem)
 
     def guard_exits(self) -> None:
         """Start watching the grid's openings (see :meth:`add_grid`) now, among the
@@ -236,7 +246,7 @@ class Simulation:
                                skin=self.skin, law=self.law)
             self._pending = []
             if self.coupling is not None:
-                self.coupling.attach(self.dem)
+                self._attach_fluid()
         return self
 
     # -- running -----------------------------------------------------------------

@@ -256,3 +256,21 @@ def test_one_fluid_and_one_grid_and_the_grid_before_the_start():
     assert sim.coupling.method == "mapped" and sim.coupling.evaluations == 1
     with pytest.raises(RuntimeError, match="the grid can only be added before the first step"):
         Simulation([settling_bead()]).start().add_grid(still_box(0.1))
+
+
+def test_a_script_whose_step_outruns_the_drag_response_is_refused_at_the_start():
+    # 5 µm glass in water: the drag's response time ρ_p d²/(18 μ) is about 3.5 µs, so a
+    # fluid force held over a 10 µs step overshoots; a case file is refused alike
+    from coupling import Simulation, Species
+
+    fine = Species("fine", 5.0e-6, 2500.0, 0.5, 0.3, 1.0e-4)
+    for dt, refused in ((1.0e-5, True), (5.0e-8, False)):
+        sim = Simulation([fine], walls=[], dt=dt)
+        sim.add_particles("fine", [[0.0, 0.0, 0.0]])
+        sim.add_fluid("water")
+        if refused:
+            with pytest.raises(ValueError, match=r"^add_fluid: .*largest allowed step: "):
+                sim.run(steps=1)
+        else:
+            sim.run(steps=10)
+            assert sim.step_count == 10

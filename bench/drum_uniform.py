@@ -46,7 +46,7 @@ import numpy as np
 from coupling.fill import fill_drum
 from particles.dem import DEM
 from particles.species import Species
-from particles.state import ParticleState
+from particles.state import PARTICLE_FIELDS, ParticleState
 from particles.walls import Drum, Triangles
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -64,32 +64,36 @@ def species_for(kn: float, mixture: bool):
     return [small, Species("nylon-2mm", 2.0e-3, 1140.0, 0.77, 0.4, kn)]
 
 
-def settled_bed(n: int, mixture: bool, soft_steps: int, log) -> ParticleState:
-    cache = RESULTS / "cache" / f"{'mix' if mixture else 'uni'}_{n}_{soft_steps}.npz"
-    sp_soft = species_for(KN_SOFT, mixture)
+def cached_bed(cache: Path, settle) -> ParticleState:
+    """The bed stored at ``cache``, or ``settle()``'s, stored there."""
     if cache.exists():
         data = np.load(cache)
         return ParticleState(**{k: data[k] for k in data.files})
-    counts = [n] if not mixture else [n - n // 2, n // 2]
-    state = fill_drum(DRUM, sp_soft, counts, method="lattice", arrangement="mixed", seed=12345,
-                      gap=0.10, jitter=0.04)
-    t0 = time.perf_counter()
-    dem = DEM(sp_soft, state, walls=[DRUM], dt=DT_SOFT)
-    dem.step(soft_steps)
-    v, w = dem.synchronized_velocities()
-    state = dem.state
-    state.velocity, state.angular_velocity = v, w
-    dem = DEM(species_for(KN, mixture), state, walls=[DRUM], dt=DT)
-    dem.step(2000)
-    v, w = dem.synchronized_velocities()
-    state = dem.state
-    state.velocity, state.angular_velocity = v, w
-    log(f"  settled N={n} in {time.perf_counter() - t0:.1f} s")
+    state = settle()
     cache.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(cache, **{k: getattr(state, k) for k in
-                       ("position", "velocity", "angular_velocity", "radius", "mass", "inertia",
-                        "species", "ids")})
+    np.savez(cache, **{k: getattr(state, k) for k in PARTICLE_FIELDS})
     return state
+
+
+def lattice_fill(n: int, mixture: bool) -> ParticleState:
+    """The anchor's start: a jittered lattice filled from the bottom, at rest."""
+    counts = [n] if not mixture else [n - n // 2, n // 2]
+    return fill_drum(DRUM, species_for(KN_SOFT, mixture), counts, method="lattice", arrangement="mixed",
+                     seed=12345, gap=0.10, jitter=0.04)
+
+
+def settled_bed(n: int, mixture: bool, soft_steps: int, log) -> ParticleState:
+    """The older protocol's bed: soft springs, then 2,000 stiff steps."""
+    def settle():
+        t0 = time.perf_counter()
+        dem = DEM(species_for(KN_SOFT, mixture), lattice_fill(n, mixture), walls=[DRUM], dt=DT_SOFT)
+        dem.step(soft_steps)
+        dem = DEM(species_for(KN, mixture), dem.owned_snapshot(), walls=[DRUM], dt=DT)
+        dem.step(2000)
+        log(f"  settled N={n} in {time.perf_counter() - t0:.1f} s")
+        return dem.owned_snapshot()
+
+    return cached_bed(RESULTS / "cache" / f"{'mix' if mixture else 'uni'}_{n}_{soft_steps}.npz", settle)
 
 
 def drum_mesh() -> Triangles:
@@ -123,14 +127,14 @@ def drum_walls(walls: str) -> list:
 STAGES, STAGE_STEPS, STIFF_STEPS = 16, 1500, 4000
 
 
-def restaged(dem: DEM, species, dt: float, walls=None) -> DEM:
+def restaged(dem: DEM, species, dt: float, walls: list) -> DEM:
     """The bed of ``dem`` under other springs and another time step, its tangential
     springs carried over (as LIGGGHTS keeps its history when the coefficients change)."""
     state = dem.state_dict()
     v, w = dem.synchronized_velocities()
     state.update(particle_velocity=v, particle_angular_velocity=w, synchronized=True, dt=dt,
                  force_acc=np.zeros_like(state["force_acc"]), torque_acc=np.zeros_like(state["torque_acc"]))
-    new = DEM(species, dem.owned_snapshot(), walls=[DRUM] if walls is None else walls, dt=dt)
+    new = DEM(species, dem.owned_snapshot(), walls=walls, dt=dt)
     new.load_state(state)
     new.compute_forces()
     return new
@@ -138,32 +142,23 @@ def restaged(dem: DEM, species, dt: float, walls=None) -> DEM:
 
 def dense_bed(n: int, mixture: bool, soft_steps: int, log, walls: str = "analytic") -> ParticleState:
     """The bed settled by the dense protocol in the drum's analytic walls or its mesh."""
+    def settle():
+        t0 = time.perf_counter()
+        wall_list = drum_walls(walls)
+        dem = DEM(species_for(KN_SOFT, mixture), lattice_fill(n, mixture), walls=wall_list, dt=DT_SOFT)
+        dem.step(soft_steps)
+        for i in range(1, STAGES + 1):
+            kn = KN_SOFT * (KN / KN_SOFT) ** (i / STAGES)
+            dem = restaged(dem, species_for(kn, mixture), DT * math.sqrt(KN / kn), wall_list)
+            dem.step(STAGE_STEPS)
+        dem = restaged(dem, species_for(KN, mixture), DT, wall_list)
+        dem.step(STIFF_STEPS)
+        log(f"  settled N={n} (dense, {walls} walls) in {time.perf_counter() - t0:.1f} s: "
+            f"{dem.n_contacts / n:.3f} pair contacts per particle")
+        return dem.owned_snapshot()
+
     mesh = "_mesh" if walls == "mesh" else ""
-    cache = RESULTS / "cache" / f"dense_{'mix' if mixture else 'uni'}_{n}_{soft_steps}{mesh}.npz"
-    if cache.exists():
-        data = np.load(cache)
-        return ParticleState(**{k: data[k] for k in data.files})
-    counts = [n] if not mixture else [n - n // 2, n // 2]
-    state = fill_drum(DRUM, species_for(KN_SOFT, mixture), counts, method="lattice", arrangement="mixed",
-                      seed=12345, gap=0.10, jitter=0.04)
-    t0 = time.perf_counter()
-    wall_list = drum_walls(walls)
-    dem = DEM(species_for(KN_SOFT, mixture), state, walls=wall_list, dt=DT_SOFT)
-    dem.step(soft_steps)
-    for i in range(1, STAGES + 1):
-        kn = KN_SOFT * (KN / KN_SOFT) ** (i / STAGES)
-        dem = restaged(dem, species_for(kn, mixture), DT * math.sqrt(KN / kn), wall_list)
-        dem.step(STAGE_STEPS)
-    dem = restaged(dem, species_for(KN, mixture), DT, wall_list)
-    dem.step(STIFF_STEPS)
-    state = dem.owned_snapshot()
-    log(f"  settled N={n} (dense, {walls} walls) in {time.perf_counter() - t0:.1f} s: "
-        f"{dem.n_contacts / n:.3f} pair contacts per particle")
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(cache, **{k: getattr(state, k) for k in
-                       ("position", "velocity", "angular_velocity", "radius", "mass", "inertia",
-                        "species", "ids")})
-    return state
+    return cached_bed(RESULTS / "cache" / f"dense_{'mix' if mixture else 'uni'}_{n}_{soft_steps}{mesh}.npz", settle)
 
 
 def bed_figures(dem: DEM) -> dict:

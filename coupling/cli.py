@@ -18,10 +18,10 @@ import sys
 import warnings
 from pathlib import Path
 
-from particles.comm import launched_ranks
+from particles.comm import launched_rank, launched_ranks
 
 from .case import BUILTIN_CASES, CaseError, load_case
-from .run import DEFAULT_CASE, STOP_FILE_VARIABLE, launched_rank, restart_case, run_case
+from .run import DEFAULT_CASE, STOP_FILE_VARIABLE, restart_case, run_case
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):

@@ -69,31 +69,38 @@ def default_interval(species, fluid, dt: float) -> int:
     return int(max(1, min(MAX_INTERVAL, math.floor(tau / 1000.0 / dt))))
 
 
-def settling_scale(case, model) -> float:
-    """The fastest terminal speed of the case's species in its fluid [m/s]."""
+def settling_scale(setup, model) -> float:
+    """The fastest terminal speed of the species of ``setup`` (a case or a
+    :class:`Simulation`: its species and gravity) in the model's fluid [m/s]."""
     from particles.timestep import settling_speed
-    g = math.hypot(*case.gravity)
+    g = math.hypot(*setup.gravity)
     medium = model.fluid
     return max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
-               for s in case.species)
+               for s in setup.species)
+
+
+def _check_response(species, coupling: FluidCoupling, dt: float, slip: float, vorticity: float) -> None:
+    """The step and coupling interval against the response times of the fluid forces
+    (``particles.timestep.check_fluid_time_step``) at the slip speed ``slip`` and the
+    flow's largest ``vorticity``; raises its FluidTimeStepError."""
+    from particles.timestep import check_fluid_time_step, fluid_modes
+    model, medium = coupling.model, coupling.model.fluid
+    modes = fluid_modes(species, medium.density, medium.viscosity, model.drag, model.torque, slip, 0.5 * vorticity)
+    check_fluid_time_step(modes, dt, coupling.interval or default_interval(species, medium, dt))
 
 
 def check_coupling_step(case, coupling: FluidCoupling, dem, slip_scales: dict) -> float:
     """Check the case's time step and coupling interval against the response times of
-    the fluid forces (``particles.timestep.check_fluid_time_step``) at the fastest slip
-    the case can reach: its fluid, walls and release speeds plus a fall (the terminal
-    speed, or a free fall across the domain if that is slower).  Returns the fluid speed."""
-    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes
+    the fluid forces at the fastest slip the case can reach: its fluid, walls and
+    release speeds plus a fall (the terminal speed, or a free fall across the domain if
+    that is slower).  Returns the fluid speed."""
+    from particles.timestep import FluidTimeStepError
 
     from .case import CaseError
-    model, medium = coupling.model, coupling.model.fluid
     slip = (slip_scales["fluid"] + slip_scales["walls"] + slip_scales["release"]
-            + min(settling_scale(case, model), slip_scales["free fall"]))
-    modes = fluid_modes(case.species, medium.density, medium.viscosity, model.drag, model.torque, slip,
-                        0.5 * slip_scales["vorticity"])
-    interval = coupling.interval or default_interval(case.species, medium, dem.dt)
+            + min(settling_scale(case, coupling.model), slip_scales["free fall"]))
     try:
-        check_fluid_time_step(modes, dem.dt, interval)
+        _check_response(case.species, coupling, dem.dt, slip, slip_scales["vorticity"])
     except FluidTimeStepError as exc:
         raise CaseError(f"{exc.key}: {exc}") from None
     return slip_scales["fluid"]
@@ -120,24 +127,18 @@ def check_script_step(sim, coupling: FluidCoupling) -> None:
     and the fastest terminal speed (a ValueError naming the limit).  Collective on MPI
     ranks: every rank checks the same scales."""
     from particles.comm import max_over_ranks
-    from particles.timestep import FluidTimeStepError, check_fluid_time_step, fluid_modes, settling_speed
+    from particles.timestep import FluidTimeStepError
 
     from .guards import wall_speed
-    dem, model = sim.dem, coupling.model
-    medium = model.fluid
+    dem = sim.dem
     comm = getattr(dem, "comm", None)
-    st = dem.state
     m = dem.n_owned
-    speed, vorticity = flow_scales(coupling, st.position[:m])
-    own = float(np.linalg.norm(st.velocity[:m], axis=1).max(initial=0.0))
-    g = math.hypot(*sim.gravity)
-    settling = max(settling_speed(s, medium.density, medium.viscosity, model.drag, g, model.buoyancy)
-                   for s in sim.species)
-    slip = max_over_ranks(comm, speed + own) + wall_speed(sim.walls, sim.grid) + settling
-    modes = fluid_modes(sim.species, medium.density, medium.viscosity, model.drag, model.torque, slip,
-                        0.5 * max_over_ranks(comm, vorticity))
+    speed, vorticity = flow_scales(coupling, dem.state.position[:m])
+    own = float(np.linalg.norm(dem.state.velocity[:m], axis=1).max(initial=0.0))
+    slip = (max_over_ranks(comm, speed + own) + wall_speed(sim.walls, sim.grid)
+            + settling_scale(sim, coupling.model))
     try:
-        check_fluid_time_step(modes, dem.dt, coupling.interval or default_interval(sim.species, medium, dem.dt))
+        _check_response(sim.species, coupling, dem.dt, slip, max_over_ranks(comm, vorticity))
     except FluidTimeStepError as exc:
         raise ValueError(f"add_fluid: {exc}") from None
 

@@ -29,7 +29,15 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from particles.comm import broadcast, install_abort_hook, launched_ranks, pin_threads, sum_over_ranks, world, world_rank
+from particles.comm import (
+    broadcast,
+    install_abort_hook,
+    launched_ranks,
+    pin_threads,
+    sum_over_ranks,
+    world,
+    world_rank,
+)
 
 from .case import Case, CaseError, load_case, parse_case
 from .output import SnapshotWriter, _atomic, check_out_folder, new_run_folder
@@ -39,16 +47,6 @@ DEFAULT_CASE = "drum-default"
 STOP_FILE_VARIABLE = "BFCDEM_STOP_FILE"   # set by ``bfcdem run --np``: the ranks stop when it appears
 STOP_FILE_CHECK_STEPS = 1000              # how often the ranks of a launched job look for it
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
-
-
-def launched_rank() -> int:
-    """This process's rank in the job the MPI launcher started (0 when not under a
-    launcher), read from the launcher's environment so that it never starts MPI."""
-    for var in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
-        value = os.environ.get(var)
-        if value and value.isdigit():
-            return int(value)
-    return 0
 
 
 @dataclass

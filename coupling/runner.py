@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .case import Case, CaseError
-from .fluid_coupling import check_coupling_step, medium_of, settling_scale
+from .fluid_coupling import check_coupling_step, flow_scales, medium_of, settling_scale
 from .guards import EscapeGuard, SpeedGuard, check_travel, speed_bound, speed_scales  # noqa: F401 (EscapeGuard: API)
 from .simulation import Simulation
 
@@ -163,9 +163,7 @@ def _slip_scales(case: Case, grid, coupling) -> dict:
     """Speeds [m/s] for the Reynolds numbers of the coupling check: the fastest wall,
     the fluid, the release, and a free fall across the domain."""
     from .guards import domain_extent, wall_speed
-    fields = coupling.fields
-    fluid_speed = max(float(np.linalg.norm(u, axis=-1).max()) for u in fields.velocity)
-    vorticity = max(float(np.linalg.norm(w, axis=-1).max()) for w in fields.vorticity)
+    fluid_speed, vorticity = flow_scales(coupling, np.zeros((0, 3)))     # a case's fluid is on its grid
     release = float(np.linalg.norm(case.release["velocity"])) if case.release is not None else 0.0
     walls = wall_speed(case.walls, grid if case.grid.get("walls", True) else None)
     g = float(math.hypot(*case.gravity))

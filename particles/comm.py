@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from .bundles import MPIFunctions, MPIHandles
+
 
 def mpi():
     """The ``mpi4py.MPI`` module (importing it starts MPI)."""
@@ -45,14 +47,25 @@ def pin_threads():
         os.environ.setdefault(var, "1")
 
 
-def launched_ranks() -> int:
-    """The number of ranks the MPI launcher started (1 when not under a launcher),
-    read from the launcher's environment so that a serial run never starts MPI."""
-    for var in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS", "PMIX_SIZE"):
+def _launcher_variable(names: tuple, default: int) -> int:
+    """The first of the MPI launcher's integer variables ``names`` that is set."""
+    for var in names:
         value = os.environ.get(var)
         if value and value.isdigit():
             return int(value)
-    return 1
+    return default
+
+
+def launched_ranks() -> int:
+    """The number of ranks the MPI launcher started (1 when not under a launcher),
+    read from the launcher's environment so that a serial run never starts MPI."""
+    return _launcher_variable(("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS", "PMIX_SIZE"), 1)
+
+
+def launched_rank() -> int:
+    """This process's rank in the job the MPI launcher started (0 when not under a
+    launcher), from the launcher's environment likewise."""
+    return _launcher_variable(("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"), 0)
 
 
 def world():
@@ -237,8 +250,9 @@ class EntryPoints:
     never called, so that a serial run goes through the same compiled loop."""
 
     def __init__(self, functions, comm: int, double: int, op_max: int, status_bytes: int):
-        self.allreduce, self.isend, self.irecv, self.waitall = functions
-        self.comm, self.double, self.max, self.status_bytes = comm, double, op_max, status_bytes
+        self.functions = MPIFunctions(*functions)
+        self.handles = MPIHandles(comm, double, op_max, int(Tag.GHOST_REFRESH))
+        self.status_bytes = status_bytes
 
     @staticmethod
     def _types():

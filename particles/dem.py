@@ -16,8 +16,8 @@ import numpy as np
 
 from . import contact, neighbours
 from . import walls as walls_mod
-from .bundles import Bodies, Motion, MPIFunctions, MPIHandles, PairList, Report, Sums, WallList, no_peers
-from .comm import EntryPoints, Tag
+from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
+from .comm import EntryPoints
 from .integrate import kick_drift, synchronized
 from .laws import DEFAULT_LAW, law_named
 from .species import Species, contact_tables
@@ -128,7 +128,8 @@ class DEM:
 
     def _exchange(self):
         """The peers' exchange bundle, handles and functions (none for a serial run)."""
-        return no_peers(self.n_owned), MPIHandles(0, 0, 0, int(Tag.GHOST_REFRESH)), _serial_functions()
+        serial = EntryPoints.serial()
+        return no_peers(self.n_owned), serial.handles, serial.functions
 
     # -- external (fluid) forces -------------------------------------------------
     def enable_external_forces(self):
@@ -459,10 +460,6 @@ class DEM:
     def memory_bytes(self) -> int:
         arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque, self._reference]
         arrays += [a for a in self.pairs if isinstance(a, np.ndarray)]
-        arrays += [a for a in self.wall_list[:4]]
+        arrays += list(self.wall_list[:4])
         return self.state.nbytes() + sum(a.nbytes for a in arrays)
 
-
-def _serial_functions() -> MPIFunctions:
-    entry = EntryPoints.serial()
-    return MPIFunctions(entry.allreduce, entry.isend, entry.irecv, entry.waitall)

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import comm as mpi_comm
 from . import neighbours
-from .bundles import Exchange, MPIFunctions, MPIHandles
+from .bundles import Exchange
 from .comm import EntryPoints, Exchanger, Tag
 from .dem import DEM
 from .laws import DEFAULT_LAW
@@ -309,9 +309,7 @@ class ParallelDEM(DEM):
         return np.flatnonzero(np.where(owner < 0, 0, owner) == self.rank)   # outside: rank 0
 
     def _exchange(self):
-        mpi = self._mpi
-        functions = MPIFunctions(mpi.allreduce, mpi.isend, mpi.irecv, mpi.waitall)
-        return self._exchange_now, MPIHandles(mpi.comm, mpi.double, mpi.max, int(Tag.GHOST_REFRESH)), functions
+        return self._exchange_now, self._mpi.handles, self._mpi.functions
 
     # -- collective rebuild: migration, exchange regions, lists ----------------
     def rebuild(self, records: ContactRecords | None = None):

@@ -71,6 +71,7 @@ from .contact import (
     row3,
     tangential_torque,
 )
+from .neighbours import touching_entries
 
 PLANE, CYLINDER, DISK, TRIANGLE = 0, 1, 2, 3
 ELEMENT_NAMES = {PLANE: "plane", CYLINDER: "cylinder", DISK: "disk", TRIANGLE: "triangle"}
@@ -695,8 +696,6 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
 
 def wall_touching_records(walls, ids):
     """Particle–wall contacts as records: (particle id, element) (T, 2) and history (T, 3)."""
-    from .neighbours import touching_entries
-
     rows, entries = touching_entries(walls.row_start, walls.touching)
     keys = np.stack([ids[rows], walls.element[entries]], axis=1).astype(np.int64).reshape(-1, 2)
     return keys, walls.history[entries].reshape(-1, 3)

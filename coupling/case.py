@@ -46,7 +46,14 @@ A case file maps one to one onto the script API's constructors::
                                   # (default; false keeps the paper's fixed equal blocks)
 
     [contact]
-    law = "linear"                # the contact law by name (particles.laws; default linear)
+    law = "linear"                # the contact law by name (particles.laws; default linear,
+                                  # or "hertz-mindlin" from the species' youngs_modulus
+                                  # and poisson_ratio)
+    wall_law = "hertz-mindlin"    # the particle-wall law (default: law)
+    impact_speed = 2.0            # m/s: the fastest impact the Hertz time-step check
+                                  # allows for (default: estimated from the start)
+    wall = { youngs_modulus = 7.0e10, poisson_ratio = 0.33 }   # the walls' material
+    pairs = [ { species = ["N3", "A3"], law = "linear" } ]     # a pair's own law
 
 Every key is checked: an unknown key names the nearest valid one, a wrong type or
 value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
@@ -60,8 +67,8 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from particles.laws import DEFAULT_LAW, LAWS
-from particles.species import Species
+from particles.laws import DEFAULT_LAW, LAWS, ContactLaws, WallMaterial
+from particles.species import Species, contact_tables
 from particles.walls import Drum, Plane
 
 BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial",
@@ -137,6 +144,10 @@ def _typed(where, value, kind):
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CaseError(f"{where}.{k} = {v!r} is invalid; allowed: an integer >= 0")
         return dict(value)
+    if kind == "names":
+        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise CaseError(f"{where} = {value!r} is invalid; allowed: a list of names")
+        return tuple(value)
     if kind == "numbers":
         if not isinstance(value, list) or not value:
             raise CaseError(f"{where} = {value!r} is invalid; allowed: a non-empty list of numbers")
@@ -163,7 +174,7 @@ TIME = {"step": "positive", "duration": "positive", "revolutions": "positive", "
 SPECIES = {"name": "str", "diameter": "number", "density": "number", "restitution": "number",
            "friction": "number", "normal_stiffness": "number", "tangential_stiffness": "number",
            "wall_restitution": "number", "wall_friction": "number", "rolling_friction": "number",
-           "wall_rolling_friction": "number"}
+           "wall_rolling_friction": "number", "youngs_modulus": "number", "poisson_ratio": "number"}
 DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": "number",
         "centre": "vec3", "axis": "direction", "walls": "str"}
 #: where the drum's walls come from: the analytic cylinder and end disks, or the wall
@@ -176,7 +187,9 @@ OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_inter
 ANALYSIS = {"average_from": "number", "average_to": "number", "map_cell": "positive", "lacey_cell": "positive",
             "axial_bin": "positive", "end_slice_diameters": "positive", "snapshot_times": "numbers"}
 NEIGHBOURS = {"skin": "positive"}
-CONTACT = {"law": "str"}
+CONTACT = {"law": "str", "wall_law": "str", "impact_speed": "positive", "wall": "dict", "pairs": "list"}
+WALL_MATERIAL = {"youngs_modulus": "number", "poisson_ratio": "number"}
+PAIR_LAW = {"species": "names", "law": "str"}
 PARALLEL = {"sub_blocks": "int", "balance": "bool"}
 GRID = {"builder": "str", "options": "dict", "walls": "bool"}
 GRID_BUILDERS = ("box", "drum", "pipe", "pipe_bend", "t_junction")
@@ -214,7 +227,7 @@ class Case:
     analysis: dict = field(default_factory=dict)
     description: str = ""
     drum_walls: str = "analytic"
-    contact_law: str = DEFAULT_LAW
+    contact_laws: ContactLaws = field(default_factory=ContactLaws)
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -257,14 +270,14 @@ def parse_case(data: dict, where: str = "case") -> Case:
         raise CaseError(f"neighbours.skin = {nb['skin']!r} is invalid; allowed: a number > 0 and at most "
                         f"{MAX_SKIN_DIAMETERS} of the largest diameters ({MAX_SKIN_DIAMETERS * d_max:g} m)")
     sub_blocks, balance = _parse_parallel(top, drum)
-    contact_law = _parse_contact(top)
+    contact_laws = _parse_contact(top, species, walls=drum is not None or bool(planes) or grid is not None)
     if drum is not None:
         _check_drum_walls(drum, drum_walls, grid)
     return Case(name=name, dt=dt, steps=steps, gravity=t.get("gravity", (0.0, 0.0, -9.81)),
                 species=species, drum=drum, planes=planes, fill=fill, **intervals,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
                 analysis=analysis, description=_typed("description", top.get("description", ""), "str"),
-                drum_walls=drum_walls, contact_law=contact_law, source=data)
+                drum_walls=drum_walls, contact_laws=contact_laws, source=data)
 
 
 def _parse_species(top: dict) -> list[Species]:
@@ -274,7 +287,7 @@ def _parse_species(top: dict) -> list[Species]:
         raise CaseError("species: at least one [[species]] table is needed")
     for k, s in enumerate(raw_species):
         s = _table(s, f"species[{k}]", SPECIES, required=("name", "diameter", "density", "restitution",
-                                                            "friction", "normal_stiffness"))
+                                                            "friction"))
         try:
             species.append(Species(**s))
         except ValueError as exc:
@@ -407,12 +420,37 @@ def _parse_analysis(top: dict, sample_every: int, drum: Drum | None, species: li
     return analysis
 
 
-def _parse_contact(top: dict) -> str:
-    """[contact]: the contact law by its name in the registry (``particles.laws``)."""
-    law = _table(top.get("contact", {}), "contact", CONTACT).get("law", DEFAULT_LAW)
-    if law not in LAWS:
-        raise CaseError(f"contact.law = {law!r} is unknown; valid: {', '.join(LAWS)}")
-    return law
+def _parse_contact(top: dict, species: list[Species], walls: bool) -> ContactLaws:
+    """[contact]: the contact laws by their names in the registry (``particles.laws``):
+    every pair's, the walls', per species pair ([[contact.pairs]]), the walls' material
+    ([contact.wall]) and the impact speed of the time-step check; checked against the
+    species' values by building the coefficient tables once."""
+    c = _table(top.get("contact", {}), "contact", CONTACT)
+    for key in ("law", "wall_law"):
+        if key in c and c[key] not in LAWS:
+            raise CaseError(f"contact.{key} = {c[key]!r} is unknown; valid: {', '.join(LAWS)}")
+    names = [s.name for s in species]
+    pairs = []
+    for k, pair in enumerate(_typed("contact.pairs", c.get("pairs", []), "list")):
+        where = f"contact.pairs[{k}]"
+        pair = _table(pair, where, PAIR_LAW, required=("species", "law"))
+        if len(pair["species"]) != 2 or any(n not in names for n in pair["species"]):
+            raise CaseError(f"{where}.species = {list(pair['species'])!r} is invalid; allowed: two of the species' "
+                            f"names ({', '.join(names)})")
+        if pair["law"] not in LAWS:
+            raise CaseError(f"{where}.law = {pair['law']!r} is unknown; valid: {', '.join(LAWS)}")
+        pairs.append((*pair["species"], pair["law"]))
+    try:
+        material = None
+        if "wall" in c:
+            m = _table(c["wall"], "contact.wall", WALL_MATERIAL, required=("youngs_modulus", "poisson_ratio"))
+            material = WallMaterial(m["youngs_modulus"], m["poisson_ratio"])
+        laws = ContactLaws(c.get("law", DEFAULT_LAW), c.get("wall_law"), tuple(pairs), material,
+                           c.get("impact_speed"))
+        contact_tables(species, laws, walls=walls)
+    except ValueError as exc:
+        raise CaseError(f"contact: {exc}") from None
+    return laws
 
 
 def _parse_parallel(top: dict, drum: Drum | None) -> tuple[int, bool | None]:

@@ -108,7 +108,7 @@ def build(case: Case, n_ranks: int = 1, exit_check_every: int = 100, comm=None, 
     grid = make_grid(case) if case.grid is not None else None
     layout = layout_for(case, n_ranks, grid) if (n_ranks > 1 or parallel) else None
     sim = Simulation(case.species, walls=case.walls, dt=case.dt, gravity=case.gravity, skin=case.skin,
-                     layout=layout, comm=comm, law=case.contact_law)
+                     layout=layout, comm=comm, law=case.contact_laws)
     if grid is not None:        # walls = false: the grid only carries the fluid
         sim.add_grid(grid, walls=case.grid.get("walls", True), exit_check_every=exit_check_every)
     state = _initial_particles(case)

@@ -25,7 +25,7 @@ import numpy as np
 
 from particles.comm import any_rank
 from particles.dem import DEM, Contacts
-from particles.laws import DEFAULT_LAW, law_named
+from particles.laws import DEFAULT_LAW, contact_laws
 from particles.species import Species
 from particles.state import ParticleState
 
@@ -50,7 +50,9 @@ class Simulation:
     layout : a ``particles.parallel.SlabLayout`` to run domain-decomposed over MPI
         (every rank builds the same Simulation; each integrates its own sub-block)
     comm : the MPI communicator (default COMM_WORLD) when ``layout`` is given
-    law : the contact law's name in ``particles.laws.LAWS`` (default ``"linear"``, the paper's)
+    law : the contact laws, a ``particles.laws.ContactLaws`` (per species pair, for the
+        walls, the walls' material), or one law's name in ``particles.laws.LAWS`` for every
+        contact (default ``"linear"``, the paper's)
 
     Attributes
     ----------
@@ -61,9 +63,9 @@ class Simulation:
 
     def __init__(self, species: list[Species], walls: Iterable = (), dt: float = 1e-5,
                  gravity=(0.0, 0.0, -9.81), skin: float | None = None, layout=None, comm=None,
-                 law: str = DEFAULT_LAW):
+                 law=DEFAULT_LAW):
         self.species = list(species)
-        self.law = law_named(law).name
+        self.law = contact_laws(law)
         self._names = {s.name: k for k, s in enumerate(self.species)}
         self.walls = list(walls)
         self.dt = dt

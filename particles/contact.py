@@ -33,28 +33,35 @@ import math
 import numpy as np
 from numba import njit
 
-#: a force above this many times k_n·d_max (half a diameter of overlap) is a blow-up
-FORCE_LIMIT_OVERLAPS = 0.5
+from .laws import HERTZ_MINDLIN
+
+#: a contact's force beyond its elastic force at this many largest diameters of overlap
+#: (half a diameter) is a blow-up
+FORCE_LIMIT_OVERLAP = 0.5
 #: headroom: contacts that may sum on one particle before an int64 could overflow
 MAX_CONTACTS_PER_PARTICLE = 64
 
 
-def fixed_point_quanta(max_stiffness: float, max_radius: float) -> tuple[float, float, float]:
-    """(force quantum [N], torque quantum [N m], per-contact force limit [N])."""
-    force_limit = max_stiffness * FORCE_LIMIT_OVERLAPS * 2.0 * max_radius
+def fixed_point_quanta(force_limit: float, max_radius: float) -> tuple[float, float, float]:
+    """(force quantum [N], torque quantum [N m], per-contact force limit [N]) for the
+    given limit (the largest elastic force at ``FORCE_LIMIT_OVERLAP`` diameters)."""
     quantum = force_limit * MAX_CONTACTS_PER_PARTICLE / 2.0**62
     return quantum, quantum * max_radius, force_limit
 
 
 @njit(cache=True)
-def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
+def linear_contact(n, overlap, v, hist, h, coefficients, dt, update, spring_slides=False):
     """Force on A and the tangential force F_t of one contact, ((fx, fy, fz), (ftx, fty,
     ftz), f_n); updates ``hist[h]`` when ``update`` (else reports the force of the last
     update at the same state).
 
     n: unit normal from A to B; v: velocity of A's contact point relative to B's;
     ``hist[h]``: tangential displacement ξ of A relative to B; ``coefficients``:
-    (k_n, k_t, c_n, c_t, μ) of the contact.
+    (k_n, k_t, c_n, c_t, μ) of the contact.  When the contact slides, the spring is
+    reset to the length that gives the Coulomb force with the dashpot's force, or with
+    ``spring_slides`` to the length that gives it alone (the history scaled back to
+    the limit, which a spring that stiffens as the contact loads needs: see
+    :func:`hertz_mindlin_contact`).
     """
     nx, ny, nz = n
     vx, vy, vz = v
@@ -102,9 +109,12 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
             fty *= ratio
             ftz *= ratio
             # the spring length the slider allows
-            sx = -(ftx + ct * vtx) / kt
-            sy = -(fty + ct * vty) / kt
-            sz = -(ftz + ct * vtz) / kt
+            if spring_slides:
+                sx, sy, sz = -ftx / kt, -fty / kt, -ftz / kt
+            else:
+                sx = -(ftx + ct * vtx) / kt
+                sy = -(fty + ct * vty) / kt
+                sz = -(ftz + ct * vtz) / kt
     if update:
         hist[h, 0] = sx
         hist[h, 1] = sy
@@ -113,11 +123,30 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update):
 
 
 @njit(cache=True)
+def hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update):
+    """The Hertz–Mindlin law (``particles.laws``): the linear law's kernel with the
+    stiffnesses K √δ and dampings C δ^{1/4} of the current overlap, from
+    ``coefficients`` (K_n, K_t, C_n, C_t, μ).
+
+    A sliding contact's spring is set to carry the whole Coulomb force.  Set to carry
+    it with the dashpot's force (the linear law's slider), the spring would be stored
+    pointing backwards whenever the dashpot alone exceeds the limit, as it does as a
+    contact begins (both forces grow as δ^{1/4} there); the spring then stiffens as
+    √δ, faster than the dashpot, and turns the friction against the slip."""
+    kn, kt, cn, ct, mu = coefficients
+    root = math.sqrt(overlap)
+    quarter = math.sqrt(root)
+    return linear_contact(n, overlap, v, hist, h, (kn * root, kt * root, cn * quarter, ct * quarter, mu), dt,
+                          update, True)
+
+
+@njit(cache=True)
 def contact_force(law, coefficients, n, overlap, v, hist, h, dt, update):
     """The force of one contact under the law with registry code ``law``
-    (``particles.laws``; a ``LawTable`` only ever holds a registered code, given by
-    ``ContactTables.law_tables``).  With the linear law the only one registered, its
-    branch is all there is."""
+    (``particles.laws``; a ``LawTable`` only ever holds registered codes, given by
+    ``species.contact_tables``)."""
+    if law == HERTZ_MINDLIN:
+        return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
     return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
 
 
@@ -273,8 +302,8 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
             lb = radius[b] - 0.5 * overlap
             v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
             sa, sb = species[a], species[b]
-            f, ft, fn = contact_force(law, (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb]), n, overlap,
-                                      v, history, k, dt, report is None)
+            coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
+            f, ft, fn = contact_force(law[sa, sb], coefficients, n, overlap, v, history, k, dt, report is None)
             n_contacts += 1
             if report is not None:         # (a branch numba removes from the step's version)
                 record_contact(report, k, overlap, f)

@@ -19,11 +19,11 @@ from . import walls as walls_mod
 from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints
 from .integrate import kick_drift, synchronized
-from .laws import DEFAULT_LAW, law_named
-from .species import Species, contact_tables
+from .laws import DEFAULT_LAW, contact_laws
+from .species import Species, contact_tables, elastic_energy
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
 from .step import advance
-from .timestep import check_time_step
+from .timestep import check_time_step, impact_speed_estimate
 
 #: default Verlet skin, as a fraction of the smallest diameter
 DEFAULT_SKIN_FRACTION = 0.3
@@ -64,20 +64,24 @@ class DEM:
     dt : time step Δt [s], checked against the stability limit
     gravity : g [m/s²]
     skin : Verlet skin [m] (default 0.3 × the smallest diameter)
-    law : the contact law's name in ``particles.laws.LAWS`` (default ``"linear"``)
+    law : the contact laws: a ``particles.laws.ContactLaws``, or the name of one law in
+        ``particles.laws.LAWS`` for every contact (default ``"linear"``)
     """
 
     def __init__(self, species: list[Species], state: ParticleState, walls=(), dt: float = 1e-5,
                  gravity=(0.0, 0.0, -9.81), skin: float | None = None, check_dt: bool = True,
-                 law: str = DEFAULT_LAW):
+                 law=DEFAULT_LAW):
         self.species = list(species)
-        self.law = law_named(law).name
-        self.tables = contact_tables(self.species)
-        self.pair_law, self.wall_law = self.tables.law_tables(self.law)
-        if check_dt:
-            self.contact_modes = check_time_step(self.species, self.tables, dt, walls=bool(walls))
-        self.dt = float(dt)
+        self.laws = contact_laws(law)
+        self.tables = contact_tables(self.species, self.laws, walls=bool(walls))
+        self.pair_law, self.wall_law = self.tables.law_tables()
+        self.walls = walls_mod.WallSet(list(walls))
         self.gravity = np.ascontiguousarray(np.asarray(gravity, dtype=np.float64).reshape(3))
+        if check_dt:
+            speed, source = self._impact_speed(state)
+            self.contact_modes = check_time_step(self.species, self.tables, dt, walls=bool(walls),
+                                                 impact_speed=speed, speed_source=source)
+        self.dt = float(dt)
         d_min = min(s.diameter for s in self.species)
         self.skin = DEFAULT_SKIN_FRACTION * d_min if skin is None else float(skin)
         if not (math.isfinite(self.skin) and self.skin > 0):
@@ -86,10 +90,9 @@ class DEM:
             raise ValueError("particle ids must be unique")
         self.state = state
         self.n_owned = state.n       # rows from n_owned on are ghosts (parallel runs only)
-        self.walls = walls_mod.WallSet(list(walls))
-        k_max = max(float(self.tables.kn.max()), float(self.tables.wall_kn.max()))
         r_max = max(s.radius for s in self.species)
-        self.force_quantum, self.torque_quantum, self.force_limit = contact.fixed_point_quanta(k_max, r_max)
+        self.force_quantum, self.torque_quantum, self.force_limit = contact.fixed_point_quanta(
+            self.tables.largest_force(contact.FORCE_LIMIT_OVERLAP * 2.0 * r_max), r_max)
         self.force_acc = np.zeros((state.n, 3), np.int64)
         self.torque_acc = np.zeros((state.n, 3), np.int64)
         self.external_force = np.zeros((0, 3))
@@ -337,7 +340,7 @@ class DEM:
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        if not self._largest_displacement(local) < (0.5 * self.skin) ** 2:
+        if not self._max_over_ranks(local) < (0.5 * self.skin) ** 2:
             if not np.all(np.isfinite(self.state.position[: self.n_owned])):
                 self._raise_non_finite()
             self.rebuild()
@@ -345,9 +348,25 @@ class DEM:
             self._refresh_ghosts()
         self.compute_forces(external=self.step_count % self.external_interval == 0)
 
-    def _largest_displacement(self, local: float) -> float:
-        """The largest squared displacement since the lists were built, over the ranks."""
+    def _max_over_ranks(self, local: float) -> float:
+        """The largest of ``local`` over the ranks (a serial run has one)."""
         return local
+
+    def _impact_speed(self, state: ParticleState) -> tuple[float, str]:
+        """(the largest impact speed the Hertz check assumes, where it comes from)."""
+        if self.laws.impact_speed is not None:
+            return self.laws.impact_speed, "as given"
+        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.velocity, state.velocity), initial=0.0)))
+        lo, hi = state.position.min(axis=0, initial=np.inf), state.position.max(axis=0, initial=-np.inf)
+        lo, hi = np.minimum(lo, self.walls.lower), np.maximum(hi, self.walls.upper)
+        extent = max(self._max_over_ranks(float(hi[k])) + self._max_over_ranks(-float(lo[k])) for k in range(3))
+        extent = extent if math.isfinite(extent) and extent > 0.0 else 0.0     # no bodies and no finite walls
+        speed, walls = self._max_over_ranks(speed), self.walls.fastest_surface_speed()
+        g = float(np.linalg.norm(self.gravity))
+        bound = impact_speed_estimate(speed, walls, extent, g)
+        return bound, (f"estimated from the particles' fastest initial speed {speed:.3g} m/s, a fall across the "
+                       f"run's extent {extent:.3g} m and the walls' fastest speed {walls:.3g} m/s; set impact_speed "
+                       "to check another")
 
     def _refresh_ghosts(self):
         """Bring the ghosts up to date (a rank without peers has none)."""
@@ -437,16 +456,20 @@ class DEM:
         return int(n) + int(self.n_wall_contacts)
 
     def spring_energy(self) -> float:
-        """Elastic energy in the normal springs, ½ k_n δ² summed over contacts [J]
-        (tangential springs are not included)."""
+        """Elastic energy in the normal springs summed over contacts [J]: ½ k_n δ² of a
+        linear contact, (2/5) K_n δ^{5/2} of a Hertz one (tangential springs are not
+        included)."""
         c = self.contacts()
-        st = self.state
+        st, t = self.state, self.tables
         order = np.argsort(st.ids)
-        sp = st.species[order][np.searchsorted(st.ids[order], c.pairs)] if len(c.pairs) else np.zeros((0, 2), int)
-        e = 0.5 * np.sum(self.tables.kn[sp[:, 0], sp[:, 1]] * c.overlap**2) if len(c.pairs) else 0.0
+        e = 0.0
+        if len(c.pairs):
+            sp = st.species[order][np.searchsorted(st.ids[order], c.pairs)]
+            a, b = sp[:, 0], sp[:, 1]
+            e += np.sum(elastic_energy(t.law[a, b], t.kn[a, b], c.overlap))
         if len(c.wall_particles):
             sw = st.species[order][np.searchsorted(st.ids[order], c.wall_particles)]
-            e += 0.5 * np.sum(self.tables.wall_kn[sw] * c.wall_overlap**2)
+            e += np.sum(elastic_energy(t.wall_law[sw], t.wall_kn[sw], c.wall_overlap))
         return float(e)
 
     def kinetic_energy(self) -> float:

@@ -283,7 +283,7 @@ class ParallelDEM(DEM):
 
     def __init__(self, species, state: ParticleState, layout: Layout, walls=(), dt: float = 1e-5,
                  gravity=(0.0, 0.0, -9.81), skin: float | None = None, comm=None, check_dt: bool = True,
-                 law: str = DEFAULT_LAW):
+                 law=DEFAULT_LAW):
         self.comm = mpi_comm.world() if comm is None else comm
         self.rank = self.comm.Get_rank()
         if layout.n_ranks != self.comm.Get_size():
@@ -392,7 +392,7 @@ class ParallelDEM(DEM):
         self.n_owned = owned.n
 
     # -- stepping --------------------------------------------------------------
-    def _largest_displacement(self, local: float) -> float:
+    def _max_over_ranks(self, local: float) -> float:
         return mpi_comm.max_over_ranks(self.comm, local)
 
     def _refresh_ghosts(self):

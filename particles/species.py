@@ -20,6 +20,12 @@ Choices where the paper is silent (SPEC §7):
   mean.
 * Rolling resistance μ_r (not in the paper, off by default): a constant torque
   μ_r R* F_n against the relative rolling (see :func:`particles.contact.rolling_torque`).
+
+With the Hertz–Mindlin law (``particles.laws``) a species gives Young's modulus E and
+Poisson's ratio ν instead of stiffnesses; a pair's 1/E* = (1 − ν_a²)/E_a + (1 − ν_b²)/E_b,
+1/G* = 2(2 − ν_a)(1 + ν_a)/E_a + 2(2 − ν_b)(1 + ν_b)/E_b, R* = r_a r_b/(r_a + r_b) (r for a
+wall, which takes its E and ν from the ``WallMaterial``), and the damping is solved
+from e as the law's notes say.  A species may carry both sets, for runs of either law.
 """
 from __future__ import annotations
 
@@ -27,6 +33,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .laws import DEFAULT_LAW, HERTZ_MINDLIN, check_elastic_constants, contact_laws, hertz_damping, law_named
 
 #: the masses a species may have [kg] (far beyond any grain; pairs of them still multiply finitely)
 MASS_RANGE = (1e-150, 1e150)
@@ -50,7 +58,9 @@ class Species:
     """One kind of sphere.
 
     diameter d [m], density ρ_p [kg/m³], restitution e (0, 1], friction μ ≥ 0,
-    normal stiffness k_n [N/m], tangential stiffness k_t [N/m] (default 2/7 k_n).
+    normal stiffness k_n [N/m], tangential stiffness k_t [N/m] (default 2/7 k_n), for
+    the linear law; Young's modulus E [Pa] and Poisson's ratio ν for the Hertz–Mindlin
+    law (a species gives one set or both).
     ``wall_restitution`` and ``wall_friction`` apply to particle–wall contacts and
     default to the particle–particle values.  ``rolling_friction`` μ_r ≥ 0 (default 0,
     as the paper's model) is the coefficient of rolling resistance, a torque
@@ -62,12 +72,14 @@ class Species:
     density: float
     restitution: float
     friction: float
-    normal_stiffness: float
+    normal_stiffness: float | None = None
     tangential_stiffness: float | None = None
     wall_restitution: float | None = None
     wall_friction: float | None = None
     rolling_friction: float = 0.0
     wall_rolling_friction: float | None = None
+    youngs_modulus: float | None = None
+    poisson_ratio: float | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -88,8 +100,14 @@ class Species:
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0.0
             _check(n, key, v, ok, "a finite number >= 0")
-        _check(n, "normal_stiffness", self.normal_stiffness, _positive_finite(self.normal_stiffness),
-               "a finite number > 0 (N/m)")
+        if self.normal_stiffness is not None:
+            _check(n, "normal_stiffness", self.normal_stiffness, _positive_finite(self.normal_stiffness),
+                   "a finite number > 0 (N/m)")
+        if self.youngs_modulus is not None or self.poisson_ratio is not None:
+            check_elastic_constants(f"species {n!r}", self.youngs_modulus, self.poisson_ratio)
+        if self.normal_stiffness is None and self.youngs_modulus is None:
+            raise ValueError(f"species {n!r}: no stiffness; allowed: normal_stiffness (the linear law) or "
+                             "youngs_modulus and poisson_ratio (the hertz-mindlin law), or both")
         if self.tangential_stiffness is not None:
             _check(n, "tangential_stiffness", self.tangential_stiffness,
                    _positive_finite(self.tangential_stiffness), "a finite number > 0 (N/m)")
@@ -114,9 +132,10 @@ class Species:
         return 0.4 * self.mass * self.radius**2
 
     @property
-    def kt(self) -> float:
-        return self.tangential_stiffness if self.tangential_stiffness is not None \
-            else DEFAULT_TANGENTIAL_RATIO * self.normal_stiffness
+    def kt(self) -> float | None:
+        if self.tangential_stiffness is not None or self.normal_stiffness is None:
+            return self.tangential_stiffness
+        return DEFAULT_TANGENTIAL_RATIO * self.normal_stiffness
 
     @property
     def e_wall(self) -> float:
@@ -179,67 +198,163 @@ def _harmonic(a: float, b: float) -> float:
 
 @dataclass(frozen=True)
 class ContactTables:
-    """Dense species-pair coefficient tables, float64, C-contiguous.
+    """Dense coefficient tables, float64, C-contiguous: (S, S) per species pair and
+    (S,) per species against the walls (the ``wall_`` ones).
 
-    Particle–particle tables are (S, S); particle–wall tables are (S,).
+    ``law`` holds each kind's law code (``particles.laws``), which says what its
+    coefficients are: for the linear law k_n, k_t [N/m] and c_n, c_t [N s/m]; for the
+    Hertz–Mindlin law K_n, K_t [N/m^{3/2}] and C_n, C_t [N s/m^{5/4}], the contact's
+    stiffness and damping being K √δ and C δ^{1/4} at overlap δ.
     """
 
+    law: np.ndarray
     kn: np.ndarray
     kt: np.ndarray
     cn: np.ndarray
     ct: np.ndarray
     mu: np.ndarray
     mu_roll: np.ndarray
+    restitution: np.ndarray
+    effective_mass: np.ndarray
+    wall_law: np.ndarray
     wall_kn: np.ndarray
     wall_kt: np.ndarray
     wall_cn: np.ndarray
     wall_ct: np.ndarray
     wall_mu: np.ndarray
     wall_mu_roll: np.ndarray
-    restitution: np.ndarray
     wall_restitution: np.ndarray
-    effective_mass: np.ndarray
     wall_effective_mass: np.ndarray
 
-    def law_tables(self, law: str):
-        """(particle–particle, particle–wall) ``LawTable`` bundles of the law named ``law``
-        (``particles.laws``) for the kernels."""
+    def law_tables(self):
+        """(particle–particle, particle–wall) ``LawTable`` bundles for the kernels."""
         from .bundles import LawTable
-        from .laws import law_named
 
-        code = law_named(law).code
-        return (LawTable(code, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
-                LawTable(code, self.wall_kn, self.wall_kt, self.wall_cn, self.wall_ct, self.wall_mu,
+        return (LawTable(self.law, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
+                LawTable(self.wall_law, self.wall_kn, self.wall_kt, self.wall_cn, self.wall_ct, self.wall_mu,
                          self.wall_mu_roll))
 
+    def largest_force(self, overlap: float) -> float:
+        """The largest elastic normal force of any contact kind at ``overlap`` [N]."""
+        kinds = [(self.law, self.kn), (self.wall_law, self.wall_kn)]
+        return max(float(np.max(elastic_force(law, k, overlap), initial=0.0)) for law, k in kinds)
 
-def contact_tables(species: list[Species]) -> ContactTables:
-    """Build the per-pair coefficient tables the contact kernels read."""
+
+def elastic_force(law, stiffness, overlap):
+    """The elastic normal force of contacts of law codes ``law`` (arrays alike)."""
+    from .laws import HERTZ_MINDLIN
+    overlap = np.asarray(overlap, dtype=np.float64)
+    return np.where(law == HERTZ_MINDLIN, stiffness * overlap**1.5, stiffness * overlap)
+
+
+def elastic_energy(law, stiffness, overlap):
+    """The energy stored in normal springs: ½ k_n δ² (linear), (2/5) K_n δ^{5/2} (Hertz)."""
+    from .laws import HERTZ_MINDLIN
+    overlap = np.asarray(overlap, dtype=np.float64)
+    return np.where(law == HERTZ_MINDLIN, 0.4 * stiffness * overlap**2.5, 0.5 * stiffness * overlap**2)
+
+
+@dataclass(frozen=True)
+class Elastic:
+    """The effective elastic constants of a contact: E*, G* [Pa] and R* [m]."""
+
+    youngs: float
+    shear: float
+    radius: float
+
+
+def _compliances(where: str, youngs_modulus, poisson_ratio) -> tuple[float, float]:
+    """((1 − ν²)/E, 2(2 − ν)(1 + ν)/E): one body's shares of 1/E* and 1/G*."""
+    if youngs_modulus is None or poisson_ratio is None:
+        raise ValueError(f"{where}: youngs_modulus and poisson_ratio are needed by the hertz-mindlin law; allowed: "
+                         "both given, or the linear law for its contacts")
+    nu = poisson_ratio
+    return (1.0 - nu * nu) / youngs_modulus, 2.0 * (2.0 - nu) * (1.0 + nu) / youngs_modulus
+
+
+def _hertz_mindlin(where: str, elastic: Elastic, mass: float, restitution: float):
+    """(K_n, K_t, C_n, C_t) of a Hertz–Mindlin contact (``particles.laws``)."""
+    k_n = 4.0 / 3.0 * elastic.youngs * math.sqrt(elastic.radius)
+    k_t = 8.0 * elastic.shear * math.sqrt(elastic.radius)
+    try:
+        c_n = hertz_damping(restitution) * math.sqrt(mass * k_n)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    return k_n, k_t, c_n, c_n * math.sqrt(2.0 * k_t / (3.0 * k_n))
+
+
+def _linear(where: str, kn: float | None, kt: float | None, mass: float, restitution: float):
+    """(k_n, k_t, c_n, c_t) of a linear contact (``species`` module notes)."""
+    if kn is None:
+        raise ValueError(f"{where}: normal_stiffness is needed by the linear law; allowed: a normal_stiffness, "
+                         "or the hertz-mindlin law for its contacts")
+    c_n = 2.0 * damping_ratio(restitution) * math.sqrt(mass * kn)
+    return kn, kt, c_n, c_n
+
+
+def _pair_coefficients(sa: Species, sb: Species, law: int, mass: float, restitution: float):
+    where = f"species pair {sa.name!r}-{sb.name!r}"
+    if law == HERTZ_MINDLIN:
+        ya, ga = _compliances(f"species {sa.name!r}", sa.youngs_modulus, sa.poisson_ratio)
+        yb, gb = _compliances(f"species {sb.name!r}", sb.youngs_modulus, sb.poisson_ratio)
+        elastic = Elastic(1.0 / (ya + yb), 1.0 / (ga + gb), sa.radius * sb.radius / (sa.radius + sb.radius))
+        return _hertz_mindlin(where, elastic, mass, restitution)
+    for s in (sa, sb):
+        if s.normal_stiffness is None:
+            raise ValueError(f"{where}: species {s.name!r} has no normal_stiffness, which the linear law needs; "
+                             "allowed: a normal_stiffness, or the hertz-mindlin law for the pair")
+    return _linear(where, _harmonic(sa.normal_stiffness, sb.normal_stiffness), _harmonic(sa.kt, sb.kt),
+                   mass, restitution)
+
+
+def _wall_coefficients(s: Species, law: int, material):
+    if law == HERTZ_MINDLIN:
+        if material is None:
+            raise ValueError(f"species {s.name!r} against the walls: the hertz-mindlin wall law needs the walls' "
+                             "material; allowed: a wall_material with youngs_modulus and poisson_ratio")
+        ya, ga = _compliances(f"species {s.name!r}", s.youngs_modulus, s.poisson_ratio)
+        yw, gw = _compliances("wall material", material.youngs_modulus, material.poisson_ratio)
+        return _hertz_mindlin(f"species {s.name!r} against the walls",
+                              Elastic(1.0 / (ya + yw), 1.0 / (ga + gw), s.radius), s.mass, s.e_wall)
+    return _linear(f"species {s.name!r} against the walls", s.normal_stiffness, s.kt, s.mass, s.e_wall)
+
+
+def contact_tables(species: list[Species], laws=DEFAULT_LAW, walls: bool = True) -> ContactTables:
+    """Build the per-pair coefficient tables the contact kernels read, for the laws
+    ``laws`` (a ``particles.laws.ContactLaws`` or one law's name); without ``walls``
+    the wall tables are not derived (a wall law's needs are not checked)."""
+    laws = contact_laws(laws)
     if not species:
         raise ValueError("at least one species is needed")
     names = [s.name for s in species]
     if len(set(names)) != len(names):
         raise ValueError(f"species names must be unique; got {names}")
+    for a, b, _ in laws.pair_laws:
+        for x in (a, b):
+            if x not in names:
+                raise ValueError(f"pair_laws: species {x!r} is unknown; allowed: {', '.join(names)}")
     S = len(species)
-    kn, kt, cn, mu, e, meff, mur = (np.empty((S, S)) for _ in range(7))
+    law = np.empty((S, S), np.int64)
+    kn, kt, cn, ct, mu, e, meff, mur = (np.empty((S, S)) for _ in range(8))
     for a, sa in enumerate(species):
         for b, sb in enumerate(species):
-            kn[a, b] = _harmonic(sa.normal_stiffness, sb.normal_stiffness)
-            kt[a, b] = _harmonic(sa.kt, sb.kt)
+            law[a, b] = law_named(laws.pair(sa.name, sb.name)).code
             e[a, b] = math.exp(0.5 * (math.log(sa.restitution) + math.log(sb.restitution)))
             mu[a, b] = 0.5 * (sa.friction + sb.friction)
             mur[a, b] = 0.5 * (sa.rolling_friction + sb.rolling_friction)
             meff[a, b] = sa.mass * sb.mass / (sa.mass + sb.mass)
-            cn[a, b] = 2.0 * damping_ratio(e[a, b]) * math.sqrt(meff[a, b] * kn[a, b])
-    wkn = np.array([s.normal_stiffness for s in species])
-    wkt = np.array([s.kt for s in species])
-    we = np.array([s.e_wall for s in species])
-    wmu = np.array([s.mu_wall for s in species])
-    wmeff = np.array([s.mass for s in species])
-    wcn = np.array([2.0 * damping_ratio(we[a]) * math.sqrt(wmeff[a] * wkn[a]) for a in range(S)])
+            kn[a, b], kt[a, b], cn[a, b], ct[a, b] = _pair_coefficients(sa, sb, law[a, b], meff[a, b], e[a, b])
+    wall_code = law_named(laws.walls).code
+    wlaw = np.full(S, wall_code, np.int64)
+    wall = np.zeros((4, S))
+    if walls:
+        for a, s in enumerate(species):
+            wall[:, a] = _wall_coefficients(s, wall_code, laws.wall_material)
     c = np.ascontiguousarray
-    wmur = np.array([s.mu_roll_wall for s in species])
-    return ContactTables(kn=c(kn), kt=c(kt), cn=c(cn), ct=c(cn.copy()), mu=c(mu), mu_roll=c(mur),
-                         wall_kn=c(wkn), wall_kt=c(wkt), wall_cn=c(wcn), wall_ct=c(wcn.copy()),
-                         wall_mu=c(wmu), wall_mu_roll=c(wmur), restitution=c(e), wall_restitution=c(we),
-                         effective_mass=c(meff), wall_effective_mass=c(wmeff))
+    return ContactTables(
+        law=c(law), kn=c(kn), kt=c(kt), cn=c(cn), ct=c(ct), mu=c(mu), mu_roll=c(mur), restitution=c(e),
+        effective_mass=c(meff), wall_law=c(wlaw), wall_kn=c(wall[0]), wall_kt=c(wall[1]), wall_cn=c(wall[2]),
+        wall_ct=c(wall[3]), wall_mu=c(np.array([s.mu_wall for s in species])),
+        wall_mu_roll=c(np.array([s.mu_roll_wall for s in species])),
+        wall_restitution=c(np.array([s.e_wall for s in species])),
+        wall_effective_mass=c(np.array([s.mass for s in species])))

@@ -20,6 +20,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+from .laws import HERTZ_MINDLIN, hertz_collision
 from .species import ContactTables, Species, clipped_collision
 
 MIN_STEPS_PER_CONTACT = 10.0
@@ -52,49 +53,86 @@ class ContactMode:
         return 2.0 * (math.sqrt(1.0 + z * z) - z) / self.omega
 
 
-def contact_modes(species: list[Species], tables: ContactTables, walls: bool = True) -> list[ContactMode]:
+@dataclass(frozen=True)
+class HertzMode(ContactMode):
+    """A Hertz contact's normal mode, linearised at the peak overlap ``peak`` [m] of a
+    head-on impact at ``speed`` [m/s], which lasts ``duration`` [s]."""
+
+    duration: float = 0.0
+    speed: float = 0.0
+    peak: float = 0.0
+    hertz_stiffness: float = 0.0     # K_n [N/m^{3/2}]
+    hertz_damping: float = 0.0       # C_n [N s/m^{5/4}]
+
+
+def _linear_modes(label: str, kn, kt, cn, ct, m, e) -> list[ContactMode]:
+    mt = 2.0 / 7.0 * m
+    return [ContactMode(label + " normal", math.sqrt(kn / m), cn / (2 * math.sqrt(kn * m)), kn, m, e),
+            ContactMode(label + " tangential", math.sqrt(kt / mt), ct / (2 * math.sqrt(kt * mt)), kt, mt, e)]
+
+
+def _hertz_modes(label: str, kn, kt, cn, ct, m, e, speed: float) -> list[ContactMode]:
+    """The Hertz–Mindlin contact linearised at the peak overlap of a head-on impact at
+    ``speed``, where it is stiffest: k = dF/dδ = (3/2) K_n √δ_max, k_t = K_t √δ_max."""
+    collision = hertz_collision(cn / math.sqrt(m * kn))
+    peak = collision.peak_overlap * (m * speed * speed / kn) ** 0.4
+    s, q = math.sqrt(peak), peak**0.25
+    modes = _linear_modes(label, 1.5 * kn * s, kt * s, cn * q, ct * q, m, e)
+    duration = collision.duration * (m * m / (kn * kn * speed)) ** 0.2
+    return [HertzMode(**vars(modes[0]), duration=duration, speed=speed, peak=peak, hertz_stiffness=kn,
+                      hertz_damping=cn), modes[1]]
+
+
+def contact_modes(species: list[Species], tables: ContactTables, walls: bool = True,
+                  impact_speed: float = 0.0) -> list[ContactMode]:
+    """The contact kinds of the run as oscillators (Hertz ones at ``impact_speed``)."""
     modes = []
     S = len(species)
+
+    def add(label, law, kn, kt, cn, ct, m, e):
+        if law == HERTZ_MINDLIN:
+            modes.extend(_hertz_modes(label, kn, kt, cn, ct, m, e, impact_speed))
+        else:
+            modes.extend(_linear_modes(label, kn, kt, cn, ct, m, e))
+
+    t = tables
     for a in range(S):
         for b in range(a, S):
-            m = tables.effective_mass[a, b]
-            label = f"{species[a].name}-{species[b].name}"
-            kn, cn = tables.kn[a, b], tables.cn[a, b]
-            kt, ct = tables.kt[a, b], tables.ct[a, b]
-            modes.append(ContactMode(label + " normal", math.sqrt(kn / m), cn / (2 * math.sqrt(kn * m)),
-                                     kn, m, tables.restitution[a, b]))
-            mt = 2.0 / 7.0 * m
-            modes.append(ContactMode(label + " tangential", math.sqrt(kt / mt), ct / (2 * math.sqrt(kt * mt)),
-                                     kt, mt, tables.restitution[a, b]))
+            add(f"{species[a].name}-{species[b].name}", t.law[a, b], t.kn[a, b], t.kt[a, b], t.cn[a, b], t.ct[a, b],
+                t.effective_mass[a, b], t.restitution[a, b])
         if walls:
-            m = tables.wall_effective_mass[a]
-            kn, cn = tables.wall_kn[a], tables.wall_cn[a]
-            kt, ct = tables.wall_kt[a], tables.wall_ct[a]
-            label = f"{species[a].name}-wall"
-            modes.append(ContactMode(label + " normal", math.sqrt(kn / m), cn / (2 * math.sqrt(kn * m)),
-                                     kn, m, tables.wall_restitution[a]))
-            mt = 2.0 / 7.0 * m
-            modes.append(ContactMode(label + " tangential", math.sqrt(kt / mt), ct / (2 * math.sqrt(kt * mt)),
-                                     kt, mt, tables.wall_restitution[a]))
+            add(f"{species[a].name}-wall", t.wall_law[a], t.wall_kn[a], t.wall_kt[a], t.wall_cn[a], t.wall_ct[a],
+                t.wall_effective_mass[a], t.wall_restitution[a])
     return modes
 
 
 def contact_duration(mode: ContactMode) -> float:
-    """Duration of a head-on collision of the clipped linear contact [s]."""
+    """Duration of a head-on collision [s]: the clipped linear contact's, or a Hertz
+    contact's at its impact speed."""
+    if isinstance(mode, HertzMode):
+        return mode.duration
     return clipped_collision(mode.damping)[1] / mode.omega
 
 
-def discrete_restitution(omega: float, damping: float, dt: float, phases: int = 32):
+def discrete_restitution(mode: ContactMode, dt: float, phases: int = 32):
     """(mean, lowest, highest) restitution the kick–drift–kick scheme gives for a
-    head-on linear contact, over where in a step the contact begins."""
+    head-on contact of ``mode``, over where in a step the contact begins."""
+    if isinstance(mode, HertzMode):
+        k, c, m, v0 = mode.hertz_stiffness, mode.hertz_damping, mode.effective_mass, mode.speed
+
+        def deceleration(delta, v):
+            return (k * delta**1.5 + c * delta**0.25 * v) / m
+    else:
+        w, z, v0 = mode.omega, mode.damping, 1.0
+
+        def deceleration(delta, v):
+            return w * w * delta + 2.0 * z * w * v
     values = []
     for ph in range(phases):
-        v0 = 1.0
         delta = (ph + 0.5) / phases * v0 * dt     # first position inside the contact
         v = v0                                     # approach speed (δ' > 0), half-step
         for _ in range(100000):
-            f = omega * omega * delta + 2.0 * damping * omega * v
-            v -= dt * max(f, 0.0)
+            v -= dt * max(deceleration(delta, v), 0.0)
             delta += dt * v
             if delta <= 0.0:
                 break
@@ -102,38 +140,55 @@ def discrete_restitution(omega: float, damping: float, dt: float, phases: int = 
     return sum(values) / phases, min(values), max(values)
 
 
-def check_time_step(species: list[Species], tables: ContactTables, dt: float, walls: bool = True):
+def check_time_step(species: list[Species], tables: ContactTables, dt: float, walls: bool = True,
+                    impact_speed: float = 0.0, speed_source: str = ""):
     """Raise :class:`TimeStepError` if ``dt`` is unstable; warn if contacts are underresolved.
 
-    Returns the list of contact modes with their limits (for reports)."""
+    Hertz contacts are checked at ``impact_speed`` [m/s], the largest the run can
+    produce (``speed_source`` says where it comes from), since the faster the impact
+    the stiffer and shorter the contact.  Returns the list of contact modes with their
+    limits (for reports)."""
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise TimeStepError(f"time step = {dt!r} is invalid; allowed: a finite number > 0 (seconds)")
-    modes = contact_modes(species, tables, walls)
+    modes = contact_modes(species, tables, walls, impact_speed)
+    at = ""
+    if any(isinstance(m, HertzMode) for m in modes):
+        at = f" (Hertz contacts taken at an impact speed of {impact_speed:.3g} m/s, {speed_source})"
     for m in modes:
         if not 0.0 < m.critical_step < math.inf:
             raise TimeStepError(
                 f"the {m.label} contact has no finite period (stiffness {m.stiffness:.3g} N/m, effective mass "
-                f"{m.effective_mass:.3g} kg); allowed: stiffnesses and masses whose ratio is a finite number > 0",
+                f"{m.effective_mass:.3g} kg){at}; allowed: stiffnesses and masses whose ratio is a finite number > 0",
                 "species")
     worst = min(modes, key=lambda m: m.critical_step)
     if dt >= worst.critical_step:
         raise TimeStepError(
             f"time step {dt:.3g} s is at or beyond the stability limit of the {worst.label} contact "
-            f"(omega*dt = {worst.omega * dt:.3g}, limit {worst.omega * worst.critical_step:.3g}); "
+            f"(omega*dt = {worst.omega * dt:.3g}, limit {worst.omega * worst.critical_step:.3g}){at}; "
             f"largest allowed step: {worst.critical_step:.3g} s")
     for m in modes:
         if not m.label.endswith("normal"):
             continue
         steps = contact_duration(m) / dt
         if steps < MIN_STEPS_PER_CONTACT:
-            mean, low, high = discrete_restitution(m.omega, m.damping, dt)
+            mean, low, high = discrete_restitution(m, dt)
             warnings.warn(
                 f"only {steps:.1f} steps per {m.label.removesuffix(' normal')} contact "
-                f"(at least {MIN_STEPS_PER_CONTACT:g} recommended): the restitution of a collision "
+                f"(at least {MIN_STEPS_PER_CONTACT:g} recommended){at}: the restitution of a collision "
                 f"will be between {low:.3f} and {high:.3f} ({100 * (low / m.restitution - 1):+.0f} % to "
                 f"{100 * (high / m.restitution - 1):+.0f} %, mean {mean:.3f}) instead of {m.restitution:.3f}",
                 ContactResolutionWarning, stacklevel=3)
     return modes
+
+
+def impact_speed_estimate(particle_speed: float, wall_speed: float, extent: float, gravity: float) -> float:
+    """The fastest impact a run can produce [m/s], estimated from its start: a body at
+    its initial speed falls the run's whole extent (√(2 g L)) and meets another doing
+    the same the other way, or a wall moving at its fastest.  (A drum lifts a body by
+    at most its own height, so this holds for the drum; a fluid, a fast wall or a
+    spring released from a deep overlap can exceed it: give the speed then.)"""
+    body = particle_speed + math.sqrt(2.0 * abs(gravity) * extent)
+    return max(2.0 * body, body + wall_speed)
 
 
 # ------------------------------------------------------------------ fluid forces

@@ -213,6 +213,42 @@ class WallSet:
     def n_elements(self) -> int:
         return len(self.element_type)
 
+    def _reach(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a point of each element, how far the element reaches from it)."""
+        p = self.element_params
+        points = p[:, 9:12].copy()
+        reach = np.zeros(len(p))
+        cylinder = self.element_type == CYLINDER
+        reach[cylinder] = np.hypot(p[cylinder, 15], p[cylinder, 16])
+        reach[self.element_type == DISK] = p[self.element_type == DISK, 15]
+        triangle = self.element_type == TRIANGLE
+        corners = p[triangle, 9:18].reshape(-1, 3, 3)
+        points[triangle] = corners.mean(axis=1)
+        reach[triangle] = np.linalg.norm(corners - points[triangle, None], axis=2).max(axis=1, initial=0.0)
+        return points, reach
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower corner of the finite elements' bounding box (+inf without any)."""
+        points, reach = self._reach()
+        finite = self.element_type != PLANE
+        return (points[finite] - reach[finite, None]).min(axis=0, initial=np.inf)
+
+    @property
+    def upper(self) -> np.ndarray:
+        points, reach = self._reach()
+        finite = self.element_type != PLANE
+        return (points[finite] + reach[finite, None]).max(axis=0, initial=-np.inf)
+
+    def fastest_surface_speed(self) -> float:
+        """The fastest wall velocity v₀ + Ω × (x − origin) anywhere on a finite element,
+        or at a plane's point [m/s]."""
+        points, reach = self._reach()
+        p = self.element_params
+        arm = np.linalg.norm(points - p[:, 6:9], axis=1) + reach
+        speed = np.linalg.norm(p[:, 0:3], axis=1) + np.linalg.norm(p[:, 3:6], axis=1) * arm
+        return float(speed.max(initial=0.0))
+
 
 #: where the closest point of a triangle lies: its interior, an edge, a vertex
 FACE_REGION, EDGE_REGION, VERTEX_REGION = 0, 1, 2
@@ -675,7 +711,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             v = wall_contact_velocity(n, lever, row3(velocity, i), row3(omega, i),
                                       wall_velocity(P, e, (geometry[j, 4], geometry[j, 5], geometry[j, 6])))
             s = species[i]
-            f, ft, fn = contact_force(law, (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
+            f, ft, fn = contact_force(law[s], (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
                                       report is None)
             n_contacts += 1
             if report is not None:         # (a branch numba removes from the step's version)

@@ -153,13 +153,13 @@ def test_contact_law_is_chosen_by_name_and_an_unknown_name_is_refused():
 
     sp = [Species("a", 2 * R, RHO, 0.77, 0.4, KN)]
     st = ParticleState.from_species(sp, [0, 0], np.array([[0.0, 0.0, R], [2 * R - 1e-5, 0.0, R]]))
-    with pytest.raises(ValueError, match=r"contact law 'hertz' is unknown; allowed: linear"):
+    with pytest.raises(ValueError, match=r"contact law 'hertz' is unknown; allowed: hertz-mindlin, linear"):
         DEM(sp, st, walls=[Plane((0, 0, 0), (0, 0, 1))], dt=1e-6, law="hertz")
     named = DEM(sp, ParticleState.from_species(sp, [0, 0], st.position), walls=[Plane((0, 0, 0), (0, 0, 1))],
                 dt=1e-6, law="linear")
     default = DEM(sp, ParticleState.from_species(sp, [0, 0], st.position), walls=[Plane((0, 0, 0), (0, 0, 1))],
                   dt=1e-6)
-    assert named.pair_law.law == LAWS["linear"].code == default.pair_law.law
+    assert (named.pair_law.law == LAWS["linear"].code).all() and (default.pair_law.law == LAWS["linear"].code).all()
     assert named.n_contacts == 1
     named.step(50)
     default.step(50)

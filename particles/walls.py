@@ -324,6 +324,19 @@ def element_gap(etype, P, e, x, y, z):
 # -- candidate lists -------------------------------------------------------------------
 
 @njit(cache=True)
+def candidate_gap(etype, P, e, x, y, z):
+    """The gap the candidate lists test: ``element_gap``'s, except that a triangle counts
+    from both sides (the distance to it).  A point behind a triangle's plane touches
+    nothing, but a move or a turn of the wall by less than the skin can bring it in
+    front, within reach; the distance changes by at most the displacement, so a list
+    of all within r + skin stays complete while the rebuild rule holds."""
+    if etype == TRIANGLE:
+        cx, cy, cz, _ = _closest_on_triangle(x, y, z, P, e)
+        return math.sqrt((cx - x) ** 2 + (cy - y) ** 2 + (cz - z) ** 2)
+    return element_gap(etype, P, e, x, y, z)[0]
+
+
+@njit(cache=True)
 def build_wall_list_brute_force(position, radius, element_type, element_params, skin, capacity):
     """``build_wall_list`` by testing every element for every particle (O(N·E)): the
     reference the binned search is checked against."""
@@ -335,7 +348,7 @@ def build_wall_list_brute_force(position, radius, element_type, element_params, 
     for i in range(n):
         row_start[i] = pos
         for e in range(n_el):
-            if element_gap(element_type[e], element_params, e, position[i, 0], position[i, 1], position[i, 2])[0] \
+            if candidate_gap(element_type[e], element_params, e, position[i, 0], position[i, 1], position[i, 2]) \
                     < radius[i] + skin:
                 if pos < capacity:
                     element[pos] = e
@@ -490,7 +503,7 @@ def build_wall_list(position, radius, element_type, element_params, skin, capaci
                 if not (box[t, 0] <= x <= box[t, 3] and box[t, 1] <= y <= box[t, 4]
                         and box[t, 2] <= z <= box[t, 5]):
                     continue             # out of the grown box: out of reach
-            if element_gap(element_type[e], element_params, e, x, y, z)[0] < reach_i:
+            if candidate_gap(element_type[e], element_params, e, x, y, z) < reach_i:
                 if pos >= capacity:
                     row_start[i + 1:] = pos
                     return row_start, element, True

@@ -118,3 +118,25 @@ def read(path) -> tuple[MultiBlockGrid, NodeFields | None]:
         vor = [mesh.point_data["vorticity"][r].reshape(*b.shape, 3) for r, b in pairs]
         fields = NodeFields(grid, tuple(vel), tuple(vor))
     return grid, fields
+
+
+def read_triangles(path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The points and triangles of any mesh file meshio reads (the triangle cells of
+    every cell block, in file order), and the names of the other cell types it holds."""
+    import warnings
+    with warnings.catch_warnings():       # (meshio's STL reader warns while it guesses ascii or binary)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mesh = meshio.read(path)
+    triangles = [c.data for c in mesh.cells if c.type == "triangle"]
+    others = sorted({c.type for c in mesh.cells if c.type != "triangle"})
+    tri = np.concatenate(triangles).astype(np.int64) if triangles else np.zeros((0, 3), np.int64)
+    return np.asarray(mesh.points, np.float64).reshape(-1, 3), tri, others
+
+
+def write_triangles(path, points: np.ndarray, triangles: np.ndarray, binary: bool = True) -> Path:
+    """A triangle surface to ``path`` in the format its suffix names (.stl: binary unless
+    ``binary`` is false)."""
+    path = Path(path)
+    kwargs = {"binary": binary} if path.suffix.lower() == ".stl" else {}
+    meshio.write_points_cells(path, np.asarray(points, np.float64), [("triangle", np.asarray(triangles))], **kwargs)
+    return path

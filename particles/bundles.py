@@ -6,8 +6,8 @@ one bundle type stays cached.  Each bundle is one concept:
 
 * ``Bodies``: the particles (local rows: the owned ones, then the ghosts);
 * ``Sums``: the 64-bit fixed-point force and torque sums and their quanta;
-* ``Motion``: what the integrator adds besides the sums (gravity, held external forces)
-  and the positions of the last list build;
+* ``Motion``: what the integrator adds besides the sums (gravity, held external forces),
+  the clock, and the last list build (positions, step) with what bounds the next one;
 * ``PairList`` / ``WallList``: the Verlet candidates with their contact histories;
 * ``LawTable``: a contact law by its registry code and its coefficient tables
   (per species pair for particles, per species for walls);
@@ -49,6 +49,10 @@ class Motion(NamedTuple):
     reference: np.ndarray        # (N_owned, 3) positions at the last list build
     dt: float
     half_skin2: float            # (skin / 2)²: a larger displacement needs a rebuild
+    step: int                    # steps taken before this call (the time is step · dt)
+    build_step: int              # the step of the last list build
+    skin: float
+    wall_speed: float            # the fastest point of a moving triangle [m/s]; 0 without
 
 
 class PairList(NamedTuple):
@@ -66,7 +70,9 @@ class WallList(NamedTuple):
     history: np.ndarray          # (W, 3)
     touching: np.ndarray         # (W,) uint8
     element_type: np.ndarray     # (E,) walls.PLANE ...
-    element_params: np.ndarray   # (E, walls.N_PARAMS)
+    element_params: np.ndarray   # (E, walls.N_PARAMS), the moving rows placed at the time
+    moving: np.ndarray           # (M,) the elements that move (walls.Triangles(moves=True))
+    reference: np.ndarray        # (M, walls.N_PARAMS) their rows at t = 0
 
 
 class LawTable(NamedTuple):

@@ -22,7 +22,7 @@ from .integrate import kick_drift, synchronized
 from .laws import DEFAULT_LAW, law_named
 from .species import Species, contact_tables
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
-from .step import advance
+from .step import advance, rebuild_limit2
 from .timestep import check_time_step
 
 #: default Verlet skin, as a fraction of the smallest diameter
@@ -105,6 +105,7 @@ class DEM:
         self.pairs: PairList | None = None      # no lists yet
         self.wall_list: WallList | None = None
         self._reference = np.zeros((0, 3))
+        self._build_step = 0
         self._synchronized = True
         self.rebuild()
         self.compute_forces()
@@ -124,7 +125,7 @@ class DEM:
     @property
     def motion(self) -> Motion:
         return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self.dt,
-                      (0.5 * self.skin) ** 2)
+                      (0.5 * self.skin) ** 2, self.step_count, self._build_step, self.skin, self.walls.moving_speed)
 
     def _exchange(self):
         """The peers' exchange bundle, handles and functions (none for a serial run)."""
@@ -258,9 +259,11 @@ class DEM:
         neighbours.pair_reach(row_start, neighbour, st.radius, reach)
         self.pairs = PairList(row_start, neighbour, reach, np.zeros((len(neighbour), 3)),
                               np.zeros(len(neighbour), np.uint8), ghost_split)
+        self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
+        ws = self.walls
         self.wall_list = WallList(wrs, wel, np.zeros((len(wel), 3)), np.zeros(len(wel), np.uint8),
-                                  self.walls.element_type, self.walls.element_params)
+                                  ws.element_type, ws.element_params, ws.moving, ws.reference)
         if len(records):
             index = neighbours.index_of_ids(st.ids)
             p, w = self.pairs, self.wall_list
@@ -269,6 +272,7 @@ class DEM:
             walls_mod.restore_wall_records(records.wall_keys, records.wall_history, index, w.row_start,
                                            w.element, w.history, w.touching)
         self._reference = st.position[:n_own].copy()
+        self._build_step = self.step_count
         self.rebuilds += 1
 
     def _build_wall_candidates(self):
@@ -293,6 +297,7 @@ class DEM:
             self.force_acc[self.n_owned:] = 0
             self.torque_acc[self.n_owned:] = 0
         bodies, sums, p = self.bodies, self.sums, self.pairs
+        self.walls.place(self.step_count * self.dt)
         nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, p.row_start[:-1], p.row_start[1:])
         nw, bad_w = walls_mod.wall_forces(bodies, sums, self.wall_list, self.wall_law, self.dt)
         if external and self.external_forces:
@@ -337,7 +342,7 @@ class DEM:
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        if not self._largest_displacement(local) < (0.5 * self.skin) ** 2:
+        if not self._largest_displacement(local) < rebuild_limit2(self.motion, self.step_count):
             if not np.all(np.isfinite(self.state.position[: self.n_owned])):
                 self._raise_non_finite()
             self.rebuild()

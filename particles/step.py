@@ -7,7 +7,9 @@ steps stay inside one numba call.  Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
 2. agree on the largest displacement since the last list build (a reduction over the
-   ranks); past half the skin the loop stops, and the lists are rebuilt in Python;
+   ranks); past half the skin (less where moving triangles have used it up:
+   ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; moving
+   triangles are placed at the step's time;
 3. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
 4. meanwhile evaluate the pairs among owned particles and the wall contacts;
@@ -23,7 +25,7 @@ from numba import njit
 
 from .contact import pair_forces
 from .integrate import kick_drift
-from .walls import wall_forces
+from .walls import place_moving_triangles, wall_forces
 
 
 @njit(cache=True)
@@ -95,6 +97,18 @@ def _finish_ghost_refresh(bodies, exchange, functions, nreq):
 
 
 @njit(cache=True)
+def rebuild_limit2(motion, step):
+    """The squared particle displacement since the last build past which the lists must
+    be rebuilt at ``step``: (skin/2)², and, where triangles move, at most (skin − d_w)²
+    with d_w their largest displacement since (wall_speed × the time since): a wall
+    candidate is listed within r + skin, and its gap closes by at most d_p + d_w."""
+    if motion.wall_speed == 0.0:
+        return motion.half_skin2
+    left = min(0.5 * motion.skin, motion.skin - motion.wall_speed * ((step - motion.build_step) * motion.dt))
+    return left * left if left > 0.0 else -1.0
+
+
+@njit(cache=True)
 def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, wall_law, exchange, handles,
             functions):
     """Up to ``n_steps`` whole steps without leaving compiled code (module docstring).
@@ -110,14 +124,18 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     kick = first_kick
     nc = 0
     nw = 0
+    moving = walls.moving.shape[0] > 0
     for step in range(n_steps):
         local = kick_drift(bodies, sums, motion, kick, m)
         kick = dt
         worst, err = _largest_displacement(local, exchange, handles, functions, scratch)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
-        if not worst < motion.half_skin2:
+        if not worst < rebuild_limit2(motion, motion.step + step + 1):
             return step + 1, False, nc, nw, 0, 0
+        if moving:
+            place_moving_triangles(walls.element_params, walls.moving, walls.reference,
+                                   (motion.step + step + 1) * dt)
         if not peers:
             nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.row_start[:-1], pairs.row_start[1:])
             nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)

@@ -7,9 +7,15 @@ with the neighbour list: only particles within r + skin of an element are looked
 in the steps between rebuilds.  Each candidate keeps its own tangential history, so
 wall friction carries a bed (a rotating drum) as it should.
 
-The geometry is static; a moving wall is a surface velocity.  That is exact for the
-surfaces of revolution turning about their axis that bfcdem needs (the drum), and for
-planes sliding in their own plane.
+A moving wall is, by default, a surface velocity on a geometry that stays put: exact for
+a surface of revolution turning about its own axis (the drum) and for a plane sliding in
+its own plane.  Triangles may instead move themselves (``Triangles(moves=True)``: a
+mixer blade, a translating plate, any rigid motion of a mesh): their rows of the
+element table are placed at every step from their reference rows and the time,
+x(t) = o + v t + R(Ω t)(x₀ − o) (:func:`place_moving_triangles`), never accumulated, so a
+restart lands on the same bits.  The candidate lists then stay valid while a particle's
+displacement since the last build plus the walls' (bounded by ``WallSet.moving_speed``
+times the time since) stays within the skin (``particles.step.rebuild_limit2``).
 
 Triangle meshes
 ---------------
@@ -170,14 +176,20 @@ class Drum:
 @dataclass(frozen=True)
 class Triangles:
     """A triangle mesh wall: ``vertices`` (T, 3, 3); normals (v1−v0)×(v2−v0) point into
-    the domain; rigid motion per triangle (``velocity``, ``angular_velocity``,
-    ``origin``, each (T, 3), default at rest)."""
+    the domain; rigid motion per triangle (``velocity`` v, ``angular_velocity`` Ω,
+    ``origin`` o, each (3,) or (T, 3), default at rest).
+
+    With ``moves`` false the triangles stay where they are and only the wall velocity
+    at a contact point is v + Ω × (x − o) (a surface of revolution turning about its
+    own axis, a belt); with ``moves`` true the triangles themselves move rigidly,
+    x(t) = o + v t + R(Ω t)(x₀ − o) (a mixer blade, a translating plate)."""
 
     vertices: np.ndarray
     velocity: np.ndarray | None = None
     angular_velocity: np.ndarray | None = None
     origin: np.ndarray | None = None
     name: str = "triangles"
+    moves: bool = False
 
     def elements(self):
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -191,6 +203,21 @@ class Triangles:
         rows[:, 9:18] = v.reshape(T, 9)
         return [TRIANGLE] * T, list(rows)
 
+    def speed_bound(self) -> float:
+        """The largest speed of any point of the mesh [m/s], at any time: |v| + |Ω × (x − o)|
+        at its vertices (a rotation keeps each point's distance from its axis)."""
+        _, rows = self.elements()
+        return _speed_bound(np.array(rows).reshape(-1, N_PARAMS))
+
+
+def _speed_bound(rows: np.ndarray) -> float:
+    """The largest |v| + |Ω × (x − o)| over the vertices of triangle rows (T, N_PARAMS)."""
+    if not len(rows):
+        return 0.0
+    arm = rows[:, 9:18].reshape(-1, 3, 3) - rows[:, None, 6:9]
+    spin = np.linalg.norm(np.cross(rows[:, None, 3:6], arm), axis=2).max(axis=1)
+    return float((np.linalg.norm(rows[:, 0:3], axis=1) + spin).max())
+
 
 @dataclass
 class WallSet:
@@ -199,19 +226,65 @@ class WallSet:
     walls: list = field(default_factory=list)
 
     def __post_init__(self):
-        types, rows, owner = [], [], []
+        types, rows, owner, moving = [], [], [], []
         for w_index, wall in enumerate(self.walls):
             t, r = wall.elements()
+            if getattr(wall, "moves", False):
+                moving += range(len(types), len(types) + len(t))
             types += t
             rows += r
             owner += [w_index] * len(t)
         self.element_type = np.array(types, dtype=np.int64)
         self.element_params = np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, N_PARAMS))
         self.element_wall = np.array(owner, dtype=np.int64)
+        #: the elements that move (``Triangles(moves=True)``), their rows at t = 0, and
+        #: the largest speed of any of their points [m/s] (0 without)
+        self.moving = np.array(moving, dtype=np.int64)
+        self.reference = np.ascontiguousarray(self.element_params[self.moving])
+        self.moving_speed = _speed_bound(self.reference)
+
+    def place(self, time: float) -> None:
+        """The moving elements' rows of ``element_params`` at ``time`` (in place)."""
+        if len(self.moving):
+            place_moving_triangles(self.element_params, self.moving, self.reference, time)
 
     @property
     def n_elements(self) -> int:
         return len(self.element_type)
+
+
+@njit(cache=True)
+def place_moving_triangles(P, moving, reference, t):
+    """Rows ``moving`` of the element table P at time t from their ``reference`` rows
+    (v, Ω, o, x₀): origin o + v t, vertices o + v t + R(Ω t)(x₀ − o) (Rodrigues), v and Ω
+    as they are.  A function of t alone, so that any step lands on the same bits."""
+    wx_last, wy_last, wz_last = np.nan, np.nan, np.nan
+    kx = ky = kz = c = s = 0.0
+    for m in range(moving.shape[0]):
+        e = moving[m]
+        wx, wy, wz = reference[m, 3], reference[m, 4], reference[m, 5]
+        if wx != wx_last or wy != wy_last or wz != wz_last:     # (one rotation for a whole mesh)
+            wx_last, wy_last, wz_last = wx, wy, wz
+            w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            kx = ky = kz = 0.0
+            c, s = 1.0, 0.0
+            if w > 0.0:
+                kx, ky, kz = wx / w, wy / w, wz / w
+                c, s = math.cos(w * t), math.sin(w * t)
+        for q in range(N_PARAMS):
+            P[e, q] = reference[m, q]
+        ox = reference[m, 6] + reference[m, 0] * t
+        oy = reference[m, 7] + reference[m, 1] * t
+        oz = reference[m, 8] + reference[m, 2] * t
+        P[e, 6], P[e, 7], P[e, 8] = ox, oy, oz
+        for j in range(9, 18, 3):
+            ux = reference[m, j] - reference[m, 6]
+            uy = reference[m, j + 1] - reference[m, 7]
+            uz = reference[m, j + 2] - reference[m, 8]
+            along = (kx * ux + ky * uy + kz * uz) * (1.0 - c)
+            P[e, j] = ox + ux * c + (ky * uz - kz * uy) * s + kx * along
+            P[e, j + 1] = oy + uy * c + (kz * ux - kx * uz) * s + ky * along
+            P[e, j + 2] = oz + uz * c + (kx * uy - ky * ux) * s + kz * along
 
 
 #: where the closest point of a triangle lies: its interior, an edge, a vertex

@@ -64,7 +64,27 @@ def belt_case():
     return sp, walls, st, 2e-6, layout_for, gravity
 
 
-CASES = {"drum": drum_case, "belt": belt_case}
+def mixer_case():
+    """A paddle mesh (a closed box, its triangles turning at 3 rev/s about the axis and
+    reaching across every cut) stirring an agitated bed in the drum."""
+    import grids
+    from particles.walls import Triangles
+    sp = [Species("N3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    drum = Drum(0.05, 0.09, angular_velocity=-0.93 * 2 * math.pi)
+    paddle = grids.box_surface((-0.04, -0.001, -0.02), (0.04, 0.001, 0.02))
+    wall = Triangles(paddle.vertices, angular_velocity=(6 * math.pi, 0, 0), origin=(0, 0, 0), name="paddle",
+                     moves=True)
+    st = fill_drum(drum, sp, [600], method="lattice", seed=7, gap=0.01, jitter=0.004)
+    st = st.take(np.flatnonzero(np.abs(st.position[:, 1]) > 0.001 + 0.6 * 3.3e-3))
+    st.velocity[:] = np.random.default_rng(7).normal(0, 0.3, st.velocity.shape)
+
+    def layout_for(ranks):
+        return SlabLayout.drum(drum, ranks)
+
+    return sp, [drum, wall], st, 1e-5, layout_for, (0.0, 0.0, -9.81)
+
+
+CASES = {"drum": drum_case, "belt": belt_case, "mixer": mixer_case}
 
 
 def run_serial(case, steps, out):

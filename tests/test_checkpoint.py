@@ -50,6 +50,42 @@ def test_restart_continues_bitwise(tmp_path):
         assert np.array_equal(a, b)
 
 
+def mixer(st):
+    """A paddle (a closed box mesh, its triangles turning at 2 rev/s about the drum's axis)
+    stirring 200 beads in the drum, which turns the other way."""
+    import grids
+    from particles.walls import Triangles
+    sp = [Species("N3", 3.3e-3, 1140.0, 0.77, 0.4, 500.0)]
+    drum = Drum(0.05, 0.09, angular_velocity=-0.93 * 2 * math.pi)
+    paddle = grids.box_surface((-0.04, -0.001, -0.02), (0.04, 0.001, 0.02))
+    wall = Triangles(paddle.vertices, angular_velocity=(4 * math.pi, 0, 0), origin=(0, 0, 0), name="paddle",
+                     moves=True)
+    if st is None:
+        st = fill_drum(drum, sp, [400], seed=5)
+        st = st.take(np.flatnonzero(np.abs(st.position[:, 1]) > 0.001 + 0.6 * 3.3e-3)[:200])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        return DEM(sp, st, walls=[drum, wall], dt=1e-5)
+
+
+def test_restart_with_moving_triangles_continues_bitwise(tmp_path):
+    """The paddle is placed from the step count, which the checkpoint holds: a restart
+    lands on the same triangles and continues bitwise."""
+    straight = mixer(None)
+    straight.step(15000)
+    first = mixer(None)
+    first.step(7000)
+    data = read_checkpoint(write_checkpoint(tmp_path / "run.npz", first, case_source={"name": "mixer"}))
+    paddle = data["wall_keys"][:, 1] >= 3                        # elements 0-2: the drum
+    assert paddle.sum() > 0 and (~paddle).sum() > 0               # springs on the paddle cross the restart
+    again = restore(mixer(None), data)
+    again.step(8000)
+    assert again.time == straight.time
+    np.testing.assert_array_equal(again.walls.element_params, straight.walls.element_params)
+    for a, b in zip(by_id(again), by_id(straight), strict=True):
+        assert np.array_equal(a, b)
+
+
 def test_a_torn_write_leaves_the_last_checkpoint(tmp_path):
     dem = make(None)
     dem.step(100)

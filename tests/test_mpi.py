@@ -96,6 +96,19 @@ def test_contact_history_survives_migration(tmp_path):
         assert np.array_equal(got["wall_hist"], serial["wall_hist"])
 
 
+def test_moving_triangles_are_bitwise_the_same_on_two_ranks(tmp_path):
+    """A paddle whose triangles turn through the bed, across the cut between the ranks:
+    placed from the step count on every rank, it gives the serial run's bits."""
+    serial = run("mixer", 1, tmp_path / "s.npz", 1600, serial=True)
+    paddle = serial["wall_keys"][:, 1] >= 3                      # elements 0-2: the drum
+    assert paddle.sum() > 0 and serial["contacts"] > 1000
+    got = run("mixer", 2, tmp_path / "r2.npz", 1600)
+    assert got["migrations"] >= 10
+    for key in FIELDS:
+        assert np.array_equal(got[key], serial[key]), key
+    assert got["contact_count"] == serial["contact_count"]
+
+
 def test_error_on_one_rank_aborts_the_job(tmp_path):
     script = tmp_path / "fail.py"
     script.write_text(

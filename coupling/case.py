@@ -48,11 +48,39 @@ A case file maps one to one onto the script API's constructors::
     [contact]
     law = "linear"                # the contact law by name (particles.laws; default linear)
 
+Walls besides the drum are ``[[walls]]`` tables, planes or triangle meshes from files::
+
+    [[walls]]
+    type = "plane"
+    point = [0.0, 0.0, -0.02]
+    normal = [0.0, 0.0, 1.0]      # into the domain
+    velocity = [0.0, 0.0, 0.0]    # sliding in its own plane
+
+    [[walls]]
+    type = "mesh"
+    file = "drum.stl"             # STL, OBJ, anything meshio reads; relative to the case file's folder
+    scale = 1.0                   # x -> scale x + offset (a mesh in millimetres: 1.0e-3)
+    offset = [0.0, 0.0, 0.0]
+    flip = false                  # true reverses every normal: normals must point to the particles
+    open = false                  # true allows edges of one triangle (a plate, a chute)
+    [walls.motion]                # optional: a rigid motion
+    kind = "rotate"               # about an axis; or "translate" with velocity = [u, v, w]
+    axis = [1.0, 0.0, 0.0]
+    point = [0.0, 0.0, 0.0]       # a point on the axis
+    revolutions_per_second = 0.93
+    moves = "surface"             # only the surface velocity turns (a surface of revolution);
+                                  # "triangles" (default): the mesh itself moves
+
+A mesh file is read when the case is: a missing or unreadable file, one without
+triangles, a degenerate triangle, inconsistent normals, a hole in a closed mesh or an
+edge of three triangles is a one-line error naming the triangle (``grids.surfaces``).
+
 Every key is checked: an unknown key names the nearest valid one, a wrong type or
 value says what is allowed.  Errors are :class:`CaseError` with a one-line message.
 """
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import tomllib
@@ -62,7 +90,7 @@ from pathlib import Path
 
 from particles.laws import DEFAULT_LAW, LAWS
 from particles.species import Species
-from particles.walls import Drum, Plane
+from particles.walls import Drum, Plane, Triangles
 
 BUILTIN_CASES = ("drum-default", "drum-uniform", "drum-case1", "drum-case2", "drum-case1-axial",
                  "drum-case1-rolling-0.02", "drum-case1-rolling-0.1", "drum-case1-high-grip",
@@ -170,6 +198,15 @@ DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": 
 #: faces of the [grid] (builder "drum"), the paper's boundary-fitted walls
 DRUM_WALLS = ("analytic", "grid")
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "direction", "velocity": "vec3"}
+MESH = {"type": "str", "name": "str", "file": "str", "scale": "positive", "offset": "vec3", "flip": "bool",
+        "open": "bool", "motion": "dict"}
+WALL_TYPES = {"plane": PLANE, "mesh": MESH}
+MOTION = {"kind": "str", "axis": "direction", "point": "vec3", "revolutions_per_second": "number",
+          "velocity": "vec3", "moves": "str"}
+#: a mesh's motions: the keys each needs, and the keys it takes
+MOTION_KINDS = {"rotate": (("axis", "revolutions_per_second"), ("kind", "axis", "point", "revolutions_per_second",
+                                                                  "moves")),
+                "translate": (("velocity",), ("kind", "velocity", "moves"))}
 FILL = {"method": "str", "arrangement": "str", "counts": "counts", "seed": "seed", "gap": "number"}
 OUTPUT = {"snapshot_interval": "positive", "snapshots": "int", "checkpoint_interval": "positive",
           "log_interval": "positive", "sample_interval": "positive"}
@@ -215,19 +252,25 @@ class Case:
     description: str = ""
     drum_walls: str = "analytic"
     contact_law: str = DEFAULT_LAW
+    meshes: list[Triangles] = field(default_factory=list)
     source: dict = field(default_factory=dict, repr=False)
 
     @property
     def walls(self) -> list:
-        """The analytic walls (the drum's own unless it takes them from the grid) and planes."""
+        """The analytic walls (the drum's own unless it takes them from the grid), planes
+        and meshes."""
         own = [self.drum] if self.drum is not None and self.drum_walls == "analytic" else []
-        return own + list(self.planes)
+        return own + list(self.planes) + list(self.meshes)
 
 
-def parse_case(data: dict, where: str = "case") -> Case:
+def parse_case(data: dict, where: str = "case", folder: Path | None = None) -> Case:
     """A validated :class:`Case` from a case file's tables; every key is checked in a
-    fixed order, and the first fault raises a :class:`CaseError`."""
-    top = dict(data)
+    fixed order, and the first fault raises a :class:`CaseError`.  Relative mesh files
+    are found in ``folder`` (the case file's; None: the current directory), and the
+    case's ``source`` names them by their absolute paths, so that a checkpoint's or an
+    ensemble member's copy of the case finds them from anywhere."""
+    data = copy.deepcopy(data)
+    top = data
     for key in top:
         if key not in SCHEMA:
             raise _unknown(where, key, SCHEMA)
@@ -238,10 +281,10 @@ def parse_case(data: dict, where: str = "case") -> Case:
     species = _parse_species(top)
     names = [s.name for s in species]
     drum, drum_walls = _parse_drum(top)
-    planes = _parse_planes(top)
+    planes, meshes = _parse_walls(top, folder)
     grid = _parse_grid(top)
-    if drum is None and not planes and grid is None:
-        raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or a [grid]")
+    if drum is None and not planes and not meshes and grid is None:
+        raise CaseError("case has no walls: give a [drum] table, [[walls]] planes or meshes, or a [grid]")
     dt = t["step"]
     duration, steps = _duration_and_steps(t, drum)
     if ("fill" in top) == ("release" in top):
@@ -264,7 +307,7 @@ def parse_case(data: dict, where: str = "case") -> Case:
                 species=species, drum=drum, planes=planes, fill=fill, **intervals,
                 skin=nb.get("skin"), sub_blocks=sub_blocks, balance=balance, grid=grid, fluid=fluid, release=release,
                 analysis=analysis, description=_typed("description", top.get("description", ""), "str"),
-                drum_walls=drum_walls, contact_law=contact_law, source=data)
+                drum_walls=drum_walls, contact_law=contact_law, meshes=meshes, source=data)
 
 
 def _parse_species(top: dict) -> list[Species]:
@@ -297,14 +340,80 @@ def _parse_drum(top: dict) -> tuple[Drum | None, str]:
     return Drum(angular_velocity=2 * math.pi * rps, **d), drum_walls
 
 
-def _parse_planes(top: dict) -> list[Plane]:
-    planes = []
+def _parse_walls(top: dict, folder: Path | None) -> tuple[list[Plane], list[Triangles]]:
+    """The [[walls]]: planes, and meshes read from their files (whose entries in ``top``
+    are made absolute)."""
+    planes, meshes = [], []
     for k, w in enumerate(_typed("walls", top.get("walls", []), "list")):
-        w = _table(w, f"walls[{k}]", PLANE, required=("type", "point", "normal"))
-        if w.pop("type") != "plane":
-            raise CaseError(f"walls[{k}].type is invalid; allowed: 'plane' (the drum has its own [drum] table)")
-        planes.append(Plane(**w))
-    return planes
+        where = f"walls[{k}]"
+        if not isinstance(w, dict):
+            raise CaseError(f"{where} must be a table; got {type(w).__name__}")
+        if "type" not in w:
+            raise CaseError(f"{where}: missing key 'type'")
+        kind = w["type"]
+        if not isinstance(kind, str) or kind not in WALL_TYPES:
+            raise CaseError(f"{where}.type = {kind!r} is unknown; valid: {', '.join(WALL_TYPES)} (the drum has its "
+                            f"own [drum] table)")
+        if kind == "plane":
+            p = _table(w, where, PLANE, required=("type", "point", "normal"))
+            p.pop("type")
+            planes.append(Plane(**p))
+        else:
+            meshes.append(_parse_mesh(w, where, folder))
+    return planes, meshes
+
+
+def _parse_mesh(raw: dict, where: str, folder: Path | None) -> Triangles:
+    """One [[walls]] type = "mesh": its file read and checked, its motion."""
+    from grids.surfaces import SurfaceError, load_surface
+
+    from .mesh_walls import MOVES, moving_wall
+    m = _table(raw, where, MESH, required=("type", "file"))
+    motion = _parse_motion(m.get("motion", {}), f"{where}.motion")
+    if motion.get("moves", "triangles") not in MOVES:
+        raise CaseError(f"{where}.motion.moves = {motion['moves']!r} is unknown; valid: {', '.join(MOVES)}")
+    try:
+        path = Path(m["file"]).expanduser()
+        path = ((folder if folder is not None else Path.cwd()) / path).resolve()
+        found = path.is_file()
+    except (OSError, RuntimeError, ValueError):      # (a name the system cannot take)
+        found = False
+    if not found:
+        raise CaseError(f"{where}.file = {m['file']!r} is not a file; allowed: a triangle mesh that meshio reads "
+                        f"(.stl, .obj, .ply, .vtk, ...), its path relative to the case file's folder")
+    raw["file"] = str(path)
+    try:
+        surface = load_surface(raw["file"], m.get("scale", 1.0), m.get("offset", (0.0, 0.0, 0.0)),
+                               m.get("flip", False), m.get("open", False))
+    except SurfaceError as exc:
+        raise CaseError(f"{where}.file = {m['file']!r} {exc}") from None
+    zero = (0.0, 0.0, 0.0)
+    return moving_wall(surface, motion.get("velocity", zero), motion.get("angular_velocity", zero),
+                       motion.get("point", zero), motion.get("moves", "triangles"), m.get("name", Path(m["file"]).stem))
+
+
+def _parse_motion(raw, where: str) -> dict:
+    """[walls.motion]: a rotation (axis, point, revolutions_per_second) or a translation
+    (velocity), and how the mesh follows it; {} for a mesh at rest."""
+    if raw == {}:
+        return {}
+    motion = _table(raw, where, MOTION, required=("kind",))
+    if motion["kind"] not in MOTION_KINDS:
+        raise CaseError(f"{where}.kind = {motion['kind']!r} is unknown; valid: {', '.join(MOTION_KINDS)}")
+    needs, takes = MOTION_KINDS[motion["kind"]]
+    for key in motion:
+        if key not in takes:
+            raise CaseError(f"{where}.{key} is not a key of kind = {motion['kind']!r}; allowed: "
+                            f"{', '.join(k for k in takes if k != 'kind')}")
+    for key in needs:
+        if key not in motion:
+            raise CaseError(f"{where}: missing key {key!r} (kind = {motion['kind']!r} needs {', '.join(needs)})")
+    if motion["kind"] == "rotate":
+        axis = motion["axis"]
+        norm = math.sqrt(sum(c * c for c in axis))
+        rate = 2.0 * math.pi * motion["revolutions_per_second"]
+        motion["angular_velocity"] = tuple(rate * c / norm for c in axis)
+    return motion
 
 
 def _parse_grid(top: dict) -> dict | None:
@@ -577,7 +686,8 @@ def load_case(spec: str) -> Case:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{where}: not valid TOML: {exc}") from None
-    return parse_case(data, where)
+    folder = Path(str(resources.files("coupling").joinpath("cases"))) if spec in BUILTIN_CASES else path.parent
+    return parse_case(data, where, folder)
 
 
 def _read_case_file(path: Path) -> str:

@@ -88,13 +88,15 @@ class SpeedGuard:
 
 
 def wall_speed(walls, grid=None) -> float:
-    """The fastest point of any wall [m/s] (a drum's rim, a moving plane, a grid face)."""
+    """The fastest point of any wall [m/s] (a drum's rim, a moving plane, a grid face, a mesh)."""
     fastest = 0.0
     for w in walls:
         if hasattr(w, "angular_velocity") and hasattr(w, "diameter"):          # a drum
             fastest = max(fastest, abs(w.angular_velocity) * 0.5 * w.diameter)
         elif hasattr(w, "velocity") and not hasattr(w, "vertices"):            # a plane
             fastest = max(fastest, float(np.linalg.norm(w.velocity)))
+        elif hasattr(w, "speed_bound"):                                         # a mesh
+            fastest = max(fastest, w.speed_bound())
     if grid is not None:
         import grids
         tri = grids.wall_triangles(grid)
@@ -118,6 +120,9 @@ def domain_extent(case, grid=None) -> float:
     if case.release is not None:
         points += [np.asarray(case.release["lower"], float), np.asarray(case.release["upper"], float)]
     points += [np.asarray(p.point, float) for p in case.planes]
+    for mesh in case.meshes:
+        vertices = np.asarray(mesh.vertices).reshape(-1, 3)
+        points += [vertices.min(axis=0), vertices.max(axis=0)]
     pts = np.array(points)
     return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 

@@ -13,7 +13,8 @@ same calls that a case file's ``[grid]`` and ``[fluid]`` tables make:
     sim.add_fluid("water", fluid.PoiseuilleFlow(0.005, 0.02), drag="schiller-naumann",
                   lift="none", torque="stokes")
 
-Still fluid needs no grid: ``sim.add_fluid("water")``.  Arrays handed back are copies, in
+Still fluid needs no grid: ``sim.add_fluid("water")``.  A wall from a mesh file:
+``sim.add_mesh_wall("drum.stl", angular_velocity=(5.8, 0, 0), moves="surface")``.  Arrays handed back are copies, in
 the order of the particles' global ids.
 """
 from __future__ import annotations
@@ -128,6 +129,25 @@ class Simulation:
             if not np.all(np.isfinite(arr)):
                 row = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
                 raise ValueError(f"particle {int(st.ids[row])}: {name} {arr[row].tolist()} is not finite")
+
+    # -- walls -------------------------------------------------------------------
+    def add_mesh_wall(self, file, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = False,
+                      open: bool = False, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+                      origin=(0.0, 0.0, 0.0), moves: str = "triangles", name: str | None = None):
+        """Add the triangle mesh in ``file`` (STL, OBJ, anything meshio reads) as a wall,
+        as a case file's ``[[walls]] type = "mesh"`` does; returns the wall
+        (``particles.walls.Triangles``).  x → ``scale`` x + ``offset``; ``flip`` reverses
+        every normal (they must point to the particles); ``open`` allows edges of one
+        triangle (a plate, a chute); the rigid motion is ``velocity`` and
+        ``angular_velocity`` [rad/s] about ``origin``, followed by the triangles
+        (``moves="triangles"``) or only by the surface velocity (``"surface"``: a surface
+        of revolution turning about its own axis).  Only before the first step."""
+        from .mesh_walls import mesh_wall
+        if self.dem is not None:
+            raise RuntimeError("walls can only be added before the first step")
+        wall = mesh_wall(file, scale, offset, flip, open, velocity, angular_velocity, origin, moves, name)
+        self.walls.append(wall)
+        return wall
 
     # -- the grid and the fluid ----------------------------------------------------
     def add_grid(self, grid, walls: bool = True, exit_check_every: int = 100) -> None:

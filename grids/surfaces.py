@@ -59,6 +59,11 @@ class Surface:
     def weld_tolerance(self) -> float:
         return WELD_FRACTION * self.size
 
+    def write(self, path, binary: bool = True):
+        """Write the surface to ``path`` (.stl binary unless ``binary`` is false, .obj, ...)."""
+        from .io import write_triangles
+        return write_triangles(path, self.points, self.triangles, binary=binary)
+
     def transformed(self, scale: float = 1.0, offset=(0.0, 0.0, 0.0)) -> Surface:
         """x → scale x + offset."""
         return Surface(scale * self.points + np.asarray(offset, float), self.triangles)
@@ -117,8 +122,9 @@ class Surface:
         count = np.diff(np.concatenate([first, [len(lo)]]))
         p = self.points
 
-        def edge(k):
-            return f"{_point(p[lo[k]])}-{_point(p[hi[k]])}"
+        def edge(k):            # as the triangle owner[k] traverses it
+            a, b = (lo[k], hi[k]) if forward[k] else (hi[k], lo[k])
+            return f"{_point(p[a])} -> {_point(p[b])}"
 
         crowded = first[count > 2]
         if len(crowded):

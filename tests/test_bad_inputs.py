@@ -183,6 +183,30 @@ CASES = [
       'upper = [0.005, 0.005, 0.005]'),
      "time.step: time step 1e-05 s is at or beyond the stability limit of the damping torque on N3 (response time "
      "1.04e-06 s"),
+    ("an unknown wall type", ("[fill]", '[[walls]]\ntype = "sphere"\n[fill]'),
+     "walls[0].type = 'sphere' is unknown; valid: plane, mesh (the drum has its own [drum] table)"),
+    ("a mesh file that is missing", ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\n[fill]'),
+     "walls[0].file = 'drum.stl' is not a file; allowed: a triangle mesh that meshio reads (.stl, .obj, .ply, .vtk, "
+     "...), its path relative to the case file's folder"),
+    ("a mesh scale of zero", ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\nscale = 0.0\n[fill]'),
+     "walls[0].scale = 0.0 is invalid; allowed: a number > 0"),
+    ("a mesh offset of two numbers", ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\noffset = [0, 0]\n[fill]'),
+     "walls[0].offset = [0, 0] is invalid; allowed: a list of 3 numbers"),
+    ("an unknown kind of mesh motion",
+     ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\n[walls.motion]\nkind = "spin"\n[fill]'),
+     "walls[0].motion.kind = 'spin' is unknown; valid: rotate, translate"),
+    ("a mesh rotation without its speed",
+     ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\n[walls.motion]\nkind = "rotate"\n'
+      'axis = [1, 0, 0]\n[fill]'),
+     "walls[0].motion: missing key 'revolutions_per_second' (kind = 'rotate' needs axis, revolutions_per_second)"),
+    ("a mesh translation given an axis",
+     ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\n[walls.motion]\nkind = "translate"\n'
+      'velocity = [0, 0, 0.1]\naxis = [1, 0, 0]\n[fill]'),
+     "walls[0].motion.axis is not a key of kind = 'translate'; allowed: velocity, moves"),
+    ("an unknown way for a mesh to move",
+     ("[fill]", '[[walls]]\ntype = "mesh"\nfile = "drum.stl"\n[walls.motion]\nkind = "translate"\n'
+      'velocity = [0, 0, 0.1]\nmoves = "vertices"\n[fill]'),
+     "walls[0].motion.moves = 'vertices' is unknown; valid: triangles, surface"),
 ]
 
 
@@ -199,6 +223,25 @@ def test_bad_input_is_one_clear_line(what, edit, message, tmp_path, bfcdem):
 def _checkpoint(folder):
     """A real checkpoint of BASE in ``folder``/A (10 steps)."""
     assert run_in_process(folder, "run", "case.toml", "--out", "A", "--steps", "10", "--quiet").code == 0
+
+
+def ascii_stl(points, triangles) -> bytes:
+    """An ASCII STL of ``triangles`` (indices into ``points``), each facet's own vertices."""
+    lines = ["solid m"]
+    for t in triangles:
+        lines += ["facet normal 0 0 0", "outer loop"] + [f"vertex {x!r} {y!r} {z!r}" for x, y, z in
+                                                        (points[k] for k in t)] + ["endloop", "endfacet"]
+    return ("\n".join(lines + ["endsolid m"]) + "\n").encode()
+
+
+#: a tetrahedron (1 cm) with its normals out, and the case with it as a mesh wall
+TETRA = [(0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.0, 0.01)]
+TETRA_FACES = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+MESH_CASE = BASE.replace("[fill]", '[[walls]]\ntype = "mesh"\nfile = "m.stl"\n[fill]', 1).encode()
+
+
+def mesh_files(triangles, points=TETRA) -> dict:
+    return {"mesh.toml": MESH_CASE, "m.stl": ascii_stl(points, triangles)}
 
 
 # (what is wrong, files made first (name: bytes, or None for a folder), the command line,
@@ -224,6 +267,24 @@ COMMANDS = [
      "fill.counts.N3; allowed: the checkpoint's own case, or --restart alone"),
     ("--restart with a built-in case", {"A": _checkpoint}, ["run", "drum-default", "--restart", "A/checkpoint.npz"],
      "--restart: A/checkpoint.npz continues case 'tiny', and the case given, 'drum-default', differs from it at"),
+    ("a mesh wall with a hole", mesh_files(TETRA_FACES[:3]), ["run", "mesh.toml"],
+     "walls[0].file = 'm.stl' is not a valid wall: triangle 0's edge [0, 0.01, 0] -> [0.01, 0, 0] belongs to no other "
+     "triangle: the mesh has a hole (3 open edges); allowed: a closed mesh, or open = true for a plate or chute"),
+    ("a mesh wall with a degenerate triangle", mesh_files(TETRA_FACES + [(0, 1, 4)], TETRA + [(0.02, 0.0, 0.0)]),
+     ["run", "mesh.toml"], "walls[0].file = 'm.stl' is not a valid wall: triangle 4 is degenerate (vertices [0, 0, 0], "
+     "[0.01, 0, 0], [0.02, 0, 0]: area 0 m^2, height 0 m; 1 such triangles)"),
+    ("a mesh wall with inconsistent normals", mesh_files(TETRA_FACES[:3] + [(1, 3, 2)]), ["run", "mesh.toml"],
+     "walls[0].file = 'm.stl' is not a valid wall: triangles 0 and 3 traverse their shared edge "
+     "[0, 0.01, 0] -> [0.01, 0, 0] in the same direction: their normals are inconsistent (3 such edges)"),
+    ("a mesh wall with an edge of three triangles",
+     mesh_files(TETRA_FACES + [(0, 1, 4)], TETRA + [(0.0, -0.01, 0.0)]), ["run", "mesh.toml"],
+     "walls[0].file = 'm.stl' is not a valid wall: triangles 0, 1, 4 share the edge [0.01, 0, 0] -> [0, 0, 0]; "
+     "allowed: at most two triangles on an edge"),
+    ("a mesh file without triangles", {"mesh.toml": MESH_CASE.replace(b"m.stl", b"m.obj"),
+                                       "m.obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\n"}, ["run", "mesh.toml"],
+     "walls[0].file = 'm.obj' holds no triangles; allowed: a surface mesh of triangles"),
+    ("a mesh file that is not a mesh", {"mesh.toml": MESH_CASE, "m.stl": b"solid m\nfacet oops\n"},
+     ["run", "mesh.toml"], "walls[0].file = 'm.stl' cannot be read ("),
 ]
 
 

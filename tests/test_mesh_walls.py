@@ -260,3 +260,140 @@ def test_mesh_drum_run_is_independent_of_particle_order():
         finals.append((dem.state.position[order], dem.state.velocity[order], dem.state.angular_velocity[order]))
     for a, b in zip(*finals, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+# -- mesh walls from files, through the case file ----------------------------------------
+
+MESH_CASE = """name = "stl-drum"
+[time]
+step = 1.0e-5
+duration = 0.001
+gravity = [0.0, 0.0, 0.0]
+[[species]]
+name = "N3"
+diameter = 3.3e-3
+density = 1140.0
+restitution = 0.77
+friction = 0.4
+normal_stiffness = 5.0e4
+[[walls]]
+type = "mesh"
+file = "meshes/drum.stl"
+{motion}
+[release]
+counts = {{ N3 = 4 }}
+lower = [-0.01, -0.01, -0.01]
+upper = [0.01, 0.01, 0.01]
+"""
+
+
+def stl_drum_wall(folder, around=N_AROUND, motion=""):
+    """The closed drum as a binary STL file (``grids.cylinder_surface``) in
+    ``folder``/meshes, read through a case file in ``folder``: the case's mesh wall."""
+    from coupling.case import load_case
+    from grids.io import write_triangles
+    (folder / "meshes").mkdir(exist_ok=True)
+    surface = grids.cylinder_surface(D_DRUM, L_DRUM, around, 9)
+    write_triangles(folder / "meshes" / "drum.stl", surface.points, surface.triangles)
+    (folder / "case.toml").write_text(MESH_CASE.format(motion=motion))
+    case = load_case(str(folder / "case.toml"))
+    assert case.source["walls"][0]["file"] == str((folder / "meshes" / "drum.stl").resolve())
+    (wall,) = case.meshes
+    assert len(wall.vertices) == 2 * 9 * around + 2 * around
+    return wall
+
+
+@pytest.fixture(scope="module")
+def stl_drum(tmp_path_factory):
+    return stl_drum_wall(tmp_path_factory.mktemp("stl"))
+
+
+@pytest.mark.parametrize("where", list(ANGLES))
+def test_stl_drum_case_normal_impact_restitution(stl_drum, where):
+    inner = R_DRUM * math.cos(math.pi / N_AROUND)
+    vm, _, u = drum_impact(stl_drum, ANGLES[where], 0.5, 0.0, inner)
+    va, _, _ = drum_impact(Drum(D_DRUM, L_DRUM), ANGLES[where], 0.5, 0.0, inner)
+    assert vm @ u < 0
+    assert np.linalg.norm(vm) / 0.5 == pytest.approx(np.linalg.norm(va) / 0.5, rel=5e-3)
+    assert np.linalg.norm(vm) / 0.5 == pytest.approx(0.77, rel=5e-3)
+
+
+@pytest.mark.parametrize("where", list(ANGLES))
+def test_stl_drum_case_fully_sliding_oblique_impact(stl_drum, where):
+    mu, e, vn, vt = 0.3, 0.77, 0.5, 3.0
+    inner = R_DRUM * math.cos(math.pi / N_AROUND)
+    vm, wm, u = drum_impact(stl_drum, ANGLES[where], vn, vt, inner, e=e, mu=mu)
+    va, wa, _ = drum_impact(Drum(D_DRUM, L_DRUM), ANGLES[where], vn, vt, inner, e=e, mu=mu)
+    assert vm[0] - vt == pytest.approx(va[0] - vt, rel=5e-3)
+    assert vm[0] - vt == pytest.approx(-mu * (1 + e) * vn, rel=5e-3)
+    assert np.linalg.norm(wm) == pytest.approx(2.5 * mu * (1 + e) * vn / R, rel=5e-3)
+    assert -(vm @ u) / vn == pytest.approx(-(va @ u) / vn, rel=5e-3)
+
+
+# -- moving triangles ------------------------------------------------------------------
+
+@pytest.mark.parametrize("v", [0.0, -0.2])
+def test_a_translating_plate_hits_a_sphere_as_a_wall_of_infinite_mass(tmp_path, v):
+    """A plate from an STL file (open: a plate has edges) moving at V along its normal
+    hits a sphere moving at v: afterwards v' = −e (v − V) + V.  The sphere starts 2 mm
+    (several skins) away, so the wall list is rebuilt only because the plate moves."""
+    from coupling import Simulation
+    from grids.io import write_triangles
+    e, kn, V = 0.77, 5e6, 0.3
+    a = 0.01
+    points = np.array([(-a, -a, 0.0), (a, -a, 0.0), (a, a, 0.0), (-a, a, 0.0)])
+    write_triangles(tmp_path / "plate.stl", points, np.array([[0, 1, 2], [0, 2, 3]]), binary=False)
+    sp = Species("s", 2 * R, RHO, e, 0.3, kn)
+    duration, _ = closed_form(e, sp.mass, kn=kn, v0=V - v)
+    sim = Simulation([sp], dt=duration / 1000, gravity=(0, 0, 0))
+    plate = sim.add_mesh_wall(tmp_path / "plate.stl", open=True, velocity=(0, 0, V))
+    assert plate.moves and plate.name == "plate"
+    sim.add_particles("s", positions=[[0, 0, R + 2e-3]], velocities=[[0, 0, v]])
+    sim.run(steps=int(2e-3 / (V - v) / sim.dt) + 1500)
+    assert sim.state()["velocity"][0] == pytest.approx([0.0, 0.0, -e * (v - V) + V], rel=5e-3, abs=1e-12)
+    assert sim.dem.rebuilds > 1
+    with pytest.raises(ValueError, match=r"^mesh_wall: file = '.*plate.stl' is not a valid wall: triangle 0's edge"):
+        Simulation([sp]).add_mesh_wall(tmp_path / "plate.stl")         # closed by default: a plate has a hole
+
+
+def test_turning_mesh_triangles_match_its_turning_surface():
+    """The drum mesh turning as a mesh (its triangles move) drags a sphere up as the same
+    mesh standing still with its surface velocity does (moves = "surface"), within the
+    faceting: the facets now pass under the sphere (a fold every 1.9°)."""
+    omega = 0.93 * 2 * math.pi
+    spin = dict(angular_velocity=(omega, 0, 0), origin=(0, 0, 0))
+    errors = {}
+    for n in (96, N_AROUND):
+        surface = grids.cylinder_surface(D_DRUM, L_DRUM, n, 9)
+        start = R_DRUM - R / math.cos(math.pi / n) - 2e-6
+        still = dragged_up(Triangles(surface.vertices, moves=False, **spin), start)
+        turning = dragged_up(Triangles(surface.vertices, moves=True, **spin), start)
+        assert still[:, 0].max() > -85.0 and still[:, 0].min() < -95.0
+        errors[n] = np.abs(turning[:, 0] - still[:, 0]).max()
+        sagitta = R_DRUM * (1 - math.cos(math.pi / n))
+        assert np.abs(turning[:, 1] - still[:, 1]).max() <= 1.1 * sagitta
+    assert errors[N_AROUND] < 0.3               # (0.24° measured; 0.97° at 96 facets)
+    assert errors[N_AROUND] < 0.5 * errors[96]   # faceting: about 4× less per halving of the facets
+
+
+def test_moving_triangles_are_placed_from_the_time_not_accumulated():
+    """A turning, translating mesh is placed by its rigid motion at the time: after
+    5,000 steps its vertices are the closed form o + v t + R(Ω t)(x₀ − o) to round-off,
+    and a static wall's rows are untouched."""
+    box = grids.box_surface((0.01, -0.002, -0.01), (0.02, 0.002, 0.01))
+    omega, v, o = np.array([0.0, 0.0, 7.0]), np.array([0.05, 0.0, 0.0]), np.array([0.0, 0.0, 0.001])
+    sp = [Species("s", 2 * R, RHO, 0.77, 0.3, 5e4)]
+    st = ParticleState.from_species(sp, [0], [[-0.02, 0.0, 0.0]])
+    floor = Plane((0, 0, -0.05), (0, 0, 1))
+    dem = DEM(sp, st, walls=[floor, Triangles(box.vertices, v, omega, o, moves=True)], dt=1e-6, gravity=(0, 0, 0))
+    before = dem.walls.element_params[0].copy()
+    dem.step(5000)
+    t = dem.time
+    c, s = math.cos(7.0 * t), math.sin(7.0 * t)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    want = o + v * t + (box.vertices - o) @ rot.T
+    got = dem.walls.element_params[1:, 9:18].reshape(-1, 3, 3)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(dem.walls.element_params[1:, 6:9], np.broadcast_to(o + v * t, (12, 3)))
+    assert np.array_equal(dem.walls.element_params[0], before)
+    assert dem.walls.moving_speed == pytest.approx(0.05 + 7.0 * math.hypot(0.02, 0.002))

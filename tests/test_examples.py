@@ -14,7 +14,7 @@ from scipy.optimize import brentq
 from coupling.output import read_snapshot
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-SCRIPTS = ("two_spheres", "drum_fill", "pipe_settling")
+SCRIPTS = ("two_spheres", "drum_fill", "pipe_settling", "stl_drum")
 #: bfcdem's packages: a script may import from them only the names their __init__ exports
 PACKAGES = ("coupling", "fluid", "grids", "particles")
 
@@ -144,3 +144,16 @@ def test_bend_transport_carries_the_beads_round_the_bend(tmp_path):
     assert np.all(radial[in_leg] <= 0.01)
     assert (out / "trajectories.png").stat().st_size > 10000
     assert (out / "grid.vtu").exists()
+
+
+def test_the_stl_drum_holds_the_bed_as_the_analytic_drum_does(tmp_path):
+    """The drum written as an STL file and read back as a mesh wall turning with its
+    surface holds every sphere, and the settled bed sits where the analytic drum's does
+    (its centroid within half a diameter, its height spread within a quarter)."""
+    result = load("stl_drum").main(tmp_path)
+    assert (tmp_path / "drum.stl").stat().st_size == 84 + 50 * (2 * 96 * 8 + 2 * 96)   # binary STL
+    d = 2.0e-3
+    assert result["stl"]["inside"] == result["analytic"]["inside"] == 400
+    assert np.linalg.norm(result["stl"]["centroid"] - result["analytic"]["centroid"]) < 0.5 * d
+    assert abs(result["stl"]["spread"][2] - result["analytic"]["spread"][2]) < 0.25 * d
+    assert result["analytic"]["centroid"][2] < -0.012          # settled at the bottom (R = 20 mm)

@@ -45,6 +45,7 @@ import numpy as np
 
 from coupling.fill import fill_drum
 from particles.dem import DEM
+from particles.laws import ContactLaws, WallMaterial
 from particles.species import Species
 from particles.state import PARTICLE_FIELDS, ParticleState
 from particles.walls import Drum, Triangles
@@ -57,11 +58,35 @@ KN_SOFT, DT_SOFT = 200.0, 1.0e-5
 KN, DT = 5.0e4, 5.0e-7
 
 
-def species_for(kn: float, mixture: bool):
-    small = Species("nylon-1mm", 1.0e-3, 1140.0, 0.77, 0.4, kn)
-    if not mixture:
-        return [small]
-    return [small, Species("nylon-2mm", 2.0e-3, 1140.0, 0.77, 0.4, kn)]
+def species_for(kn: float, mixture: bool, law: str = "linear"):
+    """The nylon species under springs k_n, or with ``law`` "hertz-mindlin" the
+    material whose Hertz contact lasts as long as the k_n one (:func:`matching_modulus`)."""
+    if law == "hertz-mindlin":
+        E = matching_modulus(kn)
+        sizes = [Species(f"nylon-{d:g}mm", d * 1e-3, 1140.0, 0.77, 0.4, youngs_modulus=E, poisson_ratio=POISSON)
+                 for d in (1, 2)]
+    else:
+        sizes = [Species(f"nylon-{d:g}mm", d * 1e-3, 1140.0, 0.77, 0.4, kn) for d in (1, 2)]
+    return sizes if mixture else sizes[:1]
+
+
+#: the hertz-mindlin rows' material: Poisson's ratio of nylon, and the Young's modulus
+#: whose elastic impact at the dense beds' mean speed lasts as long as the linear law's
+POISSON, IMPACT_SPEED = 0.3, 0.05
+
+
+def matching_modulus(kn: float, speed: float = IMPACT_SPEED, nu: float = POISSON) -> float:
+    """E of two 1 mm nylon spheres whose Hertz impact at ``speed`` lasts
+    2.868 (m*²/(R* E*² v))^{1/5} = π √(m*/k_n), the linear contact's duration."""
+    m = 1140.0 * math.pi / 6.0 * 1e-9 / 2.0
+    r = 0.25e-3
+    duration = math.pi * math.sqrt(m / kn)
+    e_star = math.sqrt(2.868**5 * m * m / (r * speed * duration**5))
+    return 2.0 * (1.0 - nu * nu) * e_star
+
+
+def contact_laws(law: str, kn: float = KN):
+    return law if law == "linear" else ContactLaws(law, wall_material=WallMaterial(matching_modulus(kn), POISSON))
 
 
 def cached_bed(cache: Path, settle) -> ParticleState:
@@ -169,11 +194,12 @@ def bed_figures(dem: DEM) -> dict:
                 mean_speed=float(np.mean(np.linalg.norm(v[:n], axis=1))))
 
 
-def time_bed(state: ParticleState, mixture: bool, steps: int, repeats: int, walls: str = "analytic"):
+def time_bed(state: ParticleState, mixture: bool, steps: int, repeats: int, walls: str = "analytic",
+             law: str = "linear"):
     best = math.inf
     for _ in range(repeats):
         st = state.take(np.arange(state.n))
-        dem = DEM(species_for(KN, mixture), st, walls=drum_walls(walls), dt=DT)
+        dem = DEM(species_for(KN, mixture, law), st, walls=drum_walls(walls), dt=DT, law=contact_laws(law))
         dem.step(5)     # compile and warm caches outside the timing
         start = bed_figures(dem)
         t0 = time.perf_counter()
@@ -196,6 +222,10 @@ def main(argv=None):
                          "(dense protocol only)")
     ap.add_argument("--protocol", choices=("dense", "soft"), default="dense",
                     help="settling protocol: dense (stiffening springs, the default) or soft (the older one)")
+    ap.add_argument("--law", choices=("linear", "hertz-mindlin"), default="linear",
+                    help="the contact law of the timed steps (the bed is settled with the linear law); "
+                         "hertz-mindlin takes the material whose contact lasts as long as the linear one's at "
+                         f"{IMPACT_SPEED} m/s")
     ap.add_argument("--out", default=None, help="CSV path")
     args = ap.parse_args(argv)
     try:
@@ -221,10 +251,10 @@ def main(argv=None):
             state = dense_bed(n, args.mixture, soft, log, args.walls)
         else:
             state = settled_bed(n, args.mixture, soft, log)
-        seconds, dem, start = time_bed(state, args.mixture, args.steps, args.repeats, args.walls)
+        seconds, dem, start = time_bed(state, args.mixture, args.steps, args.repeats, args.walls, args.law)
         end = bed_figures(dem)
         rate = n * args.steps / seconds
-        row = dict(n=n, ranks=1, walls=args.walls, steps=args.steps, seconds=round(seconds, 4),
+        row = dict(n=n, ranks=1, walls=args.walls, law=args.law, steps=args.steps, seconds=round(seconds, 4),
                    particle_steps_per_s=f"{rate:.4g}",
                    contacts_per_particle=round(end["contacts_per_particle"], 4),
                    wall_contacts_per_particle=round(end["wall_contacts_per_particle"], 4),
@@ -241,21 +271,25 @@ def main(argv=None):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot([r for r in rows if r["walls"] == args.walls], out.with_suffix(".png"), name)
+    plot([r for r in rows if r["walls"] == args.walls and r["law"] == args.law], out.with_suffix(".png"), name)
     log(f"wrote {out} and {out.with_suffix('.png')}")
 
 
 def merged(path: Path, rows: list[dict]) -> list[dict]:
     """The table at ``path`` with ``rows`` in place of its rows of the same (n, ranks,
-    walls): runs of the analytic drum and of its mesh, or of other sizes, add up."""
+    walls, law): runs of the analytic drum and of its mesh, of either law, or of other
+    sizes, add up (rows written before the law column are the linear law's)."""
     def key(r):
-        return int(r["n"]), int(r["ranks"]), r["walls"]
+        return int(r["n"]), int(r["ranks"]), r["walls"], r["law"]
 
     new = {key(r) for r in rows}
     old = []
     if path.exists():
         with open(path, newline="") as f:
-            old = [r for r in csv.DictReader(f) if list(r) == list(rows[0]) and key(r) not in new]
+            for r in csv.DictReader(f):
+                r.setdefault("law", "linear")
+                if set(r) == set(rows[0]) and key(r) not in new:
+                    old.append({k: r[k] for k in rows[0]})
     return sorted(old + rows, key=key)
 
 

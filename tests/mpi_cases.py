@@ -41,7 +41,7 @@ def drum_case():
     def layout_for(ranks):
         return SlabLayout.drum(drum, ranks)
 
-    return sp, [drum], st, 1e-5, layout_for, (0.0, 0.0, -9.81)
+    return sp, [drum], st, 1e-5, layout_for, (0.0, 0.0, -9.81), "linear"
 
 
 def belt_case():
@@ -61,7 +61,7 @@ def belt_case():
     def layout_for(ranks):
         return SlabLayout.equal(-4e-3, 4e-3, ranks)
 
-    return sp, walls, st, 2e-6, layout_for, gravity
+    return sp, walls, st, 2e-6, layout_for, gravity, "linear"
 
 
 def mixer_case():
@@ -81,16 +81,28 @@ def mixer_case():
     def layout_for(ranks):
         return SlabLayout.drum(drum, ranks)
 
-    return sp, [drum, wall], st, 1e-5, layout_for, (0.0, 0.0, -9.81)
+    return sp, [drum, wall], st, 1e-5, layout_for, (0.0, 0.0, -9.81), "linear"
 
 
-CASES = {"drum": drum_case, "belt": belt_case, "mixer": mixer_case}
+def hertz_case():
+    """The agitated two-species drum with Hertz–Mindlin contacts, except the unlike pairs,
+    which keep the linear law, and Hertz–Mindlin walls of their own material."""
+    from particles.laws import ContactLaws, WallMaterial
+    sp = [Species("N3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4, youngs_modulus=5e7, poisson_ratio=0.3),
+          Species("A3", 3.3e-3, 3600.0, 0.82, 0.4, 5e4, youngs_modulus=2e8, poisson_ratio=0.25)]
+    laws = ContactLaws("hertz-mindlin", pair_laws=(("N3", "A3", "linear"),), wall_material=WallMaterial(1e8, 0.3),
+                       impact_speed=2.0)
+    _, walls, st, dt, layout_for, gravity, _ = drum_case()
+    return sp, walls, st, dt, layout_for, gravity, laws
+
+
+CASES = {"drum": drum_case, "belt": belt_case, "mixer": mixer_case, "hertz": hertz_case}
 
 
 def run_serial(case, steps, out):
     """The plain serial DEM: the reference every parallel run is compared with."""
-    sp, walls, st, dt, _, gravity = case
-    dem = DEM(sp, st, walls=walls, dt=dt, gravity=gravity)
+    sp, walls, st, dt, _, gravity, law = case
+    dem = DEM(sp, st, walls=walls, dt=dt, gravity=gravity, law=law)
     contacts = 0
     for _ in range(steps):
         dem.step(1)
@@ -126,13 +138,13 @@ def step_checking_ids(dem, comm, steps, ids0):
 
 
 def run_parallel(case, steps, out, balance):
-    sp, walls, st, dt, layout_for, gravity = case
+    sp, walls, st, dt, layout_for, gravity, law = case
     comm = world()
     ids0 = np.sort(st.ids)
     layout = layout_for(comm.Get_size())
     if balance:
         layout = dataclasses.replace(layout, balance=True)
-    dem = ParallelDEM(sp, st, layout, walls=walls, dt=dt, gravity=gravity)
+    dem = ParallelDEM(sp, st, layout, walls=walls, dt=dt, gravity=gravity, law=law)
     migrations, contacts = step_checking_ids(dem, comm, steps, ids0)
     final = dem.gather()
     owned_counts = comm.gather(dem.n_owned)

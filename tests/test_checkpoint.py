@@ -50,6 +50,34 @@ def test_restart_continues_bitwise(tmp_path):
         assert np.array_equal(a, b)
 
 
+def hertz_bed(st):
+    """The two-species bed of ``make`` in contact under the Hertz–Mindlin law (soft
+    material: lasting contacts), the unlike pairs under the linear law."""
+    from particles.laws import ContactLaws, WallMaterial
+    sp = [Species("N3", 3.3e-3, 1140.0, 0.77, 0.4, 500.0, youngs_modulus=2e6, poisson_ratio=0.3),
+          Species("A3", 3.3e-3, 3600.0, 0.82, 0.4, 500.0, youngs_modulus=5e6, poisson_ratio=0.25)]
+    drum = Drum(0.05, 0.09, angular_velocity=0.93 * 2 * math.pi)
+    if st is None:
+        st = fill_drum(drum, sp, [150, 150], seed=4)
+    laws = ContactLaws("hertz-mindlin", pair_laws=(("A3", "N3", "linear"),), wall_material=WallMaterial(1e7, 0.3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        return DEM(sp, st, walls=[drum], dt=1e-5, law=laws)
+
+
+def test_restart_with_hertz_mindlin_continues_bitwise(tmp_path):
+    straight = hertz_bed(None)
+    straight.step(20000)
+    first = hertz_bed(None)
+    first.step(10000)
+    data = read_checkpoint(write_checkpoint(tmp_path / "run.npz", first, case_source={"name": "hertz"}))
+    assert len(data["pair_keys"]) > 100 and len(data["wall_keys"]) > 20
+    again = restore(hertz_bed(None), data)
+    again.step(10000)
+    for a, b in zip(by_id(again), by_id(straight), strict=True):
+        assert np.array_equal(a, b)
+
+
 def mixer(st):
     """A paddle (a closed box mesh, its triangles turning at 2 rev/s about the drum's axis)
     stirring 200 beads in the drum, which turns the other way."""

@@ -338,3 +338,28 @@ def test_time_step_check_takes_the_hertz_contact_at_the_fastest_impact():
         DEM([s], st, dt=duration / 20, gravity=(0, 0, 0), law=ContactLaws("hertz-mindlin", impact_speed=100.0))
     with pytest.raises(TimeStepError, match=r"impact speed of 1e\+03 m/s, as given\); largest allowed step"):
         DEM([s], st, dt=duration / 2, gravity=(0, 0, 0), law=ContactLaws("hertz-mindlin", impact_speed=1e3))
+
+
+def test_a_case_file_runs_with_hertz_mindlin_pairs_walls_and_a_linear_pair(tmp_path, bfcdem):
+    """[contact] with the law, the walls' material, a pair's own law and the impact speed,
+    through the command line."""
+    from conftest import case_text, drum_table
+
+    from coupling.case import parse_case
+    species = "".join(
+        f'[[species]]\nname = "{name}"\ndiameter = 3.3e-3\ndensity = {rho}\nrestitution = 0.8\nfriction = 0.4\n'
+        f"normal_stiffness = 5.0e4\nyoungs_modulus = {E}\npoisson_ratio = 0.3\n"
+        for name, rho, E in (("N3", 1140.0, 5e7), ("A3", 3600.0, 2e8)))
+    contact = ('[contact]\nlaw = "hertz-mindlin"\nimpact_speed = 1.0\n'
+               "wall = { youngs_modulus = 1e8, poisson_ratio = 0.3 }\n"
+               'pairs = [{ species = ["A3", "N3"], law = "linear" }]\n')
+    text = case_text("hertz", species, drum_table(), "[fill]\ncounts = { N3 = 30, A3 = 30 }\n", contact,
+                     duration="0.002")
+    (tmp_path / "case.toml").write_text(text)
+    import tomllib
+    laws = parse_case(tomllib.loads(text)).contact_laws
+    assert laws.pair("N3", "A3") == "linear" and laws.pair("N3", "N3") == "hertz-mindlin"
+    assert laws.walls == "hertz-mindlin" and laws.wall_material == WallMaterial(1e8, 0.3)
+    run = bfcdem(tmp_path, "run", "case.toml", "--quiet")
+    assert run.code == 0, run.err
+    assert (tmp_path / "bfcdem-output").exists()

@@ -109,6 +109,22 @@ def test_moving_triangles_are_bitwise_the_same_on_two_ranks(tmp_path):
     assert got["contact_count"] == serial["contact_count"]
 
 
+def test_hertz_mindlin_and_mixed_laws_are_bitwise_the_same_on_two_ranks(tmp_path):
+    """Hertz–Mindlin pairs and walls beside linear unlike pairs, in the agitated drum."""
+    serial = run("hertz", 1, tmp_path / "s.npz", 800, serial=True)
+    assert serial["contacts"] > 1000
+    got = run("hertz", 2, tmp_path / "r2.npz", 800)
+    assert got["migrations"] > 0
+    for key in FIELDS:
+        assert np.array_equal(got[key], serial[key]), key
+    for keys, hist in (("pair_keys", "pair_hist"), ("wall_keys", "wall_hist")):
+        # (a pair across the cut is held by both ranks, with the same spring)
+        k_got, first_got = np.unique(got[keys], axis=0, return_index=True)
+        k_serial, first_serial = np.unique(serial[keys], axis=0, return_index=True)
+        assert np.array_equal(k_got, k_serial)
+        assert np.array_equal(got[hist][first_got], serial[hist][first_serial])
+
+
 def test_error_on_one_rank_aborts_the_job(tmp_path):
     script = tmp_path / "fail.py"
     script.write_text(

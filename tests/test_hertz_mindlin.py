@@ -343,9 +343,9 @@ def test_time_step_check_takes_the_hertz_contact_at_the_fastest_impact():
 def test_a_case_file_runs_with_hertz_mindlin_pairs_walls_and_a_linear_pair(tmp_path, bfcdem):
     """[contact] with the law, the walls' material, a pair's own law and the impact speed,
     through the command line."""
-    from conftest import case_text, drum_table
-
     from coupling.case import parse_case
+
+    from conftest import case_text, drum_table
     species = "".join(
         f'[[species]]\nname = "{name}"\ndiameter = 3.3e-3\ndensity = {rho}\nrestitution = 0.8\nfriction = 0.4\n'
         f"normal_stiffness = 5.0e4\nyoungs_modulus = {E}\npoisson_ratio = 0.3\n"

@@ -1,6 +1,6 @@
 """What one-way coupling adds to a step of the drum benchmark.
 
-The settled uniform beds of ``bench/drum_uniform.py``; the air in the drum turning as a
+The dense settled uniform beds of ``bench/drum_uniform.py`` (its default protocol); the air in the drum turning as a
 solid body at 0.93 rev/s on the 4-sub-block drum grid (``grids.drum``); drag
 (Schiller–Naumann), Magnus lift (Oesterlé–Bui Dinh), damping torque (Dennis et al.)
 and buoyancy.  Times 1,000 steps without and with the coupling, for the default
@@ -66,7 +66,7 @@ def main(argv=None):
                             torque="dennis-singh-ingham")
     rows = []
     for n in [int(x) for x in args.n.split(",")]:
-        state = du.settled_bed(n, False, 20000 if n >= 100000 else 30000, print)
+        state = du.dense_bed(n, False, 20000 if n >= 100000 else 30000, print)
         fastest, used = {}, {}
         for _ in range(args.repeats):
             for interval in (0, -1, 1):

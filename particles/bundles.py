@@ -75,8 +75,28 @@ class WallList(NamedTuple):
     reference: np.ndarray        # (M, walls.N_PARAMS) their rows at t = 0
 
 
+class LinearOnly(NamedTuple):
+    """A ``LawTable`` whose every contact is linear: its kernels are compiled with that
+    law alone (numba tells the kinds apart by their types)."""
+
+    code: int
+
+
+class HertzMindlinOnly(NamedTuple):
+    """A ``LawTable`` whose every contact is Hertz–Mindlin."""
+
+    code: int
+
+
+class PerPairLaws(NamedTuple):
+    """A ``LawTable`` of several laws: each contact branches on its pair's code."""
+
+    code: int
+
+
 class LawTable(NamedTuple):
-    law: int                     # code of a law in particles.laws.LAWS
+    kind: tuple                  # LinearOnly, HertzMindlinOnly or PerPairLaws
+    law: np.ndarray              # codes of laws in particles.laws.LAWS, as kn
     kn: np.ndarray               # (S, S) for pairs, (S,) for walls
     kt: np.ndarray
     cn: np.ndarray

@@ -32,7 +32,9 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
+from .bundles import HertzMindlinOnly, LinearOnly
 from .laws import HERTZ_MINDLIN
 
 #: a contact's force beyond its elastic force at this many largest diameters of overlap
@@ -140,14 +142,32 @@ def hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update):
                           update, True)
 
 
-@njit(cache=True)
-def contact_force(law, coefficients, n, overlap, v, hist, h, dt, update):
+def contact_force(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
     """The force of one contact under the law with registry code ``law``
-    (``particles.laws``; a ``LawTable`` only ever holds registered codes, given by
-    ``species.contact_tables``)."""
+    (``particles.laws``), in a table of ``kind`` (``bundles.LinearOnly``,
+    ``HertzMindlinOnly`` or ``PerPairLaws``).  Compiled code is chosen by the kind's
+    type: a table of one law compiles that law's kernel alone, with no branch; a table
+    of several branches on each contact's code.  (Python stand-in of the overload.)"""
     if law == HERTZ_MINDLIN:
         return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
     return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+
+
+@overload(contact_force, inline="always")
+def _contact_force_of_kind(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+    table = getattr(kind, "instance_class", None)
+    if table is LinearOnly:
+        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+            return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+    elif table is HertzMindlinOnly:
+        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+            return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
+    else:
+        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+            if law == HERTZ_MINDLIN:
+                return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
+            return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+    return one_law
 
 
 @njit(cache=True)
@@ -267,7 +287,7 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
     radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
     neighbour, reach, history, touching = pairs.neighbour, pairs.reach, pairs.history, pairs.touching
     force, torque = sums.force, sums.torque
-    law, kn, kt, cn, ct, mu, mu_roll = table
+    kind, law, kn, kt, cn, ct, mu, mu_roll = table
     n_contacts = 0
     n_bad = 0
     for i in range(first.shape[0]):
@@ -303,7 +323,8 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
             v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
             sa, sb = species[a], species[b]
             coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
-            f, ft, fn = contact_force(law[sa, sb], coefficients, n, overlap, v, history, k, dt, report is None)
+            f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt,
+                                      report is None)
             n_contacts += 1
             if report is not None:         # (a branch numba removes from the step's version)
                 record_contact(report, k, overlap, f)

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .laws import DEFAULT_LAW, HERTZ_MINDLIN, check_elastic_constants, contact_laws, hertz_damping, law_named
+from .laws import DEFAULT_LAW, HERTZ_MINDLIN, LINEAR, check_elastic_constants, contact_laws, hertz_damping, law_named
 
 #: the masses a species may have [kg] (far beyond any grain; pairs of them still multiply finitely)
 MASS_RANGE = (1e-150, 1e150)
@@ -230,14 +230,26 @@ class ContactTables:
         """(particle–particle, particle–wall) ``LawTable`` bundles for the kernels."""
         from .bundles import LawTable
 
-        return (LawTable(self.law, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
-                LawTable(self.wall_law, self.wall_kn, self.wall_kt, self.wall_cn, self.wall_ct, self.wall_mu,
-                         self.wall_mu_roll))
+        return (LawTable(law_kind(self.law), self.law, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
+                LawTable(law_kind(self.wall_law), self.wall_law, self.wall_kn, self.wall_kt, self.wall_cn,
+                         self.wall_ct, self.wall_mu, self.wall_mu_roll))
 
     def largest_force(self, overlap: float) -> float:
         """The largest elastic normal force of any contact kind at ``overlap`` [N]."""
         kinds = [(self.law, self.kn), (self.wall_law, self.wall_kn)]
         return max(float(np.max(elastic_force(law, k, overlap), initial=0.0)) for law, k in kinds)
+
+
+def law_kind(codes: np.ndarray):
+    """The kind of a table of law codes: one law throughout, or several."""
+    from .bundles import HertzMindlinOnly, LinearOnly, PerPairLaws
+
+    used = set(np.unique(codes).tolist())
+    if used == {HERTZ_MINDLIN}:
+        return HertzMindlinOnly(HERTZ_MINDLIN)
+    if used <= {LINEAR}:
+        return LinearOnly(LINEAR)
+    return PerPairLaws(-1)
 
 
 def elastic_force(law, stiffness, overlap):

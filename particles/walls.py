@@ -745,7 +745,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
     radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
     row_start, element, history, touching = walls.row_start, walls.element, walls.history, walls.touching
     element_type, P = walls.element_type, walls.element_params
-    law, kn, kt, cn, ct, mu, mu_roll = table
+    kind, law, kn, kt, cn, ct, mu, mu_roll = table
     force, torque = sums.force, sums.torque
     geometry, region, accept, drop = _wall_scratch(row_start)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
@@ -797,7 +797,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             v = wall_contact_velocity(n, lever, row3(velocity, i), row3(omega, i),
                                       wall_velocity(P, e, (geometry[j, 4], geometry[j, 5], geometry[j, 6])))
             s = species[i]
-            f, ft, fn = contact_force(law[s], (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
+            f, ft, fn = contact_force(kind, law[s], (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
                                       report is None)
             n_contacts += 1
             if report is not None:         # (a branch numba removes from the step's version)

@@ -363,3 +363,21 @@ def test_a_case_file_runs_with_hertz_mindlin_pairs_walls_and_a_linear_pair(tmp_p
     run = bfcdem(tmp_path, "run", "case.toml", "--quiet")
     assert run.code == 0, run.err
     assert (tmp_path / "bfcdem-output").exists()
+
+
+def test_rolling_resistance_with_hertz_mindlin_stops_a_sphere_where_the_closed_form_says():
+    """Rolling resistance acts as with the linear law: a sphere rolling on a plane under
+    μ_r r F_n decelerates at (5/7) μ_r g and stops after v₀²/(2a)."""
+    r, mu_roll, g, v0 = 1.65e-3, 0.1, 9.81, 0.1
+    s = sphere("s", r, GLASS, restitution=0.5, friction=0.5, rolling_friction=mu_roll)
+    E = effective_modulus(GLASS, (RIGID * GLASS[0], GLASS[1], 0.0))
+    rest = (s.mass * g / (4.0 / 3.0 * E * math.sqrt(r))) ** (2.0 / 3.0)      # the resting Hertz overlap
+    st = ParticleState.from_species([s], [0], [[0, 0, r - rest]], velocity=[[v0, 0, 0]],
+                                    angular_velocity=[[0, v0 / (r - rest), 0]])
+    laws = ContactLaws("hertz-mindlin", wall_material=wall_of(GLASS), impact_speed=0.1)
+    dem = DEM([s], st, walls=[Plane((0, 0, 0), (0, 0, 1))], dt=1e-6, law=laws)
+    a = 5.0 / 7.0 * mu_roll * g
+    dem.step(int(1.1 * v0 / a / dem.dt))
+    v, w = dem.synchronized_velocities()
+    assert dem.state.position[0, 0] == pytest.approx(v0**2 / (2 * a), rel=0.01)
+    assert abs(v[0, 0]) < 1e-4 * v0

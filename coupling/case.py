@@ -69,6 +69,8 @@ Walls besides the drum are ``[[walls]]`` tables, planes or triangle meshes from 
     scale = 1.0                   # x -> scale x + offset (a mesh in millimetres: 1.0e-3)
     offset = [0.0, 0.0, 0.0]
     flip = false                  # true reverses every normal: normals must point to the particles
+    orient = "inward"             # or "outward": re-wind a closed mesh whose triangles disagree
+                                  # (normals into the enclosed volume, or out of it); not with flip
     open = false                  # true allows edges of one triangle (a plate, a chute)
     [walls.motion]                # optional: a rigid motion
     kind = "rotate"               # about an axis; or "translate" with velocity = [u, v, w]
@@ -210,7 +212,7 @@ DRUM = {"diameter": "positive", "length": "positive", "revolutions_per_second": 
 DRUM_WALLS = ("analytic", "grid")
 PLANE = {"type": "str", "name": "str", "point": "vec3", "normal": "direction", "velocity": "vec3"}
 MESH = {"type": "str", "name": "str", "file": "str", "scale": "positive", "offset": "vec3", "flip": "bool",
-        "open": "bool", "motion": "dict"}
+        "open": "bool", "orient": "str", "motion": "dict"}
 WALL_TYPES = {"plane": PLANE, "mesh": MESH}
 MOTION = {"kind": "str", "axis": "direction", "point": "vec3", "revolutions_per_second": "number",
           "velocity": "vec3", "moves": "str"}
@@ -380,8 +382,12 @@ def _parse_mesh(raw: dict, where: str, folder: Path | None) -> Triangles:
     """One [[walls]] type = "mesh": its file read and checked, its motion."""
     from grids.surfaces import SurfaceError, load_surface
 
-    from .mesh_walls import MOVES, moving_wall
+    from .mesh_walls import MOVES, check_orient, moving_wall
     m = _table(raw, where, MESH, required=("type", "file"))
+    try:
+        check_orient(m.get("orient"), m.get("flip", False), where)
+    except ValueError as exc:
+        raise CaseError(str(exc)) from None
     motion = _parse_motion(m.get("motion", {}), f"{where}.motion")
     if motion.get("moves", "triangles") not in MOVES:
         raise CaseError(f"{where}.motion.moves = {motion['moves']!r} is unknown; valid: {', '.join(MOVES)}")
@@ -397,7 +403,7 @@ def _parse_mesh(raw: dict, where: str, folder: Path | None) -> Triangles:
     raw["file"] = str(path)
     try:
         surface = load_surface(raw["file"], m.get("scale", 1.0), m.get("offset", (0.0, 0.0, 0.0)),
-                               m.get("flip", False), m.get("open", False))
+                               m.get("flip", False), m.get("open", False), m.get("orient"))
     except SurfaceError as exc:
         raise CaseError(f"{where}.file = {m['file']!r} {exc}") from None
     zero = (0.0, 0.0, 0.0)

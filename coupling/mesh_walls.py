@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grids.surfaces import Surface, SurfaceError, load_surface
+from grids.surfaces import ORIENTATIONS, Surface, SurfaceError, load_surface
 from particles.walls import Triangles
 
 #: how a mesh follows its motion: its triangles move, or only its surface velocity does
@@ -33,13 +33,22 @@ def moving_wall(surface: Surface, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.
     return Triangles(surface.vertices, name=name, moves=moves == "triangles", **motion)
 
 
+def check_orient(orient, flip, where: str):
+    """A ValueError unless ``orient`` is None or one of the orientations, and not given with ``flip``."""
+    if orient is not None and orient not in ORIENTATIONS:
+        raise ValueError(f"{where}: orient = {orient!r} is unknown; valid: {', '.join(ORIENTATIONS)}")
+    if orient is not None and flip:
+        raise ValueError(f"{where}: give flip or orient, not both (orient already points the normals)")
+
+
 def mesh_wall(file, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = False, open: bool = False,
               velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0), origin=(0.0, 0.0, 0.0),
-              moves: str = "triangles", name: str | None = None) -> Triangles:
+              moves: str = "triangles", name: str | None = None, orient: str | None = None) -> Triangles:
     """The triangle mesh in ``file`` as a wall (see :func:`grids.load_surface` for the
-    checks; ``open`` allows edges of one triangle, ``flip`` reverses every normal) in the
-    rigid motion of :func:`moving_wall`; ``name`` defaults to the file's stem.  A bad
-    argument or mesh is a ValueError naming it."""
+    checks; ``open`` allows edges of one triangle, ``flip`` reverses every normal,
+    ``orient`` re-winds a closed mesh "inward" or "outward") in the rigid motion of
+    :func:`moving_wall`; ``name`` defaults to the file's stem.  A bad argument or mesh is
+    a ValueError naming it."""
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
         raise ValueError(f"mesh_wall: scale = {scale!r} is invalid; allowed: a finite number > 0")
     off = np.asarray(offset, dtype=np.float64).reshape(-1)
@@ -48,8 +57,9 @@ def mesh_wall(file, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = Fal
     for key, value in (("flip", flip), ("open", open)):
         if not isinstance(value, bool):
             raise ValueError(f"mesh_wall: {key} = {value!r} is invalid; allowed: True or False")
+    check_orient(orient, flip, "mesh_wall")
     try:
-        surface = load_surface(file, float(scale), off, flip, open)
+        surface = load_surface(file, float(scale), off, flip, open, orient)
     except SurfaceError as exc:
         raise SurfaceError(f"mesh_wall: file = {str(file)!r} {exc}") from None
     try:

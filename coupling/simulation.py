@@ -135,19 +135,22 @@ class Simulation:
     # -- walls -------------------------------------------------------------------
     def add_mesh_wall(self, file, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = False,
                       open: bool = False, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
-                      origin=(0.0, 0.0, 0.0), moves: str = "triangles", name: str | None = None):
+                      origin=(0.0, 0.0, 0.0), moves: str = "triangles", name: str | None = None,
+                      orient: str | None = None):
         """Add the triangle mesh in ``file`` (STL, OBJ, anything meshio reads) as a wall,
         as a case file's ``[[walls]] type = "mesh"`` does; returns the wall
         (``particles.walls.Triangles``).  x → ``scale`` x + ``offset``; ``flip`` reverses
         every normal (they must point to the particles); ``open`` allows edges of one
-        triangle (a plate, a chute); the rigid motion is ``velocity`` and
+        triangle (a plate, a chute); ``orient`` ("inward" or "outward") re-winds a closed
+        mesh whose triangles disagree, its normals into or out of the volume it encloses;
+        the rigid motion is ``velocity`` and
         ``angular_velocity`` [rad/s] about ``origin``, followed by the triangles
         (``moves="triangles"``) or only by the surface velocity (``"surface"``: a surface
         of revolution turning about its own axis).  Only before the first step."""
         from .mesh_walls import mesh_wall
         if self.dem is not None:
             raise RuntimeError("walls can only be added before the first step")
-        wall = mesh_wall(file, scale, offset, flip, open, velocity, angular_velocity, origin, moves, name)
+        wall = mesh_wall(file, scale, offset, flip, open, velocity, angular_velocity, origin, moves, name, orient)
         self.walls.append(wall)
         return wall
 

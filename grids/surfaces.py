@@ -17,6 +17,11 @@ then work on the shared edges:
 
 Each fault is a :class:`SurfaceError` with one line naming the first triangle at fault
 (its index in the file) and its vertices.
+
+A closed mesh wound inconsistently (as exporters often write one) can be re-wound:
+:meth:`Surface.oriented` turns every triangle to agree with its neighbours across their
+shared edges, then points each closed piece's normals into the volume it encloses
+(``"inward"``: a drum, a container) or out of it (``"outward"``: a body, a paddle).
 """
 from __future__ import annotations
 
@@ -24,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: the sides a closed mesh's normals may be oriented to
+ORIENTATIONS = ("inward", "outward")
 #: vertices closer than this fraction of the mesh's bounding-box diagonal are one vertex;
 #: a triangle thinner than that is degenerate
 WELD_FRACTION = 1e-6
@@ -71,6 +78,54 @@ class Surface:
     def flipped(self) -> Surface:
         """Every triangle traversed the other way: every normal reversed."""
         return Surface(self.points, np.ascontiguousarray(self.triangles[:, ::-1]))
+
+    def _edge_neighbours(self):
+        """(t, u, same): triangles t and u share an edge, traversed the same way by both
+        when ``same``; and the number of edges of one triangle only."""
+        tri = self.triangles
+        start, end = tri.reshape(-1), tri[:, [1, 2, 0]].reshape(-1)
+        owner = np.repeat(np.arange(len(tri)), 3)
+        lo, hi = np.minimum(start, end), np.maximum(start, end)
+        order = np.lexsort((owner, hi, lo))
+        lo, hi, owner, forward = lo[order], hi[order], owner[order], (start < end)[order]
+        new = np.concatenate([[True], (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])])
+        first = np.flatnonzero(new)
+        count = np.diff(np.concatenate([first, [len(lo)]]))
+        pairs = first[count == 2]
+        return owner[pairs], owner[pairs + 1], forward[pairs] == forward[pairs + 1], int(np.sum(count == 1))
+
+    def oriented(self, side: str) -> Surface:
+        """The triangles re-wound to agree across every shared edge, each closed piece's
+        normals pointing ``side`` ("inward" or "outward" of the volume it encloses).  A
+        mesh with a hole, or one that cannot be wound consistently (a Möbius strip), is a
+        :class:`SurfaceError`."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import breadth_first_order, connected_components
+        if side not in ORIENTATIONS:
+            raise SurfaceError(f"orient = {side!r} is unknown; allowed: {', '.join(ORIENTATIONS)}")
+        t, u, same, holes = self._edge_neighbours()
+        if holes:
+            raise SurfaceError(f"cannot be oriented {side}: it has {holes} open edges; allowed: a closed mesh")
+        T = len(self.triangles)
+        # 2 where the neighbours traverse their edge the same way (one must be turned), 1 else
+        agree = coo_matrix((np.where(same, 2, 1), (t, u)), shape=(T, T)).tocsr()
+        agree = (agree + agree.T).tocsr()
+        turned = np.zeros(T, bool)
+        n_pieces, piece = connected_components(agree, directed=False)
+        for k in range(n_pieces):
+            order, parent = breadth_first_order(agree, int(np.flatnonzero(piece == k)[0]), directed=False)
+            for child in order[1:]:
+                turned[child] = turned[parent[child]] ^ (agree[parent[child], child] == 2)
+        clash = np.flatnonzero(same ^ turned[t] ^ turned[u])
+        if len(clash):
+            raise SurfaceError(f"cannot be oriented {side}: triangles {int(t[clash[0]])} and {int(u[clash[0]])} "
+                               "cannot be wound alike (the surface is one-sided); allowed: an orientable closed mesh")
+        v = self.points[self.triangles]
+        volume = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])) * np.where(turned, -1.0, 1.0)
+        enclosed = np.bincount(piece, weights=volume, minlength=n_pieces)    # > 0: normals outward
+        turned ^= (enclosed[piece] > 0) == (side == "inward")
+        tri = np.where(turned[:, None], self.triangles[:, ::-1], self.triangles)
+        return Surface(self.points, np.ascontiguousarray(tri))
 
     def welded(self) -> Surface:
         """Points within the weld tolerance of each other merged into the lowest-numbered
@@ -149,8 +204,9 @@ class Surface:
 
 
 def load_surface(path, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = False,
-                 open: bool = False) -> Surface:
-    """The triangles of a mesh file, scaled and offset, welded, checked and flipped if
+                 open: bool = False, orient: str | None = None) -> Surface:
+    """The triangles of a mesh file, scaled and offset, welded, re-wound to ``orient``
+    ("inward" or "outward", :meth:`Surface.oriented`) if asked, checked and flipped if
     asked.  A missing or unreadable file, one without triangles, or a mesh that fails
     :meth:`Surface.check` is a :class:`SurfaceError`; triangle indices in messages are
     those of the file."""
@@ -171,6 +227,8 @@ def load_surface(path, scale: float = 1.0, offset=(0.0, 0.0, 0.0), flip: bool = 
     surface = Surface(np.asarray(points, np.float64), np.asarray(triangles, np.int64))
     surface = surface.transformed(scale, offset).welded()
     try:
+        if orient is not None:
+            surface = surface.oriented(orient)
         surface.check(open=open)
     except SurfaceError as exc:
         raise SurfaceError(f"is not a valid wall: {exc}") from None

@@ -330,6 +330,28 @@ def test_stl_drum_case_fully_sliding_oblique_impact(stl_drum, where):
     assert -(vm @ u) / vn == pytest.approx(-(va @ u) / vn, rel=5e-3)
 
 
+def test_a_drum_wound_every_which_way_is_refused_and_oriented_inward_on_request(tmp_path):
+    """Exporters often wind some triangles against the rest: such a file is refused,
+    naming the triangles, and ``orient = "inward"`` re-winds it into the drum's own."""
+    from coupling.case import CaseError, load_case
+    from grids.io import write_triangles
+    (tmp_path / "meshes").mkdir()
+    surface = grids.cylinder_surface(D_DRUM, L_DRUM, N_AROUND, 9)
+    reversed_ = np.random.default_rng(3).random(len(surface.triangles)) < 0.3
+    mixed = np.where(reversed_[:, None], surface.triangles[:, ::-1], surface.triangles)
+    write_triangles(tmp_path / "meshes" / "drum.stl", surface.points, mixed)
+    (tmp_path / "case.toml").write_text(MESH_CASE.format(motion=""))
+    with pytest.raises(CaseError, match=r"traverse their shared edge .* in the same direction"):
+        load_case(str(tmp_path / "case.toml"))
+    for side, wound in (("inward", surface.triangles), ("outward", surface.triangles[:, ::-1])):
+        (tmp_path / "case.toml").write_text(MESH_CASE.format(motion=f'orient = "{side}"'))
+        (wall,) = load_case(str(tmp_path / "case.toml")).meshes
+        assert np.allclose(wall.vertices, surface.points[wound], atol=1e-12)
+    (tmp_path / "case.toml").write_text(MESH_CASE.format(motion='orient = "inward"\nflip = true'))
+    with pytest.raises(CaseError, match=r"walls\[0\]: give flip or orient, not both"):
+        load_case(str(tmp_path / "case.toml"))
+
+
 # -- moving triangles ------------------------------------------------------------------
 
 @pytest.mark.parametrize("v", [0.0, -0.2])

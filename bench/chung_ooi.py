@@ -14,9 +14,9 @@ Writes bench/results/chung_ooi_test4.csv and prints the table of docs/hertz_mind
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -27,6 +27,9 @@ from particles.laws import ContactLaws, WallMaterial
 from particles.species import Species
 from particles.state import ParticleState
 from particles.walls import Plane
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table import write_rows  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MATERIALS = {"alumina": (3.8e11, 0.23, 4000.0), "aluminium alloy": (7.0e10, 0.33, 2700.0)}
@@ -82,12 +85,7 @@ def main():
                 row.update({f"{key}_e_t": round(e_t, 4), f"{key}_spin": round(spin, 2),
                             f"{key}_rebound_deg": round(rebound, 2)})
             rows.append(row)
-    RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / "chung_ooi_test4.csv"
-    with open(out, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(RESULTS / "chung_ooi_test4.csv", rows)
     print("| material | θ (°) | e_t Hertz–Mindlin | e_t linear | e_t rigid body | ω' HM (rad/s) | ω' linear "
           "| rebound HM (°) | rebound linear (°) |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -95,7 +93,6 @@ def main():
         print(f"| {r['material']} | {r['angle']} | {r['hm_e_t']:.3f} | {r['linear_e_t']:.3f} | "
               f"{r['rigid_body_e_t']:.3f} | {r['hm_spin']:.0f} | {r['linear_spin']:.0f} | "
               f"{r['hm_rebound_deg']:.1f} | {r['linear_rebound_deg']:.1f} |")
-    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -42,6 +42,9 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from table import write_rows  # noqa: E402
+
 ANCHOR = HERE.parents[1] / "shared" / "anchors" / "liggghts"
 LAMMPS_ANCHOR = ANCHOR.parent / "lammps"
 RESULTS = HERE / "results"
@@ -149,25 +152,17 @@ def main(argv=None):
 
 
 def write(rows, ns, runs):
-    RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / "peers.csv"
-    with open(out, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lammps = [r for r in rows if r["code"] == "lammps"]
+    write_rows(RESULTS / "peers.csv", rows)
+    lammps = [dict(N=r["n"], np=r["ranks"], rep=r["round"], loop_s=r["seconds"],
+                   contacts_per_particle=round(r["contacts_per_particle"], 4), mean_speed=round(r["mean_speed"], 5))
+              for r in rows if r["code"] == "lammps"]
     if lammps:
-        with open(RESULTS / "lammps_dense.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["N", "np", "rep", "loop_s", "contacts_per_particle", "mean_speed"])
-            w.writerows([r["n"], r["ranks"], r["round"], r["seconds"], round(r["contacts_per_particle"], 4),
-                         round(r["mean_speed"], 5)] for r in lammps)
+        write_rows(RESULTS / "lammps_dense.csv", lammps)
     for n in ns:
         for run in runs:
             t = [r["seconds"] for r in rows if (r["code"], r["law"], r["walls"], r["ranks"], r["n"]) == (*run, n)]
             print(f"N={n} {' '.join(map(str, run)):36} median {statistics.median(t):.3f} s "
                   f"(min {min(t):.3f}, max {max(t):.3f}) over {len(t)}")
-    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -79,9 +79,10 @@ class Surface:
         """Every triangle traversed the other way: every normal reversed."""
         return Surface(self.points, np.ascontiguousarray(self.triangles[:, ::-1]))
 
-    def _edge_neighbours(self):
-        """(t, u, same): triangles t and u share an edge, traversed the same way by both
-        when ``same``; and the number of edges of one triangle only."""
+    def _edges(self):
+        """Every triangle's edges grouped by the edge: (lo, hi, owner, forward, first,
+        count), sorted by (lo, hi, owner); the group of an edge starts at ``first`` and
+        holds ``count`` triangles, ``forward`` where one traverses it from lo to hi."""
         tri = self.triangles
         start, end = tri.reshape(-1), tri[:, [1, 2, 0]].reshape(-1)
         owner = np.repeat(np.arange(len(tri)), 3)
@@ -91,6 +92,12 @@ class Surface:
         new = np.concatenate([[True], (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])])
         first = np.flatnonzero(new)
         count = np.diff(np.concatenate([first, [len(lo)]]))
+        return lo, hi, owner, forward, first, count
+
+    def _edge_neighbours(self):
+        """(t, u, same): triangles t and u share an edge, traversed the same way by both
+        when ``same``; and the number of edges of one triangle only."""
+        _, _, owner, forward, first, count = self._edges()
         pairs = first[count == 2]
         return owner[pairs], owner[pairs + 1], forward[pairs] == forward[pairs + 1], int(np.sum(count == 1))
 
@@ -165,16 +172,7 @@ class Surface:
                 f"{WELD_FRACTION:g} of the mesh's size ({self.weld_tolerance:.3g} m)")
 
     def _check_edges(self, open: bool):
-        tri = self.triangles
-        start = tri.reshape(-1)
-        end = tri[:, [1, 2, 0]].reshape(-1)
-        owner = np.repeat(np.arange(len(tri)), 3)
-        lo, hi = np.minimum(start, end), np.maximum(start, end)
-        order = np.lexsort((owner, hi, lo))
-        lo, hi, owner, forward = lo[order], hi[order], owner[order], (start < end)[order]
-        new = np.concatenate([[True], (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])])
-        first = np.flatnonzero(new)
-        count = np.diff(np.concatenate([first, [len(lo)]]))
+        lo, hi, owner, forward, first, count = self._edges()
         p = self.points
 
         def edge(k):            # as the triangle owner[k] traverses it

@@ -24,9 +24,10 @@ check that the codes timed alike states.
 
 ``--liggghts-run`` is the anchor's scratch folder (``SCRATCH`` of ``run.sh``), holding
 ``dense_N.restart`` and ``drum.stl``; without it LIGGGHTS is left out, as LAMMPS is
-without ``--lammps``.  Writes bench/results/peers.csv (code,law,walls,ranks,n,round,
-seconds,contacts_per_particle,mean_speed), LAMMPS's rows also as lammps_dense.csv
-(N,np,rep,loop_s), and prints the median, minimum and maximum of each.
+without ``--lammps``.  Writes bench/results/peers.csv (``--out``; code,law,walls,ranks,n,round,
+seconds,contacts_per_particle,mean_speed), LAMMPS's rows also into lammps_dense.csv
+(N,np,rep,loop_s,..., replacing the rows of the sizes timed), and prints the median,
+minimum and maximum of each.
 """
 from __future__ import annotations
 
@@ -113,6 +114,10 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--liggghts-run", type=Path, default=None, help="the anchor's run.sh scratch folder")
     ap.add_argument("--lammps", action="store_true", help="time LAMMPS too (lmp on the PATH)")
+    ap.add_argument("--out", type=Path, default=RESULTS / "peers.csv", help="the CSV of this sitting")
+    ap.add_argument("--laws", default="linear,hertz-mindlin", help="the contact laws to time (LAMMPS: linear)")
+    ap.add_argument("--walls", default="analytic,mesh", help="bfcdem's drums to time (a mesh bed is settled "
+                    "in the mesh: it must be cached or is settled first)")
     ap.add_argument("--lammps-ranks", default="1,2", help="comma-separated rank counts of the LAMMPS runs")
     args = ap.parse_args(argv)
     try:
@@ -121,18 +126,21 @@ def main(argv=None):
         ap.error(f"--n must be comma-separated integers; got {args.n!r}")
     if not ns or min(ns) <= 0 or args.rounds <= 0:
         ap.error("--n must list positive counts and --rounds be > 0")
-    runs = [("bfcdem", law, walls, 1) for law in ("linear", "hertz-mindlin") for walls in ("analytic", "mesh")]
+    laws, drums = args.laws.split(","), args.walls.split(",")
+    if not set(laws) <= {"linear", "hertz-mindlin"} or not set(drums) <= {"analytic", "mesh"}:
+        ap.error(f"--laws {args.laws!r} / --walls {args.walls!r}: allowed: linear, hertz-mindlin / analytic, mesh")
+    runs = [("bfcdem", law, walls, 1) for law in laws for walls in drums]
     if args.liggghts_run is not None:
         if shutil.which("liggghts") is None:
             ap.error("--liggghts-run: no liggghts on the PATH (the anchor's run.sh install stage puts it there)")
         missing = [n for n in ns if not (args.liggghts_run / f"dense_{n}.restart").exists()]
         if missing:
             ap.error(f"--liggghts-run: no dense_N.restart for N = {missing}; run the anchor's run.sh dense-settle")
-        runs += [("liggghts", law, "mesh", 1) for law in ("linear", "hertz-mindlin")]
+        runs += [("liggghts", law, "mesh", 1) for law in laws]
     if args.lammps:
         if shutil.which("lmp") is None:
             ap.error("--lammps: no lmp on the PATH (Debian's lammps package)")
-        runs += [("lammps", "linear", "analytic", int(p)) for p in args.lammps_ranks.split(",")]
+        runs += [("lammps", "linear", "analytic", int(p)) for p in args.lammps_ranks.split(",") if "linear" in laws]
     scratch = Path(tempfile.mkdtemp(prefix="peers-"))
     rows = []
     for rnd in range(1, args.rounds + 1):
@@ -148,16 +156,23 @@ def main(argv=None):
                 print(f"round {rnd} N={n} {code:8} {law:13} {walls:8} {ranks} {got['seconds']:.3f} s  "
                       f"{got['contacts_per_particle']:.3f} contacts/particle  {got['mean_speed']:.4f} m/s", flush=True)
     shutil.rmtree(scratch)
-    write(rows, ns, runs)
+    write(rows, ns, runs, args.out)
 
 
-def write(rows, ns, runs):
-    write_rows(RESULTS / "peers.csv", rows)
+def write(rows, ns, runs, out: Path):
+    write_rows(out, rows)
     lammps = [dict(N=r["n"], np=r["ranks"], rep=r["round"], loop_s=r["seconds"],
                    contacts_per_particle=round(r["contacts_per_particle"], 4), mean_speed=round(r["mean_speed"], 5))
               for r in rows if r["code"] == "lammps"]
     if lammps:
-        write_rows(RESULTS / "lammps_dense.csv", lammps)
+        # lammps_dense.csv keeps the other sizes' rows (from their own sittings)
+        path = RESULTS / "lammps_dense.csv"
+        sizes = {r["N"] for r in lammps}
+        kept = []
+        if path.exists():
+            with open(path, newline="") as f:
+                kept = [r for r in csv.DictReader(f) if int(r["N"]) not in sizes and set(r) == set(lammps[0])]
+        write_rows(path, sorted(kept + lammps, key=lambda r: (int(r["N"]), int(r["np"]), int(r["rep"]))))
     for n in ns:
         for run in runs:
             t = [r["seconds"] for r in rows if (r["code"], r["law"], r["walls"], r["ranks"], r["n"]) == (*run, n)]

@@ -21,7 +21,6 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np
 
 from particles.dem import DEM
 from particles.laws import ContactLaws, WallMaterial

@@ -56,9 +56,14 @@ class SnapshotSender:
             self.world.Recv(done, source=self.writer, tag=Tag.OUTPUT_FLUSHED)
 
     def close(self):
+        """End the output rank's loop, and wait until it has written its last files: a
+        compute rank that ended first with a non-zero code (a stopped run) would have the
+        launcher kill the output rank in the middle of them."""
         self._wait()
         end = np.array([0.0, 0.0, -1.0])
         self.world.Send(end, dest=self.writer, tag=Tag.OUTPUT_HEADER)
+        done = np.empty(1)
+        self.world.Recv(done, source=self.writer, tag=Tag.OUTPUT_CLOSED)
 
 
 def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None, title="",
@@ -105,3 +110,10 @@ def run_writer(world, compute_ranks: list[int], folder, species_names, drum=None
     if last is not None:
         bed_png(folder / "bed.png", last, species_names, drum=drum, title=title)
     return 0
+
+
+def release(world, compute_ranks: list[int]):
+    """Tell the compute ranks, waiting in :meth:`SnapshotSender.close`, that the output
+    rank has written everything and they may end."""
+    for r in compute_ranks:
+        world.Send(np.ones(1), dest=r, tag=Tag.OUTPUT_CLOSED)

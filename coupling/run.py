@@ -256,7 +256,7 @@ class OutputRankRun:
         self.case, self.job = case, job
 
     def run(self) -> RunOutcome:
-        from .output_rank import run_writer
+        from .output_rank import release, run_writer
         case, job = self.case, self.job
         recorder = _recorder(job.folder, case)
         # a signal stops the compute ranks, which checkpoint and then end the writer's loop
@@ -264,6 +264,7 @@ class OutputRankRun:
             run_writer(world(), list(range(job.writer_rank)), job.folder, [s.name for s in case.species],
                        drum=case.drum, title=f"{case.name}: final snapshot", recorder=recorder)
             analysis = _analysis(job.folder, case, recorder)
+            release(world(), list(range(job.writer_rank)))
         return RunOutcome("output written", case, rank=job.rank, folder=job.folder,
                           compute_ranks=job.compute_ranks, output_rank=True, analysis=analysis)
 

@@ -39,6 +39,7 @@ class Tag(enum.IntEnum):
     OUTPUT_FLOATS = 901
     OUTPUT_INTS = 902
     OUTPUT_FLUSHED = 903
+    OUTPUT_CLOSED = 904
 
 
 def pin_threads():

@@ -89,14 +89,7 @@ class SpeedGuard:
 
 def wall_speed(walls, grid=None) -> float:
     """The fastest point of any wall [m/s] (a drum's rim, a moving plane, a grid face, a mesh)."""
-    fastest = 0.0
-    for w in walls:
-        if hasattr(w, "angular_velocity") and hasattr(w, "diameter"):          # a drum
-            fastest = max(fastest, abs(w.angular_velocity) * 0.5 * w.diameter)
-        elif hasattr(w, "velocity") and not hasattr(w, "vertices"):            # a plane
-            fastest = max(fastest, float(np.linalg.norm(w.velocity)))
-        elif hasattr(w, "speed_bound"):                                         # a mesh
-            fastest = max(fastest, w.speed_bound())
+    fastest = max((w.fastest_speed() for w in walls), default=0.0)
     if grid is not None:
         import grids
         tri = grids.wall_triangles(grid)

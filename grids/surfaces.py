@@ -119,10 +119,15 @@ class Surface:
         agree = (agree + agree.T).tocsr()
         turned = np.zeros(T, bool)
         n_pieces, piece = connected_components(agree, directed=False)
-        for k in range(n_pieces):
-            order, parent = breadth_first_order(agree, int(np.flatnonzero(piece == k)[0]), directed=False)
-            for child in order[1:]:
-                turned[child] = turned[parent[child]] ^ (agree[parent[child], child] == 2)
+        _, seeds = np.unique(piece, return_index=True)
+        for seed in seeds:
+            order, parent = breadth_first_order(agree, int(seed), directed=False)
+            children = order[1:]
+            # each child turns as its parent does, and once more where they traverse
+            # their edge alike (the tree edges' flags looked up at once)
+            flips = np.asarray(agree[parent[children], children]).ravel() == 2
+            for child, flip in zip(children.tolist(), flips.tolist(), strict=True):
+                turned[child] = turned[parent[child]] ^ flip
         clash = np.flatnonzero(same ^ turned[t] ^ turned[u])
         if len(clash):
             raise SurfaceError(f"cannot be oriented {side}: triangles {int(t[clash[0]])} and {int(u[clash[0]])} "

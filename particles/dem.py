@@ -366,7 +366,7 @@ class DEM:
         lo, hi = np.minimum(lo, self.walls.lower), np.maximum(hi, self.walls.upper)
         extent = max(self._max_over_ranks(float(hi[k])) + self._max_over_ranks(-float(lo[k])) for k in range(3))
         extent = extent if math.isfinite(extent) and extent > 0.0 else 0.0     # no bodies and no finite walls
-        speed, walls = self._max_over_ranks(speed), self.walls.fastest_surface_speed()
+        speed, walls = self._max_over_ranks(speed), self.walls.fastest_speed()
         g = float(np.linalg.norm(self.gravity))
         bound = impact_speed_estimate(speed, walls, extent, g)
         return bound, (f"estimated from the particles' fastest initial speed {speed:.3g} m/s, a fall across the "

@@ -27,8 +27,8 @@ impact speed (the δ^{1/4} form of Tsuji et al. 1992).  :func:`hertz_collision`
 integrates that equation once, with the force clipped at zero as in the kernel, and
 :func:`hertz_damping` solves it for the c that restores e exactly.  LIGGGHTS's
 ``hertz`` uses the same form with the linear oscillator's coefficient,
-c = √5 (−ln e)/√(ln² e + π²) (:func:`liggghts_damping`), which restores a different e
-(0.8 gives 0.77 with the force clipped; ``docs/hertz_mindlin.md``).  The tangential
+c = √5 (−ln e)/√(ln² e + π²) (:func:`liggghts_damping`), which restores e only while the
+force may turn attractive: clipped, it restores 0.781 for 0.77 (``docs/hertz_mindlin.md``).  The tangential
 damping has the same ratio to its stiffness as LIGGGHTS's: C_t = C_n √(2 K_t/(3 K_n)).
 """
 from __future__ import annotations
@@ -61,7 +61,7 @@ LAWS = {
 
 #: the law of every built-in case (the paper's)
 DEFAULT_LAW = "linear"
-#: the smallest restitution the Hertz damping is solved for (c ≈ 14 there)
+#: the smallest restitution the Hertz damping is solved for (c ≈ 10.7 there)
 HERTZ_MIN_RESTITUTION = 0.01
 
 
@@ -135,11 +135,6 @@ class ContactLaws:
             if {x, y} == {a, b} and (x == y) == (a == b):
                 return law
         return self.law
-
-    @property
-    def names(self) -> set[str]:
-        """Every law in use."""
-        return {self.law, self.walls} | {law for _, _, law in self.pair_laws}
 
 
 def contact_laws(laws) -> ContactLaws:

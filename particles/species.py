@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .bundles import HertzMindlinOnly, LawTable, LinearOnly, PerPairLaws
 from .laws import DEFAULT_LAW, HERTZ_MINDLIN, LINEAR, check_elastic_constants, contact_laws, hertz_damping, law_named
 
 #: the masses a species may have [kg] (far beyond any grain; pairs of them still multiply finitely)
@@ -228,8 +229,6 @@ class ContactTables:
 
     def law_tables(self):
         """(particle–particle, particle–wall) ``LawTable`` bundles for the kernels."""
-        from .bundles import LawTable
-
         return (LawTable(law_kind(self.law), self.law, self.kn, self.kt, self.cn, self.ct, self.mu, self.mu_roll),
                 LawTable(law_kind(self.wall_law), self.wall_law, self.wall_kn, self.wall_kt, self.wall_cn,
                          self.wall_ct, self.wall_mu, self.wall_mu_roll))
@@ -242,8 +241,6 @@ class ContactTables:
 
 def law_kind(codes: np.ndarray):
     """The kind of a table of law codes: one law throughout, or several."""
-    from .bundles import HertzMindlinOnly, LinearOnly, PerPairLaws
-
     used = set(np.unique(codes).tolist())
     if used == {HERTZ_MINDLIN}:
         return HertzMindlinOnly(HERTZ_MINDLIN)
@@ -254,14 +251,12 @@ def law_kind(codes: np.ndarray):
 
 def elastic_force(law, stiffness, overlap):
     """The elastic normal force of contacts of law codes ``law`` (arrays alike)."""
-    from .laws import HERTZ_MINDLIN
     overlap = np.asarray(overlap, dtype=np.float64)
     return np.where(law == HERTZ_MINDLIN, stiffness * overlap**1.5, stiffness * overlap)
 
 
 def elastic_energy(law, stiffness, overlap):
     """The energy stored in normal springs: ½ k_n δ² (linear), (2/5) K_n δ^{5/2} (Hertz)."""
-    from .laws import HERTZ_MINDLIN
     overlap = np.asarray(overlap, dtype=np.float64)
     return np.where(law == HERTZ_MINDLIN, 0.4 * stiffness * overlap**2.5, 0.5 * stiffness * overlap**2)
 

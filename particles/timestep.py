@@ -55,12 +55,11 @@ class ContactMode:
 
 @dataclass(frozen=True)
 class HertzMode(ContactMode):
-    """A Hertz contact's normal mode, linearised at the peak overlap ``peak`` [m] of a
-    head-on impact at ``speed`` [m/s], which lasts ``duration`` [s]."""
+    """A Hertz contact's normal mode, linearised at the peak overlap of a head-on impact
+    at ``speed`` [m/s], which lasts ``duration`` [s]."""
 
     duration: float = 0.0
     speed: float = 0.0
-    peak: float = 0.0
     hertz_stiffness: float = 0.0     # K_n [N/m^{3/2}]
     hertz_damping: float = 0.0       # C_n [N s/m^{5/4}]
 
@@ -79,8 +78,8 @@ def _hertz_modes(label: str, kn, kt, cn, ct, m, e, speed: float) -> list[Contact
     s, q = math.sqrt(peak), peak**0.25
     modes = _linear_modes(label, 1.5 * kn * s, kt * s, cn * q, ct * q, m, e)
     duration = collision.duration * (m * m / (kn * kn * speed)) ** 0.2
-    return [HertzMode(**vars(modes[0]), duration=duration, speed=speed, peak=peak, hertz_stiffness=kn,
-                      hertz_damping=cn), modes[1]]
+    return [HertzMode(**vars(modes[0]), duration=duration, speed=speed, hertz_stiffness=kn, hertz_damping=cn),
+            modes[1]]
 
 
 def contact_modes(species: list[Species], tables: ContactTables, walls: bool = True,

@@ -116,6 +116,10 @@ class Plane:
         row[12:15] = _unit(self.normal, "plane normal")
         return [PLANE], [row]
 
+    def fastest_speed(self) -> float:
+        """The speed of the plane's surface [m/s] (it slides in its own plane)."""
+        return float(np.linalg.norm(_vec(self.velocity, "plane velocity")))
+
 
 @dataclass(frozen=True)
 class Drum:
@@ -163,6 +167,10 @@ class Drum:
             rows.append(disk)
         return [CYLINDER, DISK, DISK], rows
 
+    def fastest_speed(self) -> float:
+        """The speed of the drum's rim [m/s]."""
+        return abs(self.angular_velocity) * 0.5 * self.diameter
+
     def contains(self, position: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """True where a sphere lies wholly inside the drum."""
         c = _vec(self.centre, "drum centre")
@@ -203,7 +211,7 @@ class Triangles:
         rows[:, 9:18] = v.reshape(T, 9)
         return [TRIANGLE] * T, list(rows)
 
-    def speed_bound(self) -> float:
+    def fastest_speed(self) -> float:
         """The largest speed of any point of the mesh [m/s], at any time: |v| + |Ω × (x − o)|
         at its vertices (a rotation keeps each point's distance from its axis)."""
         _, rows = self.elements()
@@ -279,14 +287,9 @@ class WallSet:
         finite = self.element_type != PLANE
         return (points[finite] + reach[finite, None]).max(axis=0, initial=-np.inf)
 
-    def fastest_surface_speed(self) -> float:
-        """The fastest wall velocity v₀ + Ω × (x − origin) anywhere on a finite element,
-        or at a plane's point [m/s]."""
-        points, reach = self._reach()
-        p = self.element_params
-        arm = np.linalg.norm(points - p[:, 6:9], axis=1) + reach
-        speed = np.linalg.norm(p[:, 0:3], axis=1) + np.linalg.norm(p[:, 3:6], axis=1) * arm
-        return float(speed.max(initial=0.0))
+    def fastest_speed(self) -> float:
+        """The fastest point of any of the walls [m/s]."""
+        return max((wall.fastest_speed() for wall in self.walls), default=0.0)
 
 
 @njit(cache=True)

@@ -51,7 +51,9 @@ def fixed_point_quanta(force_limit: float, max_radius: float) -> tuple[float, fl
     return quantum, quantum * max_radius, force_limit
 
 
-@njit(cache=True)
+# inlined in numba's IR: compiled as a function of its own, LLVM left it a call per
+# contact, its tuples passed through memory (12 % of the pair kernel)
+@njit(cache=True, inline="always")
 def linear_contact(n, overlap, v, hist, h, coefficients, dt, update, spring_slides=False):
     """Force on A and the tangential force F_t of one contact, ((fx, fy, fz), (ftx, fty,
     ftz), f_n); updates ``hist[h]`` when ``update`` (else reports the force of the last
@@ -124,7 +126,7 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update, spring_slid
     return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz), (ftx, fty, ftz), fn
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update):
     """The Hertz–Mindlin law (``particles.laws``): the linear law's kernel with the
     stiffnesses K √δ and dampings C δ^{1/4} of the current overlap, from

@@ -340,7 +340,9 @@ BIN_MARGIN = 1e-6
 FOLD_ANGLE_DEGREES = 20.0
 
 
-@njit(cache=True)
+# the geometry is inlined in numba's IR where it is used: as calls, returning their
+# tuples through memory, they cost the wall kernel a quarter of its time
+@njit(cache=True, inline="always")
 def _closest_on_triangle(px, py, pz, P, e):
     """Closest point of triangle P[e, 9:18] to (px, py, pz) and where it lies
     (``FACE_REGION``, ``EDGE_REGION``, ``VERTEX_REGION``), by Ericson's region tests."""
@@ -382,7 +384,7 @@ def _closest_on_triangle(px, py, pz, P, e):
     return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, FACE_REGION
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _triangle_gap(P, e, x, y, z):
     """``element_gap`` of a triangle, plus the region of its closest point.  One-sided:
     a point behind the triangle (against its normal) is out of reach."""
@@ -399,7 +401,7 @@ def _triangle_gap(P, e, x, y, z):
     return dist, dx / dist, dy / dist, dz / dist, cx, cy, cz, region
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def element_gap(etype, P, e, x, y, z):
     """(signed gap between the element and a point, unit normal from the point to the
     element, contact point).  The sphere touches when gap < radius."""

@@ -241,8 +241,7 @@ class DEM:
         contact's history back (plus ``records`` from elsewhere: a migration, a checkpoint)."""
         records = self._records(records)
         st = self.state
-        # Morton order of cells about two diameters wide: neighbours close in memory
-        order = neighbours.spatial_order(st.position, 4.0 * float(st.radius.max(initial=0.0)) + self.skin)
+        order = neighbours.renumbering_order(st.position, float(st.radius.max(initial=0.0)))
         self._apply_order(order)
         self._build_lists(records)
 

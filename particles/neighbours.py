@@ -299,6 +299,15 @@ def spatial_order(position: np.ndarray, cell_size: float) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
+def renumbering_order(position: np.ndarray, max_radius: float) -> np.ndarray:
+    """The order a rebuild renumbers particles in: Morton order of cells one largest
+    diameter wide.  Cells that small order the particles within a neighbour cell too,
+    so a particle's contacts lie a few rows away: with cells two diameters wide (about
+    90 particles of a dense bed in arbitrary order) the pair kernel of a 100,000-particle
+    bed, whose data outgrow the core's cache, took about 8 % longer."""
+    return spatial_order(position, 2.0 * max_radius if max_radius > 0.0 else 1.0)
+
+
 #: a level's cell grid has at most max(MIN_CELL_CAP, CELLS_PER_PARTICLE · N) cells: a
 #: sparse bed (or one blown apart) gets larger cells instead of a grid that does not fit
 #: in memory (any cell at least 2 r_max + skin wide finds every pair)

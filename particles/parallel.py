@@ -316,7 +316,7 @@ class ParallelDEM(DEM):
         recs = self._records(records)
         owned, (held, sums), recs = self._migrate(recs)
         # owned particles in space-filling-curve order, for locality
-        order = neighbours.spatial_order(owned.position, 4.0 * self._max_radius + self.skin)
+        order = neighbours.renumbering_order(owned.position, self._max_radius)
         owned.reorder(order)
         held, sums = held[order], sums[order]
         self._add_ghosts(owned)

@@ -69,62 +69,59 @@ REBUILDS_PER_ROUND = 3
 # only to time the fixed-point conversion by difference; it is not product code.
 
 @njit(cache=True)
-def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt, first, last):
+def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt, lo, hi):
     position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
     radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
-    neighbour, reach, history, touching = pairs.neighbour, pairs.reach, pairs.history, pairs.touching
+    neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
     kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    n_contacts = 0
+    contact.mark_contacts(position, pairs, lo, hi, True)
+    n_contacts = contact.listed_contacts(touching, pairs.contacts)
     n_bad = 0
-    for i in range(first.shape[0]):
-        for k in range(first[i], last[i]):
-            j = neighbour[k]
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
-            dz = position[j, 2] - position[i, 2]
-            rsum = reach[k]
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 >= rsum * rsum:
-                if touching[k]:
-                    touching[k] = 0
-                continue
-            if ids[i] < ids[j]:
-                a, b = i, j
-            else:
-                a, b = j, i
-                dx, dy, dz = -dx, -dy, -dz
-            if not touching[k]:
-                relax_spring(history, k)
-                touching[k] = 1
-            dist = math.sqrt(d2)
-            inv = 1.0 / dist
-            n = (dx * inv, dy * inv, dz * inv)
-            overlap = rsum - dist
-            la = radius[a] - 0.5 * overlap
-            lb = radius[b] - 0.5 * overlap
-            v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
-            sa, sb = species[a], species[b]
-            coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
-            f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt, True)
-            n_contacts += 1
-            if fn > force_limit:
-                n_bad += 1
-                continue
-            ta = tangential_torque(n, ft, la)
-            tb = tangential_torque(n, ft, lb)
-            for c in range(3):
-                force[a, c] += f[c]
-                force[b, c] -= f[c]
-                torque[a, c] += ta[c]
-                torque[b, c] += tb[c]
-            roll = mu_roll[sa, sb]
-            if roll > 0.0 and fn > 0.0:
-                ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
-                w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
-                m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
-                for c in range(3):
-                    torque[a, c] += m[c]
-                    torque[b, c] -= m[c]
+    for c in range(n_contacts):
+        k = pairs.contacts[c]
+        i = row[k]
+        j = neighbour[k]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
+        dz = position[j, 2] - position[i, 2]
+        rsum = reach[k]
+        d2 = dx * dx + dy * dy + dz * dz
+        if ids[i] < ids[j]:
+            a, b = i, j
+        else:
+            a, b = j, i
+            dx, dy, dz = -dx, -dy, -dz
+        if not touching[k] & 1:
+            relax_spring(history, k)
+        touching[k] = 1
+        dist = math.sqrt(d2)
+        inv = 1.0 / dist
+        n = (dx * inv, dy * inv, dz * inv)
+        overlap = rsum - dist
+        la = radius[a] - 0.5 * overlap
+        lb = radius[b] - 0.5 * overlap
+        v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
+        sa, sb = species[a], species[b]
+        coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
+        f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt, True)
+        if fn > force_limit:
+            n_bad += 1
+            continue
+        ta = tangential_torque(n, ft, la)
+        tb = tangential_torque(n, ft, lb)
+        for q in range(3):
+            force[a, q] += f[q]
+            force[b, q] -= f[q]
+            torque[a, q] += ta[q]
+            torque[b, q] += tb[q]
+        roll = mu_roll[sa, sb]
+        if roll > 0.0 and fn > 0.0:
+            ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
+            w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
+            m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+            for q in range(3):
+                torque[a, q] += m[q]
+                torque[b, q] -= m[q]
     return n_contacts, n_bad
 
 
@@ -156,8 +153,10 @@ class KernelProbe:
         self.pointlike_bodies = self.bodies._replace(radius=np.zeros_like(st.radius))
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
-        self.rows = (p.row_start[:-1], p.row_start[1:])
-        self.no_rows = (p.row_start[:0], p.row_start[:0])
+        self.rows = (0, st.n)
+        # a list without entries: the call does no work (its time is the dispatch from Python)
+        self.no_rows = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
+                                  touching=p.touching[:0], contacts=p.contacts[:0])
         self.no_walls = w._replace(row_start=w.row_start[:1])
 
     def restore(self):
@@ -184,15 +183,13 @@ class KernelProbe:
     def kick(self, n=None):
         return kick_drift(self.bodies, self.sums, self.motion, self.dem.dt, self.dem.n_owned if n is None else n)
 
-    def pairs(self, pairs=None, rows=None):
-        first, last = rows or self.rows
+    def pairs(self, pairs=None):
         return contact.pair_forces(self.bodies, self.sums, pairs or self.dem.pairs, self.dem.pair_law, self.dem.dt,
-                                   first, last)
+                                   *self.rows)
 
-    def pairs_float(self, rows=None):
-        first, last = rows or self.rows
-        return pair_forces_float_sums(self.bodies, *self.float_sums, self.sums.force_limit, self.dem.pairs,
-                                      self.dem.pair_law, self.dem.dt, first, last)
+    def pairs_float(self, pairs=None):
+        return pair_forces_float_sums(self.bodies, *self.float_sums, self.sums.force_limit, pairs or self.dem.pairs,
+                                      self.dem.pair_law, self.dem.dt, *self.rows)
 
     def walls(self, bodies=None, walls=None):
         return walls_mod.wall_forces(bodies or self.bodies, self.sums, walls or self.dem.wall_list,
@@ -213,7 +210,7 @@ class KernelProbe:
         t["pairs_float"] = timed(self.pairs_float)
         t["walls_untouched"] = timed(lambda: self.walls(self.pointlike_bodies, self.untouched_walls))
         t["kick_empty"] = timed(lambda: self.kick(0))
-        t["pairs_empty"] = timed(lambda: self.pairs(rows=self.no_rows))
+        t["pairs_empty"] = timed(lambda: self.pairs(self.no_rows))
         t["pairs_float_empty"] = timed(lambda: self.pairs_float(self.no_rows))
         t["walls_empty"] = timed(lambda: self.walls(walls=self.no_walls))
         return t

@@ -58,10 +58,11 @@ class Motion(NamedTuple):
 class PairList(NamedTuple):
     row_start: np.ndarray        # (N + 1,) CSR half list
     neighbour: np.ndarray        # (K,) int32
+    row: np.ndarray              # (K,) int32, the row of each entry (i of the pair i, j)
     reach: np.ndarray            # (K,) r_i + r_j
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
-    ghost_split: np.ndarray      # (N,) first entry of row i that pairs with a ghost
+    contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
 
 
 class WallList(NamedTuple):

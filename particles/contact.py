@@ -268,17 +268,64 @@ def relax_spring(history, k):
     history[k, 2] = 0.0
 
 
+#: bit of ``PairList.touching`` that marks an entry in contact within a call
+IN_CONTACT = np.uint8(2)
+
+
+def partner_rows(part: int, n_owned: int, n: int) -> tuple[int, int]:
+    """[lo, hi): the larger row of the pairs a call evaluates (``ALL_PAIRS`` ...)."""
+    return ((0, n), (0, n_owned), (n_owned, n))[part]
+
+
+@njit(cache=True, error_model="numpy")
+def mark_contacts(position, pairs, lo, hi, update):
+    """Mark with ``IN_CONTACT`` the entries whose larger row lies in [lo, hi) and whose
+    spheres overlap; with ``update`` the others of that range stop touching.
+
+    One flat pass over the whole list, without a branch, so that it compiles to
+    vector code with gathers: rows hold about five entries, too few for a loop over a
+    row's entries to vectorize, and a contact among ~25 entries is a mispredicted
+    branch of its own.  ``touching``'s bit 0 (touching at the last evaluation) is kept
+    for the entries in contact: the next pass relaxes the spring of a contact that has
+    just begun."""
+    neighbour, row, reach, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.touching
+    for k in range(neighbour.shape[0]):
+        i = row[k]
+        j = neighbour[k]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
+        dz = position[j, 2] - position[i, 2]
+        r = reach[k]
+        larger = max(i, j)
+        in_range = (larger >= lo) & (larger < hi)
+        inside = (dx * dx + dy * dy + dz * dz < r * r) & in_range
+        keep = inside | (not in_range) | (not update)
+        touching[k] = (touching[k] & np.uint8(keep)) | (np.uint8(inside) * IN_CONTACT)
+
+
 @njit(cache=True)
-def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
-    """Add the particle–particle contacts of list entries first[i] <= k < last[i] of
-    every row i to the sums.  (A parallel step splits each row in two, the pairs with
-    ghosts last, and evaluates the first part while the ghosts are on their way; the
-    fixed-point sums make the split invisible in the result.)
+def listed_contacts(touching, out):
+    """The entries marked ``IN_CONTACT``, in list order, into ``out``; returns how many."""
+    count = 0
+    for k in range(touching.shape[0]):
+        out[count] = k
+        count += touching[k] >> 1
+    return count
+
+
+@njit(cache=True)
+def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
+    """Add the particle–particle contacts of the list entries whose larger row lies in
+    [lo, hi) to the sums (all rows: 0, N; a parallel step evaluates the pairs among
+    owned particles while the ghosts are on their way, then those with ghosts; the
+    fixed-point sums make the split invisible in the result).
 
     ``pairs.history[k]``: ξ of entry k, in the lower-id particle's frame, valid while
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
     byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
     so that the many entries not in contact need not look up the radius of j.
+    The entries in contact are found first (:func:`mark_contacts`), then evaluated
+    one after another from ``pairs.contacts``.
     Returns (number of contacts, number of forces beyond ``sums.force_limit``).
 
     With a ``report`` (a ``Report`` bundle) the springs and sums are left as they are
@@ -287,60 +334,57 @@ def pair_forces(bodies, sums, pairs, table, dt, first, last, report=None):
     step's own version, in which the report's branches do not exist."""
     position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
     radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
-    neighbour, reach, history, touching = pairs.neighbour, pairs.reach, pairs.history, pairs.touching
+    neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
     force, torque = sums.force, sums.torque
     kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    n_contacts = 0
+    update = report is None
+    if report is not None:
+        report.overlap[:] = 0.0
+        report.force[:] = 0.0
+    mark_contacts(position, pairs, lo, hi, update)
+    n_contacts = listed_contacts(touching, pairs.contacts)
     n_bad = 0
-    for i in range(first.shape[0]):
-        for k in range(first[i], last[i]):
-            j = neighbour[k]
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
-            dz = position[j, 2] - position[i, 2]
-            rsum = reach[k]
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 >= rsum * rsum:
-                if report is not None:
-                    record_contact(report, k, 0.0, (0.0, 0.0, 0.0))
-                elif touching[k]:
-                    touching[k] = 0
-                continue
-            # canonical orientation: A has the lower global id
-            if ids[i] < ids[j]:
-                a, b = i, j
-            else:
-                a, b = j, i
-                dx, dy, dz = -dx, -dy, -dz
-            if not touching[k]:            # a contact just begun: a relaxed spring
-                relax_spring(history, k)
-                if report is None:
-                    touching[k] = 1
-            dist = math.sqrt(d2)
-            inv = 1.0 / dist
-            n = (dx * inv, dy * inv, dz * inv)
-            overlap = rsum - dist
-            la = radius[a] - 0.5 * overlap
-            lb = radius[b] - 0.5 * overlap
-            v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
-            sa, sb = species[a], species[b]
-            coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
-            f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt,
-                                      report is None)
-            n_contacts += 1
-            if report is not None:         # (a branch numba removes from the step's version)
-                record_contact(report, k, overlap, f)
-                continue
-            if fn > sums.force_limit:
-                n_bad += 1
-                continue
-            _add_opposite(force, a, b, f, sums.inv_force_quantum)
-            add_fixed(torque, a, tangential_torque(n, ft, la), sums.inv_torque_quantum)
-            add_fixed(torque, b, tangential_torque(n, ft, lb), sums.inv_torque_quantum)
-            roll = mu_roll[sa, sb]
-            if roll > 0.0 and fn > 0.0:
-                ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
-                w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
-                m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
-                _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
+    for c in range(n_contacts):
+        k = pairs.contacts[c]
+        i = row[k]
+        j = neighbour[k]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
+        dz = position[j, 2] - position[i, 2]
+        rsum = reach[k]
+        d2 = dx * dx + dy * dy + dz * dz
+        # canonical orientation: A has the lower global id
+        if ids[i] < ids[j]:
+            a, b = i, j
+        else:
+            a, b = j, i
+            dx, dy, dz = -dx, -dy, -dz
+        if not touching[k] & 1:            # a contact just begun: a relaxed spring
+            relax_spring(history, k)
+        touching[k] = 1 if update else touching[k] & 1
+        dist = math.sqrt(d2)
+        inv = 1.0 / dist
+        n = (dx * inv, dy * inv, dz * inv)
+        overlap = rsum - dist
+        la = radius[a] - 0.5 * overlap
+        lb = radius[b] - 0.5 * overlap
+        v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
+        sa, sb = species[a], species[b]
+        coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
+        f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt, update)
+        if report is not None:             # (a branch numba removes from the step's version)
+            record_contact(report, k, overlap, f)
+            continue
+        if fn > sums.force_limit:
+            n_bad += 1
+            continue
+        _add_opposite(force, a, b, f, sums.inv_force_quantum)
+        add_fixed(torque, a, tangential_torque(n, ft, la), sums.inv_torque_quantum)
+        add_fixed(torque, b, tangential_torque(n, ft, lb), sums.inv_torque_quantum)
+        roll = mu_roll[sa, sb]
+        if roll > 0.0 and fn > 0.0:
+            ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
+            w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
+            m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+            _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
     return n_contacts, n_bad

@@ -197,33 +197,6 @@ def touching_records(pairs, ids):
 
 
 @njit(cache=True)
-def ghost_pairs_last(row_start, neighbour, n_owned, split):
-    """Reorder each row of a fresh half list so that its pairs with ghosts come last;
-    split[i] is where they start (row_start[i + 1] in a row without ghosts: with no
-    ghosts at all the list is left as it was).  Rows of ghosts hold only pairs with
-    ghosts (split[i] = row_start[i])."""
-    n = row_start.shape[0] - 1
-    width = 0
-    for i in range(n):
-        width = max(width, row_start[i + 1] - row_start[i])
-    row = np.empty(width, neighbour.dtype)
-    for i in range(n):
-        a, b = row_start[i], row_start[i + 1]
-        if i >= n_owned:
-            split[i] = a
-            continue
-        m = 0
-        for ghosts in range(2):             # owned neighbours first, then the ghosts
-            if ghosts:
-                split[i] = a + m
-            for k in range(a, b):
-                if (neighbour[k] >= n_owned) == (ghosts == 1):
-                    row[m] = neighbour[k]
-                    m += 1
-        neighbour[a:b] = row[: b - a]
-
-
-@njit(cache=True)
 def restore_records(pairs, hist, index_of_id, row_start, neighbour, history, touching):
     """Put contact records back into a list.  ``index_of_id[gid]`` is the particle's
     local index (−1 if it is not here); records whose pair is not in the list are

@@ -13,8 +13,8 @@ steps stay inside one numba call.  Per step:
 3. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
 4. meanwhile evaluate the pairs among owned particles and the wall contacts;
-5. wait for the ghosts, then evaluate the pairs with ghosts (``ghost_split`` onwards in
-   each row).
+5. wait for the ghosts, then evaluate the pairs with ghosts (those whose larger row is
+   a ghost's).
 
 The fixed-point sums make the order of 4 and 5 invisible in the result.
 """
@@ -119,6 +119,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     MPI error code)."""
     scratch = np.zeros(2)
     m = exchange.n_owned
+    n = bodies.position.shape[0]
     peers = exchange.peers.shape[0] > 0
     dt = motion.dt
     kick = first_kick
@@ -137,7 +138,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)
         if not peers:
-            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.row_start[:-1], pairs.row_start[1:])
+            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, 0, n)
             nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
             if bad + bad_w:
                 return step + 1, True, nc, nw, bad + bad_w, 0
@@ -145,13 +146,12 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
         nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
         sums.force[m:] = 0             # forces on ghosts are their owners' business
         sums.torque[m:] = 0
-        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.row_start[:-1], pairs.ghost_split)
+        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, 0, m)
         nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
         err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
-        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, pairs.ghost_split,
-                                          pairs.row_start[1:])
+        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, m, n)
         nc += nc_ghost
         if bad + bad_w + bad_ghost:
             return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0

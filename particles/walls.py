@@ -435,6 +435,40 @@ def element_gap(etype, P, e, x, y, z):
     return gap, nx, ny, nz, cx, cy, cz
 
 
+#: relative margin of :func:`clearly_apart`: far above the rounding of its tests, so it
+#: never turns away a candidate the exact geometry would find touching
+APART_MARGIN = 1e-9
+
+
+@njit(cache=True, inline="always")
+def clearly_apart(etype, P, e, x, y, z, r):
+    """True when a sphere of radius r at (x, y, z) cannot touch the element, by a test
+    cheaper than ``element_gap`` (no square root, no division): most wall candidates
+    are within the skin, not in contact, and their geometry is never used.  Planes and
+    disks are left to the exact test (it is as cheap)."""
+    if etype == CYLINDER:
+        # R − ρ ≥ r, with ρ² from the axis; the axial test is element_gap's own
+        rx, ry, rz = x - P[e, 9], y - P[e, 10], z - P[e, 11]
+        ax, ay, az = P[e, 12], P[e, 13], P[e, 14]
+        s = rx * ax + ry * ay + rz * az
+        if abs(s) > P[e, 16]:
+            return True
+        qx, qy, qz = rx - s * ax, ry - s * ay, rz - s * az
+        inner = P[e, 15] - r
+        return inner > 0.0 and qx * qx + qy * qy + qz * qz < inner * inner * (1.0 - APART_MARGIN)
+    if etype == TRIANGLE:
+        # behind the triangle (element_gap's own one-sided test), or farther from its
+        # plane than r
+        e1x, e1y, e1z = P[e, 12] - P[e, 9], P[e, 13] - P[e, 10], P[e, 14] - P[e, 11]
+        e2x, e2y, e2z = P[e, 15] - P[e, 9], P[e, 16] - P[e, 10], P[e, 17] - P[e, 11]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        side = (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz
+        return side < 0.0 or side * side > r * r * (nx * nx + ny * ny + nz * nz) * (1.0 + APART_MARGIN)
+    return False
+
+
 # -- candidate lists -------------------------------------------------------------------
 
 @njit(cache=True)
@@ -764,6 +798,9 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
         n_mesh = 0
         for j in range(m):
             e = element[k0 + j]
+            if clearly_apart(element_type[e], P, e, x, y, z, r):
+                accept[j] = False            # (its geometry is never read)
+                continue
             if element_type[e] == TRIANGLE:
                 gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
             else:

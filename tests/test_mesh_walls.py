@@ -33,6 +33,30 @@ def drum_mesh(cells_around, angular_velocity=0.0, cells_axial=9):
 
 # -- candidate search ------------------------------------------------------------------
 
+def test_the_quick_rejection_never_turns_away_a_touching_candidate():
+    """``walls.clearly_apart`` skips the exact geometry of candidates that cannot touch:
+    it must say so only where the exact gap is at least the radius, including spheres
+    that graze the element (gap within 1e-12 of r) and spheres behind triangles."""
+    rng = np.random.default_rng(11)
+    wt = grids.wall_triangles(grids.drum(cells_around=24))
+    ws = W.WallSet([mesh_wall(wt), Drum(D_DRUM, L_DRUM), Plane((0, 0, -0.02), (0, 0, 1))])
+    P, types = ws.element_params, ws.element_type
+    rejected = grazing = 0
+    for e in rng.choice(len(types), 400, replace=False).tolist() + [len(types) - 4 + q for q in range(4)]:
+        for _ in range(40):
+            x, y, z = rng.uniform(-0.5, 0.5, 3) * (L_DRUM + 0.01, D_DRUM + 0.01, D_DRUM + 0.01)
+            gap = W.element_gap(types[e], P, e, x, y, z)[0]
+            if gap >= 1e299:
+                continue
+            for r in (abs(gap) * (1 + rng.uniform(-0.5, 0.5)), abs(gap) * (1 + 1e-12), abs(gap) * (1 - 1e-12)):
+                apart = W.clearly_apart(types[e], P, e, x, y, z, r)
+                assert not (apart and r - gap > 0.0), (e, types[e], gap, r)
+                rejected += apart
+                grazing += r - gap > 0.0 and abs(r - gap) < 1e-12 * abs(gap) + 1e-300
+    assert rejected > 1000 and grazing > 100     # both sides of the test were exercised
+
+
+
 def test_binned_candidates_equal_brute_force():
     rng = np.random.default_rng(3)
     wt = grids.wall_triangles(grids.drum())                     # 8,640 triangles

@@ -74,8 +74,8 @@ def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt,
     radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
     neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
     kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    contact.mark_contacts(position, pairs, lo, hi, True)
-    n_contacts = contact.listed_contacts(touching, pairs.contacts)
+    contact.mark_contacts(position, pairs, lo, hi)
+    n_contacts = contact.listed_contacts(pairs.marks, pairs.contacts)
     n_bad = 0
     for c in range(n_contacts):
         k = pairs.contacts[c]
@@ -91,9 +91,9 @@ def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt,
         else:
             a, b = j, i
             dx, dy, dz = -dx, -dy, -dz
-        if not touching[k] & 1:
+        if not touching[k]:
             relax_spring(history, k)
-        touching[k] = 1
+            touching[k] = 1
         dist = math.sqrt(d2)
         inv = 1.0 / dist
         n = (dx * inv, dy * inv, dz * inv)
@@ -122,6 +122,7 @@ def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt,
             for q in range(3):
                 torque[a, q] += m[q]
                 torque[b, q] -= m[q]
+    contact.end_parted_contacts(pairs.marks, touching)
     return n_contacts, n_bad
 
 
@@ -156,7 +157,7 @@ class KernelProbe:
         self.rows = (0, st.n)
         # a list without entries: the call does no work (its time is the dispatch from Python)
         self.no_rows = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
-                                  touching=p.touching[:0], contacts=p.contacts[:0])
+                                  touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0])
         self.no_walls = w._replace(row_start=w.row_start[:1])
 
     def restore(self):

@@ -63,6 +63,7 @@ class PairList(NamedTuple):
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
     contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
+    marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks
 
 
 class WallList(NamedTuple):

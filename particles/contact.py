@@ -268,27 +268,21 @@ def relax_spring(history, k):
     history[k, 2] = 0.0
 
 
-#: bit of ``PairList.touching`` that marks an entry in contact within a call
-IN_CONTACT = np.uint8(2)
-
-
-def partner_rows(part: int, n_owned: int, n: int) -> tuple[int, int]:
-    """[lo, hi): the larger row of the pairs a call evaluates (``ALL_PAIRS`` ...)."""
-    return ((0, n), (0, n_owned), (n_owned, n))[part]
+#: ``PairList.marks`` of an entry in a force call: its spheres overlap (1), they do not
+#: (0), or the entry is not among the call's rows (2)
+MARK_CONTACT, MARK_NOT_CALLED = np.uint8(1), np.uint8(2)
 
 
 @njit(cache=True, error_model="numpy")
-def mark_contacts(position, pairs, lo, hi, update):
-    """Mark with ``IN_CONTACT`` the entries whose larger row lies in [lo, hi) and whose
-    spheres overlap; with ``update`` the others of that range stop touching.
+def mark_contacts(position, pairs, lo, hi):
+    """``pairs.marks`` of every entry for a call on the entries whose larger row lies
+    in [lo, hi).
 
-    One flat pass over the whole list, without a branch, so that it compiles to
-    vector code with gathers: rows hold about five entries, too few for a loop over a
-    row's entries to vectorize, and a contact among ~25 entries is a mispredicted
-    branch of its own.  ``touching``'s bit 0 (touching at the last evaluation) is kept
-    for the entries in contact: the next pass relaxes the spring of a contact that has
-    just begun."""
-    neighbour, row, reach, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.touching
+    One flat pass over the whole list that only stores, without a branch: rows hold
+    about five entries, too few for a loop over a row's entries to run well (its exit
+    is mispredicted at every row), and a contact among ~25 entries is a mispredicted
+    branch of its own."""
+    neighbour, row, reach, marks = pairs.neighbour, pairs.row, pairs.reach, pairs.marks
     for k in range(neighbour.shape[0]):
         i = row[k]
         j = neighbour[k]
@@ -297,20 +291,28 @@ def mark_contacts(position, pairs, lo, hi, update):
         dz = position[j, 2] - position[i, 2]
         r = reach[k]
         larger = max(i, j)
-        in_range = (larger >= lo) & (larger < hi)
-        inside = (dx * dx + dy * dy + dz * dz < r * r) & in_range
-        keep = inside | (not in_range) | (not update)
-        touching[k] = (touching[k] & np.uint8(keep)) | (np.uint8(inside) * IN_CONTACT)
+        called = (larger >= lo) & (larger < hi)
+        inside = (dx * dx + dy * dy + dz * dz < r * r) & called
+        marks[k] = np.uint8(inside) + MARK_NOT_CALLED * np.uint8(not called)
 
 
 @njit(cache=True)
-def listed_contacts(touching, out):
-    """The entries marked ``IN_CONTACT``, in list order, into ``out``; returns how many."""
+def listed_contacts(marks, out):
+    """The entries marked ``MARK_CONTACT``, in list order, into ``out``; returns how many."""
     count = 0
-    for k in range(touching.shape[0]):
+    for k in range(marks.shape[0]):
         out[count] = k
-        count += touching[k] >> 1
+        count += marks[k] & MARK_CONTACT
     return count
+
+
+@njit(cache=True)
+def end_parted_contacts(marks, touching):
+    """The call's entries not in contact stop touching (their springs are relaxed when
+    they touch again); the others keep their flag."""
+    for k in range(marks.shape[0]):
+        m = marks[k]
+        touching[k] &= (m | (m >> 1)) & MARK_CONTACT
 
 
 @njit(cache=True)
@@ -324,8 +326,8 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
     byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
     so that the many entries not in contact need not look up the radius of j.
-    The entries in contact are found first (:func:`mark_contacts`), then evaluated
-    one after another from ``pairs.contacts``.
+    The entries in contact are found first (:func:`mark_contacts`, listed in
+    ``pairs.contacts``), then evaluated one after another.
     Returns (number of contacts, number of forces beyond ``sums.force_limit``).
 
     With a ``report`` (a ``Report`` bundle) the springs and sums are left as they are
@@ -341,8 +343,8 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
     if report is not None:
         report.overlap[:] = 0.0
         report.force[:] = 0.0
-    mark_contacts(position, pairs, lo, hi, update)
-    n_contacts = listed_contacts(touching, pairs.contacts)
+    mark_contacts(position, pairs, lo, hi)
+    n_contacts = listed_contacts(pairs.marks, pairs.contacts)
     n_bad = 0
     for c in range(n_contacts):
         k = pairs.contacts[c]
@@ -359,9 +361,10 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
         else:
             a, b = j, i
             dx, dy, dz = -dx, -dy, -dz
-        if not touching[k] & 1:            # a contact just begun: a relaxed spring
+        if not touching[k]:                # a contact just begun: a relaxed spring
             relax_spring(history, k)
-        touching[k] = 1 if update else touching[k] & 1
+            if update:
+                touching[k] = 1
         dist = math.sqrt(d2)
         inv = 1.0 / dist
         n = (dx * inv, dy * inv, dz * inv)
@@ -387,4 +390,6 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
             w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
             m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
             _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
+    if update:
+        end_parted_contacts(pairs.marks, touching)
     return n_contacts, n_bad

@@ -263,7 +263,7 @@ class DEM:
                                   "(run on more ranks or with a smaller skin)")
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
         self.pairs = PairList(row_start, neighbour, row, reach, np.zeros((k, 3)), np.zeros(k, np.uint8),
-                              np.empty(k, np.int32))
+                              np.empty(k, np.int32), np.empty(k, np.uint8))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
         ws = self.walls

@@ -69,13 +69,12 @@ REBUILDS_PER_ROUND = 3
 # only to time the fixed-point conversion by difference; it is not product code.
 
 @njit(cache=True)
-def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt, lo, hi):
+def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt):
     position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
     radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
     neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
     kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    contact.mark_contacts(position, pairs, lo, hi)
-    n_contacts = contact.listed_contacts(pairs.marks, pairs.contacts)
+    n_contacts = contact.find_contacts(position, pairs, contact.ALL_PAIRS, True)
     n_bad = 0
     for c in range(n_contacts):
         k = pairs.contacts[c]
@@ -154,10 +153,10 @@ class KernelProbe:
         self.pointlike_bodies = self.bodies._replace(radius=np.zeros_like(st.radius))
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
-        self.rows = (0, st.n)
         # a list without entries: the call does no work (its time is the dispatch from Python)
         self.no_rows = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
-                                  touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0])
+                                  touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0],
+                                  ghost_entries=p.ghost_entries[:0])
         self.no_walls = w._replace(row_start=w.row_start[:1])
 
     def restore(self):
@@ -186,11 +185,11 @@ class KernelProbe:
 
     def pairs(self, pairs=None):
         return contact.pair_forces(self.bodies, self.sums, pairs or self.dem.pairs, self.dem.pair_law, self.dem.dt,
-                                   *self.rows)
+                                   contact.ALL_PAIRS)
 
     def pairs_float(self, pairs=None):
         return pair_forces_float_sums(self.bodies, *self.float_sums, self.sums.force_limit, pairs or self.dem.pairs,
-                                      self.dem.pair_law, self.dem.dt, *self.rows)
+                                      self.dem.pair_law, self.dem.dt)
 
     def walls(self, bodies=None, walls=None):
         return walls_mod.wall_forces(bodies or self.bodies, self.sums, walls or self.dem.wall_list,

@@ -64,6 +64,7 @@ class PairList(NamedTuple):
     touching: np.ndarray         # (K,) uint8
     contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
     marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks
+    ghost_entries: np.ndarray    # (G,) int32 the entries of pairs with a ghost (none serially)
 
 
 class WallList(NamedTuple):

@@ -268,32 +268,37 @@ def relax_spring(history, k):
     history[k, 2] = 0.0
 
 
-#: ``PairList.marks`` of an entry in a force call: its spheres overlap (1), they do not
-#: (0), or the entry is not among the call's rows (2)
+#: the list entries a call of :func:`pair_forces` evaluates: all of them; those among
+#: owned particles (a parallel step, while the ghosts are on their way); those with a
+#: ghost (``PairList.ghost_entries``, once the ghosts have arrived)
+ALL_PAIRS, OWNED_PAIRS, GHOST_PAIRS = 0, 1, 2
+#: ``PairList.marks`` of an entry: its spheres overlap (1), they do not (0), or the entry
+#: is not among the call's (2)
 MARK_CONTACT, MARK_NOT_CALLED = np.uint8(1), np.uint8(2)
 
 
-@njit(cache=True, error_model="numpy")
-def mark_contacts(position, pairs, lo, hi):
-    """``pairs.marks`` of every entry for a call on the entries whose larger row lies
-    in [lo, hi).
+@njit(cache=True, inline="always")
+def _overlaps(position, pairs, k):
+    i = pairs.row[k]
+    j = pairs.neighbour[k]
+    dx = position[j, 0] - position[i, 0]
+    dy = position[j, 1] - position[i, 1]
+    dz = position[j, 2] - position[i, 2]
+    r = pairs.reach[k]
+    return dx * dx + dy * dy + dz * dz < r * r
+
+
+@njit(cache=True)
+def mark_contacts(position, pairs):
+    """``pairs.marks`` of every entry: overlapping or not.
 
     One flat pass over the whole list that only stores, without a branch: rows hold
     about five entries, too few for a loop over a row's entries to run well (its exit
     is mispredicted at every row), and a contact among ~25 entries is a mispredicted
     branch of its own."""
-    neighbour, row, reach, marks = pairs.neighbour, pairs.row, pairs.reach, pairs.marks
-    for k in range(neighbour.shape[0]):
-        i = row[k]
-        j = neighbour[k]
-        dx = position[j, 0] - position[i, 0]
-        dy = position[j, 1] - position[i, 1]
-        dz = position[j, 2] - position[i, 2]
-        r = reach[k]
-        larger = max(i, j)
-        called = (larger >= lo) & (larger < hi)
-        inside = (dx * dx + dy * dy + dz * dz < r * r) & called
-        marks[k] = np.uint8(inside) + MARK_NOT_CALLED * np.uint8(not called)
+    marks = pairs.marks
+    for k in range(marks.shape[0]):
+        marks[k] = np.uint8(_overlaps(position, pairs, k))
 
 
 @njit(cache=True)
@@ -316,18 +321,48 @@ def end_parted_contacts(marks, touching):
 
 
 @njit(cache=True)
-def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
-    """Add the particle–particle contacts of the list entries whose larger row lies in
-    [lo, hi) to the sums (all rows: 0, N; a parallel step evaluates the pairs among
-    owned particles while the ghosts are on their way, then those with ghosts; the
-    fixed-point sums make the split invisible in the result).
+def listed_ghost_contacts(position, pairs, update):
+    """The ghost entries in contact into ``pairs.contacts`` (how many); with ``update``
+    the others stop touching.  (They are few, at the sub-domain's faces.)"""
+    count = 0
+    for q in range(pairs.ghost_entries.shape[0]):
+        k = pairs.ghost_entries[q]
+        inside = _overlaps(position, pairs, k)
+        pairs.contacts[count] = k
+        count += inside
+        if update:
+            pairs.touching[k] &= np.uint8(inside)
+    return count
+
+
+@njit(cache=True)
+def find_contacts(position, pairs, part, update):
+    """The entries of ``part`` in contact, listed in ``pairs.contacts``; returns how many.
+    With ``update`` the entries of ``part`` that have parted stop touching: at once for
+    ghost entries, by :func:`end_parted_contacts` after the evaluation for the others
+    (whose flags the evaluation still reads)."""
+    if part == GHOST_PAIRS:
+        return listed_ghost_contacts(position, pairs, update)
+    mark_contacts(position, pairs)
+    if part == OWNED_PAIRS:
+        for k in pairs.ghost_entries:
+            pairs.marks[k] = MARK_NOT_CALLED
+    return listed_contacts(pairs.marks, pairs.contacts)
+
+
+@njit(cache=True)
+def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
+    """Add the particle–particle contacts of the list entries of ``part`` (``ALL_PAIRS``
+    ...; a parallel step evaluates the pairs among owned particles while the ghosts are
+    on their way, then those with ghosts: the fixed-point sums make the split invisible
+    in the result) to the sums.
 
     ``pairs.history[k]``: ξ of entry k, in the lower-id particle's frame, valid while
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
     byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
     so that the many entries not in contact need not look up the radius of j.
-    The entries in contact are found first (:func:`mark_contacts`, listed in
-    ``pairs.contacts``), then evaluated one after another.
+    The entries in contact are found first (:func:`find_contacts`), then evaluated
+    one after another.
     Returns (number of contacts, number of forces beyond ``sums.force_limit``).
 
     With a ``report`` (a ``Report`` bundle) the springs and sums are left as they are
@@ -343,8 +378,7 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
     if report is not None:
         report.overlap[:] = 0.0
         report.force[:] = 0.0
-    mark_contacts(position, pairs, lo, hi)
-    n_contacts = listed_contacts(pairs.marks, pairs.contacts)
+    n_contacts = find_contacts(position, pairs, part, update)
     n_bad = 0
     for c in range(n_contacts):
         k = pairs.contacts[c]
@@ -390,6 +424,6 @@ def pair_forces(bodies, sums, pairs, table, dt, lo, hi, report=None):
             w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
             m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
             _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
-    if update:
+    if update and part != GHOST_PAIRS:
         end_parted_contacts(pairs.marks, touching)
     return n_contacts, n_bad

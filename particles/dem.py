@@ -262,8 +262,9 @@ class DEM:
             raise SimulationError(f"{k} neighbour-list entries on one rank; allowed: fewer than 2**31 "
                                   "(run on more ranks or with a smaller skin)")
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
+        ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
         self.pairs = PairList(row_start, neighbour, row, reach, np.zeros((k, 3)), np.zeros(k, np.uint8),
-                              np.empty(k, np.int32), np.empty(k, np.uint8))
+                              np.empty(k, np.int32), np.empty(k, np.uint8), ghost_entries)
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
         ws = self.walls
@@ -303,7 +304,7 @@ class DEM:
             self.torque_acc[self.n_owned:] = 0
         bodies, sums, p = self.bodies, self.sums, self.pairs
         self.walls.place(self.step_count * self.dt)
-        nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, 0, self.state.n)
+        nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, contact.ALL_PAIRS)
         nw, bad_w = walls_mod.wall_forces(bodies, sums, self.wall_list, self.wall_law, self.dt)
         if external and self.external_forces:
             self.external_force[:] = 0.0
@@ -435,7 +436,7 @@ class DEM:
         """The contacts in force now (overlap > 0), with the forces last applied."""
         st, p, wl = self.state, self.pairs, self.wall_list
         pair_report = Report(np.zeros((len(p.neighbour), 3)), np.zeros(len(p.neighbour)))
-        contact.pair_forces(self.bodies, self.sums, p, self.pair_law, self.dt, 0, st.n, pair_report)
+        contact.pair_forces(self.bodies, self.sums, p, self.pair_law, self.dt, contact.ALL_PAIRS, pair_report)
         wall_report = Report(np.zeros((len(wl.element), 3)), np.zeros(len(wl.element)))
         walls_mod.wall_forces(self.bodies, self.sums, wl, self.wall_law, self.dt, wall_report)
         pf, po = pair_report

@@ -13,8 +13,7 @@ steps stay inside one numba call.  Per step:
 3. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
 4. meanwhile evaluate the pairs among owned particles and the wall contacts;
-5. wait for the ghosts, then evaluate the pairs with ghosts (those whose larger row is
-   a ghost's).
+5. wait for the ghosts, then evaluate the pairs with ghosts (``PairList.ghost_entries``).
 
 The fixed-point sums make the order of 4 and 5 invisible in the result.
 """
@@ -23,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .contact import pair_forces
+from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, pair_forces
 from .integrate import kick_drift
 from .walls import place_moving_triangles, wall_forces
 
@@ -119,7 +118,6 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     MPI error code)."""
     scratch = np.zeros(2)
     m = exchange.n_owned
-    n = bodies.position.shape[0]
     peers = exchange.peers.shape[0] > 0
     dt = motion.dt
     kick = first_kick
@@ -138,7 +136,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)
         if not peers:
-            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, 0, n)
+            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, ALL_PAIRS)
             nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
             if bad + bad_w:
                 return step + 1, True, nc, nw, bad + bad_w, 0
@@ -146,12 +144,12 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
         nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
         sums.force[m:] = 0             # forces on ghosts are their owners' business
         sums.torque[m:] = 0
-        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, 0, m)
+        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, OWNED_PAIRS)
         nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
         err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
-        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, m, n)
+        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, GHOST_PAIRS)
         nc += nc_ghost
         if bad + bad_w + bad_ghost:
             return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0

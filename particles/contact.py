@@ -112,13 +112,14 @@ def linear_contact(n, overlap, v, hist, h, coefficients, dt, update, spring_slid
             ftx *= ratio
             fty *= ratio
             ftz *= ratio
-            # the spring length the slider allows
+            # the spring length the slider allows (one division, off the force's path)
+            compliance = -1.0 / kt
             if spring_slides:
-                sx, sy, sz = -ftx / kt, -fty / kt, -ftz / kt
+                sx, sy, sz = ftx * compliance, fty * compliance, ftz * compliance
             else:
-                sx = -(ftx + ct * vtx) / kt
-                sy = -(fty + ct * vty) / kt
-                sz = -(ftz + ct * vtz) / kt
+                sx = (ftx + ct * vtx) * compliance
+                sy = (fty + ct * vty) * compliance
+                sz = (ftz + ct * vtz) * compliance
     if update:
         hist[h, 0] = sx
         hist[h, 1] = sy

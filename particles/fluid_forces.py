@@ -52,7 +52,7 @@ __all__ = [
     "oesterle_bui_dinh_lift_coefficient",
     "stokes_torque_factor", "dennis_singh_ingham_torque_factor",
     "dennis_singh_ingham_torque_coefficient",
-    "fluid_force_kernel", "make_fluid_force_kernel", "law_codes", "FluidForceModel",
+    "fluid_force_on", "fluid_force_kernel", "make_fluid_force_kernel", "law_codes", "FluidForceModel",
 ]
 
 
@@ -196,6 +196,75 @@ def law_codes(drag: str, lift: str, torque: str) -> tuple[int, int, int]:
 
 # ----------------------------------------------------------------------------- kernel
 
+@njit(cache=True, inline="always")
+def fluid_force_on(drag_law, lift_law, torque_law, buoyancy, fluid_velocity, fluid_vorticity, velocity,
+                   angular_velocity, r, fluid_density, fluid_viscosity, gravity):
+    """(F_D + F_LR + F_B, T_L) on one sphere of radius ``r``, as two 3-tuples, from the
+    fluid's and the sphere's velocity and spin and the gravity (3-tuples: numba's
+    inliner would reference-count arrays); the laws by their codes.
+
+    The one place the laws are evaluated: :func:`fluid_force_kernel` and the coupling's
+    fused update (``coupling.fluid_coupling``) both inline it, so their forces agree to
+    the bit.  T_L is zero without a torque law.
+    """
+    rho = fluid_density
+    mu = fluid_viscosity
+    d = 2.0 * r
+    # u_r = u_f − v_p
+    urx = fluid_velocity[0] - velocity[0]
+    ury = fluid_velocity[1] - velocity[1]
+    urz = fluid_velocity[2] - velocity[2]
+    # Ω = ½ ω_f − ω_p
+    ox = 0.5 * fluid_vorticity[0] - angular_velocity[0]
+    oy = 0.5 * fluid_vorticity[1] - angular_velocity[1]
+    oz = 0.5 * fluid_vorticity[2] - angular_velocity[2]
+    speed = math.sqrt(urx * urx + ury * ury + urz * urz)
+    spin = math.sqrt(ox * ox + oy * oy + oz * oz)
+    reynolds = rho * d * speed / mu
+    rotational_reynolds = rho * d * d * spin / mu
+
+    # drag  F_D = 3π μ d f(Re_p) u_r
+    if drag_law == 0:
+        f = stokes_drag_factor(reynolds)
+    else:
+        f = schiller_naumann_drag_factor(reynolds)
+    drag = 3.0 * math.pi * mu * d * f
+    fx = drag * urx
+    fy = drag * ury
+    fz = drag * urz
+
+    # lift  F_LR = (π/8) ρ_f d³ g (Ω × u_r)
+    if lift_law != 0 and speed > 0.0 and spin > 0.0:
+        if lift_law == 1:
+            g = rubinow_keller_lift_factor(reynolds, rotational_reynolds)
+        else:
+            g = oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds)
+        lift = 0.125 * math.pi * rho * d * d * d * g
+        fx += lift * (oy * urz - oz * ury)
+        fy += lift * (oz * urx - ox * urz)
+        fz += lift * (ox * ury - oy * urx)
+
+    # buoyancy  F_B = −ρ_f V g
+    if buoyancy != 0:
+        displaced_mass = rho * (4.0 / 3.0) * math.pi * r * r * r
+        fx -= displaced_mass * gravity[0]
+        fy -= displaced_mass * gravity[1]
+        fz -= displaced_mass * gravity[2]
+
+    # damping torque  T_L = 8π μ r³ h(Re_R) Ω
+    tx = ty = tz = 0.0
+    if torque_law != 0:
+        if torque_law == 1:
+            h = stokes_torque_factor(rotational_reynolds)
+        else:
+            h = dennis_singh_ingham_torque_factor(rotational_reynolds)
+        damping = 8.0 * math.pi * mu * r * r * r * h
+        tx = damping * ox
+        ty = damping * oy
+        tz = damping * oz
+    return (fx, fy, fz), (tx, ty, tz)
+
+
 @njit(cache=True)
 def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
                        fluid_velocity, fluid_vorticity, velocity, angular_velocity,
@@ -213,66 +282,22 @@ def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
     literally(lift_law)
     literally(torque_law)
     literally(buoyancy)
-    rho = fluid_density
-    mu = fluid_viscosity
+    g = (gravity[0], gravity[1], gravity[2])
     for p in range(radius.shape[0]):
-        r = radius[p]
-        d = 2.0 * r
-        # u_r = u_f − v_p
-        urx = fluid_velocity[p, 0] - velocity[p, 0]
-        ury = fluid_velocity[p, 1] - velocity[p, 1]
-        urz = fluid_velocity[p, 2] - velocity[p, 2]
-        # Ω = ½ ω_f − ω_p
-        ox = 0.5 * fluid_vorticity[p, 0] - angular_velocity[p, 0]
-        oy = 0.5 * fluid_vorticity[p, 1] - angular_velocity[p, 1]
-        oz = 0.5 * fluid_vorticity[p, 2] - angular_velocity[p, 2]
-        speed = math.sqrt(urx * urx + ury * ury + urz * urz)
-        spin = math.sqrt(ox * ox + oy * oy + oz * oz)
-        reynolds = rho * d * speed / mu
-        rotational_reynolds = rho * d * d * spin / mu
-
-        # drag  F_D = 3π μ d f(Re_p) u_r
-        if drag_law == 0:
-            f = stokes_drag_factor(reynolds)
-        else:
-            f = schiller_naumann_drag_factor(reynolds)
-        drag = 3.0 * math.pi * mu * d * f
-        fx = drag * urx
-        fy = drag * ury
-        fz = drag * urz
-
-        # lift  F_LR = (π/8) ρ_f d³ g (Ω × u_r)
-        if lift_law != 0 and speed > 0.0 and spin > 0.0:
-            if lift_law == 1:
-                g = rubinow_keller_lift_factor(reynolds, rotational_reynolds)
-            else:
-                g = oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds)
-            lift = 0.125 * math.pi * rho * d * d * d * g
-            fx += lift * (oy * urz - oz * ury)
-            fy += lift * (oz * urx - ox * urz)
-            fz += lift * (ox * ury - oy * urx)
-
-        # buoyancy  F_B = −ρ_f V g
-        if buoyancy != 0:
-            displaced_mass = rho * (4.0 / 3.0) * math.pi * r * r * r
-            fx -= displaced_mass * gravity[0]
-            fy -= displaced_mass * gravity[1]
-            fz -= displaced_mass * gravity[2]
-
-        force_out[p, 0] += fx
-        force_out[p, 1] += fy
-        force_out[p, 2] += fz
-
-        # damping torque  T_L = 8π μ r³ h(Re_R) Ω
+        force, torque = fluid_force_on(
+            drag_law, lift_law, torque_law, buoyancy,
+            (fluid_velocity[p, 0], fluid_velocity[p, 1], fluid_velocity[p, 2]),
+            (fluid_vorticity[p, 0], fluid_vorticity[p, 1], fluid_vorticity[p, 2]),
+            (velocity[p, 0], velocity[p, 1], velocity[p, 2]),
+            (angular_velocity[p, 0], angular_velocity[p, 1], angular_velocity[p, 2]),
+            radius[p], fluid_density, fluid_viscosity, g)
+        force_out[p, 0] += force[0]
+        force_out[p, 1] += force[1]
+        force_out[p, 2] += force[2]
         if torque_law != 0:
-            if torque_law == 1:
-                h = stokes_torque_factor(rotational_reynolds)
-            else:
-                h = dennis_singh_ingham_torque_factor(rotational_reynolds)
-            damping = 8.0 * math.pi * mu * r * r * r * h
-            torque_out[p, 0] += damping * ox
-            torque_out[p, 1] += damping * oy
-            torque_out[p, 2] += damping * oz
+            torque_out[p, 0] += torque[0]
+            torque_out[p, 1] += torque[1]
+            torque_out[p, 2] += torque[2]
 
 
 def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterle-bui-dinh",

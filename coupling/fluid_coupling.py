@@ -23,17 +23,28 @@ Without a grid the fluid fills all space and an analytic flow (``fluid.UniformFl
 ``fluid.PoiseuilleFlow``, ...) is evaluated exactly at the particles (``method="exact"``);
 with a grid, ``"exact"`` takes the flow's own values inside the grid instead of the
 interpolated node values.  Scripts reach all this through ``Simulation.add_fluid``.
+
+On a grid ("mapped", "physical") one update is one compiled pass over the owned
+particles, :func:`fluid_update_kernel`: each is located from its cached guess,
+the fluid interpolated there, the laws evaluated and the force and torque added
+straight into the DEM's held ``external_force``/``external_torque`` rows, with the
+same arithmetic as ``ParticleSampler.sample`` followed by ``FluidForceModel.add_to``
+(the same inlined functions: the forces agree to the bit).  Only the rare particles
+not found from their guess come back to Python, to be tried again from their
+nearest grid nodes.
 """
 from __future__ import annotations
 
 import inspect
 import math
+from functools import cache
 
 import numpy as np
+from numba import literally, njit
 
-from grids import MultiBlockGrid, NodeFields, ParticleSampler
-from grids.sampling import LocationCache
-from particles.fluid_forces import FluidForceModel
+from grids import MultiBlockGrid, NodeFields, ParticleSampler, sampling
+from grids.sampling import FAILED, INSIDE, LocationCache
+from particles.fluid_forces import FluidForceModel, fluid_force_on, law_codes
 from particles.neighbours import index_of_ids
 
 MAX_INTERVAL = 50
@@ -143,6 +154,126 @@ def check_script_step(sim, coupling: FluidCoupling) -> None:
         raise ValueError(f"add_fluid: {exc}") from None
 
 
+# ------------------------------------------------------------------ the fused update
+
+#: the grid methods' codes in the compiled kernels
+_METHOD_CODE = {"mapped": 0, "physical": 1}
+#: particles located before their laws are evaluated (fluid_update_kernel)
+_CHUNK = 64
+
+
+@njit(cache=True, error_model="numpy")
+def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, block, cell, local, bodies, n,
+                        fluid_density, fluid_viscosity, gravity, force_out, torque_out, missed, missed_status):
+    """One coupling update of the first ``n`` particles of ``bodies`` in one pass.
+
+    Each particle is located from its guess (block, cell, local: the location cache's
+    arrays, updated in place), u_f and ω_f are interpolated there (``method`` 0
+    mapped, 1 physical) and the force and torque of the laws (codes as
+    ``fluid_force_kernel``'s) are added to its rows of ``force_out``/``torque_out``.
+    A particle not found inside its guess's cell or by the walk gets nothing: its row
+    goes to ``missed`` and its status to ``missed_status`` (the caller tries it again
+    from its nearest nodes).  Returns the number missed.
+
+    The codes and method are compile-time constants (``literally``): one cached
+    specialisation per combination, as ``fluid_force_kernel``.
+    """
+    literally(drag_law)
+    literally(lift_law)
+    literally(torque_law)
+    literally(buoyancy)
+    literally(method)
+    rec, phys, dims, offset = grid.record, grid.physical, grid.dims, grid.offset
+    position, velocity, spin, radius = bodies.position, bodies.velocity, bodies.angular_velocity, bodies.radius
+    g = (gravity[0], gravity[1], gravity[2])
+    coef = np.empty((8, 3))
+    move = np.empty(3, dtype=np.int64)
+    c = np.empty(3, dtype=np.int64)
+    s = np.empty(3)
+    # the laws run over a chunk of located particles at a time: the libm calls they
+    # make (pow, exp) clobber every floating-point register, which one loop also
+    # holding the location's state would spill and reload around each call
+    rows = np.empty(_CHUNK, dtype=np.int64)
+    fluid_at = np.empty((_CHUNK, 6))
+    n_missed = 0
+    for start in range(0, n, _CHUNK):
+        located = 0
+        for p in range(start, min(start + _CHUNK, n)):
+            b = block[p]
+            x0 = position[p, 0]
+            x1 = position[p, 1]
+            x2 = position[p, 2]
+            st = INSIDE
+            if b < 0:
+                st = FAILED
+            else:
+                # the fast path of grids.sampling._locate_kernel, written out (helpers
+                # taking these arrays would cost numba's reference counting per call)
+                for d in range(3):
+                    c[d] = cell[p, d]
+                    s[d] = 0.5
+                nj = dims[b, 1]
+                nk = dims[b, 2]
+                base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+                sampling.trilinear_coefficients(rec, base, nj * nk, nk, coef)
+                converged = sampling.newton(coef, x0, x1, x2, s)
+                outcome = sampling.fast_path_outcome(converged, s[0], s[1], s[2], c[0], c[1], c[2],
+                                                     dims[b, 0] - 2, nj - 2, nk - 2)
+                if outcome != sampling.LOCATED_CLEAR:
+                    st, b = sampling.settle(x0, x1, x2, b, c, s, outcome, local[p], grid, coef, move)
+                    nj = dims[b, 1]
+                    nk = dims[b, 2]
+                    base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+                block[p] = b
+                for d in range(3):
+                    cell[p, d] = c[d]
+                    local[p, d] = s[d]
+            if st != INSIDE:
+                missed[n_missed] = p
+                missed_status[n_missed] = st
+                n_missed += 1
+                continue
+            if method == 0:
+                u, w = sampling.interpolate_mapped(rec, base, nj * nk, nk, s)
+            else:
+                u, w = sampling.interpolate_physical(phys, base, nj * nk, nk, s)
+            rows[located] = p
+            for d in range(3):
+                fluid_at[located, d] = u[d]
+                fluid_at[located, 3 + d] = w[d]
+            located += 1
+        for q in range(located):
+            p = rows[q]
+            force, torque = fluid_force_on(drag_law, lift_law, torque_law, buoyancy,
+                                           (fluid_at[q, 0], fluid_at[q, 1], fluid_at[q, 2]),
+                                           (fluid_at[q, 3], fluid_at[q, 4], fluid_at[q, 5]),
+                                           (velocity[p, 0], velocity[p, 1], velocity[p, 2]),
+                                           (spin[p, 0], spin[p, 1], spin[p, 2]),
+                                           radius[p], fluid_density, fluid_viscosity, g)
+            force_out[p, 0] += force[0]
+            force_out[p, 1] += force[1]
+            force_out[p, 2] += force[2]
+            if torque_law != 0:
+                torque_out[p, 0] += torque[0]
+                torque_out[p, 1] += torque[1]
+                torque_out[p, 2] += torque[2]
+    return n_missed
+
+
+@cache
+def _update_for_codes(drag_law: int, lift_law: int, torque_law: int, with_buoyancy: int, method: int):
+    """:func:`fluid_update_kernel` with the codes baked in: a thin wrapper compiled once
+    per process (closures are not cached on disk); the kernel comes from the cache."""
+    @njit
+    def update(grid, block, cell, local, bodies, n, fluid_density, fluid_viscosity, gravity, force_out, torque_out,
+               missed, missed_status):
+        return fluid_update_kernel(drag_law, lift_law, torque_law, with_buoyancy, method, grid, block, cell, local,
+                                   bodies, n, fluid_density, fluid_viscosity, gravity, force_out, torque_out,
+                                   missed, missed_status)
+
+    return update
+
+
 def _is_analytic(flow) -> bool:
     return hasattr(flow, "velocity") and hasattr(flow, "vorticity") and callable(flow.velocity)
 
@@ -203,6 +334,9 @@ class FluidCoupling:
         self.sampler = None if grid is None else ParticleSampler(grid, self.fields)
         self._cache = None
         self._cache_ids = None
+        self._unplaced = None       # rows of the cache with no guess yet (None: none)
+        self._missed = np.empty(0, dtype=np.int64)          # the fused update's misses, reused
+        self._missed_status = np.empty(0, dtype=np.int64)
         self._field_step = 0
         self.evaluations = 0
 
@@ -250,11 +384,15 @@ class FluidCoupling:
 
     def _location_cache(self, dem, n: int) -> LocationCache:
         """The per-particle location guesses, following the particles through renumbering
-        and migration by their global ids."""
+        and migration by their global ids.  The common case, the same particles in the
+        same rows as last time, is one comparison of the ids; otherwise the guesses are
+        carried over by id and the rows of particles new here are noted in
+        ``_unplaced`` (block −1 until they are cold-started)."""
         ids = dem.state.ids[:n]
-        if self._cache is not None and self._cache_ids is not None and np.array_equal(self._cache_ids, ids):
+        if self._cache is not None and np.array_equal(self._cache_ids, ids):
             return self._cache
         fresh = LocationCache.cold(n)
+        known = np.zeros(n, bool)
         if self._cache is not None and len(self._cache_ids):
             where = index_of_ids(self._cache_ids, size=max(int(ids.max(initial=0)), int(self._cache_ids.max())) + 1)
             old = where[ids]
@@ -263,7 +401,57 @@ class FluidCoupling:
             fresh.cell[known] = self._cache.cell[old[known]]
             fresh.local[known] = self._cache.local[old[known]]
         self._cache, self._cache_ids = fresh, ids.copy()
+        self._unplaced = np.flatnonzero(fresh.block < 0) if not known.all() else None
         return fresh
+
+    def _add_on_grid(self, dem, n: int) -> None:
+        """The forces of the grid methods into ``dem.external_force/torque[:n]``: the
+        fused kernel, then the particles it missed (tried again from their nearest
+        nodes; still outside: nothing acts, not even buoyancy)."""
+        st = dem.state
+        model = self.model
+        method = _METHOD_CODE[self.method]
+        if dem.external_force.shape[0] < n or dem.external_torque.shape[0] < n:    # the kernel writes rows < n
+            raise ValueError(f"the engine holds external forces for {dem.external_force.shape[0]} particles and owns "
+                             f"{n}; allowed: one row per particle (DEM.enable_external_forces)")
+        cache = self._location_cache(dem, n)
+        if self._unplaced is not None:
+            self.sampler.cold_start(st.position[:n], cache, self._unplaced)
+            self._unplaced = None
+        if len(self._missed) < n:
+            self._missed = np.empty(n, dtype=np.int64)
+            self._missed_status = np.empty(n, dtype=np.int64)
+        stop = self.outside == "error"
+        if stop:            # a stopped update adds nothing: keep what it adds to
+            held = dem.external_force[:n].copy(), dem.external_torque[:n].copy()
+        update = _update_for_codes(*law_codes(model.drag, model.lift, model.torque), int(model.buoyancy), method)
+        n_missed = update(self.sampler.arrays, cache.block, cache.cell, cache.local, dem.bodies, n,
+                          float(model.fluid.density), float(model.fluid.viscosity), dem.gravity,
+                          dem.external_force, dem.external_torque, self._missed, self._missed_status)
+        outside_rows = self._missed[:0]
+        if n_missed:
+            rows = self._missed[:n_missed].copy()
+            status, u, w = self.sampler.confirm(st.position[:n], cache, rows, self._missed_status[:n_missed], method)
+            self.sampler.warn_unsettled(status, stacklevel=2)
+            found = status == INSIDE
+            if found.any():
+                at = rows[found]
+                force, torque = np.zeros((len(at), 3)), np.zeros((len(at), 3))
+                model.add_to(np.ascontiguousarray(u[found]), np.ascontiguousarray(w[found]), st.velocity[at],
+                             st.angular_velocity[at], st.radius[at], st.mass[at], dem.gravity, force, torque)
+                dem.external_force[at] += force
+                dem.external_torque[at] += torque
+            outside_rows = rows[~found]
+        # collective on MPI ranks: every rank takes part, outside particles or not
+        if stop and (len(outside_rows) or hasattr(dem, "comm")):
+            from .guards import RunStopped, stop_on_first
+            outside = np.zeros(n, bool)
+            outside[outside_rows] = True
+            try:
+                stop_on_first(dem, outside, lambda row: "has left the grid, not through an inlet or outlet")
+            except RunStopped:
+                dem.external_force[:n], dem.external_torque[:n] = held
+                raise
 
     def __call__(self, dem):
         st = dem.state
@@ -273,6 +461,10 @@ class FluidCoupling:
             self._field_step = step
             self.fields = self._fields_at(dem.time)
             self.sampler = ParticleSampler(self.grid, self.fields)
+        if self.grid is not None and self.method in _METHOD_CODE:
+            self._add_on_grid(dem, n)
+            self.evaluations += 1
+            return
         u, w, inside = self._sample(dem, n)
         if not np.all(inside):
             if self.outside == "error":

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -51,11 +52,25 @@ METHODS = ("mapped", "physical")
 _REC = 18
 
 
+class GridArrays(NamedTuple):
+    """The arrays of a grid and its fields that the location and interpolation kernels
+    read, in one bundle (numba passes a named tuple of arrays as its members)."""
+
+    record: np.ndarray      # (nodes, 18): x, U = C·u_f, Γ = C·ω, C row-major
+    physical: np.ndarray    # (nodes, 6): u_f, ω
+    dims: np.ndarray        # (blocks, 3) int64: nodes along i, j, k
+    offset: np.ndarray      # (blocks,) int64: the block's first node
+    kinds: np.ndarray       # (blocks, 6) int64: each face's kind (_KIND_CODE)
+    nb_block: np.ndarray    # (blocks, 6) int64: the block across a connection, −1 elsewhere
+    nb_perm: np.ndarray     # (blocks, 6, 3, 3) int64: the connection's index permutation
+    nb_off: np.ndarray      # (blocks, 6, 3) int64: and offset
+
+
 # ============================================================================ kernels
 
 
 @numba.njit(cache=True, inline="always")
-def _trilinear_coefficients(rec, base, si, sj, coef):
+def trilinear_coefficients(rec, base, si, sj, coef):
     """coef[0..7, d]: x_d(s,t,r) = c0 + c1 s + c2 t + c3 r + c4 st + c5 sr + c6 tr + c7 str."""
     n000 = base
     n100 = base + si
@@ -108,7 +123,7 @@ def _scaled_product(adj, v0, v1, v2, scale):
 
 
 @numba.njit(cache=True, inline="always")
-def _newton(coef, x0, x1, x2, s):
+def newton(coef, x0, x1, x2, s):
     """Solve the cell's trilinear map x(s) = x_p for s (in place). Returns True when
     converged; stops early (False) when the iterate is clearly outside the cell."""
     for it in range(_MAX_NEWTON):
@@ -253,7 +268,7 @@ def _cross_connection(b, cell, s, move, dims, kinds, nb_block, nb_perm, nb_off):
 
 
 @numba.njit(cache=True)
-def _walk(x0, x1, x2, b, cell, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move):
+def _walk(x0, x1, x2, b, cell, s, grid, coef, move):
     """Locate one point starting from block b, cell (in/out) and local s (in/out).
     Returns (status, block).
 
@@ -262,13 +277,14 @@ def _walk(x0, x1, x2, b, cell, s, rec, dims, offset, kinds, nb_block, nb_perm, n
     other start nodes by the caller). A walk that keeps pressing against such a face
     while sliding along it (far points, whose extended trilinear maps do not converge)
     also ends outside."""
+    rec, dims, offset, kinds = grid.record, grid.dims, grid.offset, grid.kinds
     pressed = 0
     for _ in range(_MAX_WALK):
         nj = dims[b, 1]
         nk = dims[b, 2]
         base = offset[b] + (cell[0] * nj + cell[1]) * nk + cell[2]
-        _trilinear_coefficients(rec, base, nj * nk, nk, coef)
-        converged = _newton(coef, x0, x1, x2, s)
+        trilinear_coefficients(rec, base, nj * nk, nk, coef)
+        converged = newton(coef, x0, x1, x2, s)
         if not _requested_moves(s, move):
             return (INSIDE if converged else FAILED), b
         against, outside = _against_closed_face(b, cell, s, move, dims, kinds, converged)
@@ -279,7 +295,7 @@ def _walk(x0, x1, x2, b, cell, s, rec, dims, offset, kinds, nb_block, nb_perm, n
             return OUTSIDE, b
         if _move_within_block(b, cell, s, move, dims):
             continue
-        b_next = _cross_connection(b, cell, s, move, dims, kinds, nb_block, nb_perm, nb_off)
+        b_next = _cross_connection(b, cell, s, move, dims, kinds, grid.nb_block, grid.nb_perm, grid.nb_off)
         if b_next < 0:
             return OUTSIDE, b
         b = b_next
@@ -308,8 +324,8 @@ def _trilinear(values, column, nodes, weights):
 
 
 @numba.njit(cache=True, inline="always")
-def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
-    """U, Γ, C trilinear in mapped space; u = C_p⁻¹ U_p, ω = C_p⁻¹ Γ_p."""
+def interpolate_mapped(rec, base, si, sj, s):
+    """U, Γ, C trilinear in mapped space; returns (u, ω) = (C_p⁻¹ U_p, C_p⁻¹ Γ_p), two 3-tuples."""
     n, w = _cell_corners(base, si, sj, s)
     u0, u1, u2 = _trilinear(rec, 3, n, w), _trilinear(rec, 4, n, w), _trilinear(rec, 5, n, w)
     g0, g1, g2 = _trilinear(rec, 6, n, w), _trilinear(rec, 7, n, w), _trilinear(rec, 8, n, w)
@@ -318,27 +334,51 @@ def _interpolate_mapped(rec, base, si, sj, s, out_u, out_w, p):
     m20, m21, m22 = _trilinear(rec, 15, n, w), _trilinear(rec, 16, n, w), _trilinear(rec, 17, n, w)
     adj = _adjugate(m00, m01, m02, m10, m11, m12, m20, m21, m22)
     inv = 1.0 / (m00 * adj[0] + m01 * adj[3] + m02 * adj[6])   # expanded along the first row
-    out_u[p, 0], out_u[p, 1], out_u[p, 2] = _scaled_product(adj, u0, u1, u2, inv)
-    out_w[p, 0], out_w[p, 1], out_w[p, 2] = _scaled_product(adj, g0, g1, g2, inv)
+    return _scaled_product(adj, u0, u1, u2, inv), _scaled_product(adj, g0, g1, g2, inv)
 
 
 @numba.njit(cache=True, inline="always")
-def _interpolate_physical(phys, base, si, sj, s, out_u, out_w, p):
-    """u_f and ω trilinear in the cell's isoparametric coordinates."""
+def interpolate_physical(phys, base, si, sj, s):
+    """u_f and ω trilinear in the cell's isoparametric coordinates (two 3-tuples)."""
     n, w = _cell_corners(base, si, sj, s)
-    for d in range(3):
-        out_u[p, d] = _trilinear(phys, d, n, w)
-        out_w[p, d] = _trilinear(phys, 3 + d, n, w)
+    return ((_trilinear(phys, 0, n, w), _trilinear(phys, 1, n, w), _trilinear(phys, 2, n, w)),
+            (_trilinear(phys, 3, n, w), _trilinear(phys, 4, n, w), _trilinear(phys, 5, n, w)))
+
+
+# The location of one point is split in two: the fast path, Newton from the centre of
+# the cached cell, written out in each kernel's loop (numba's inliner reference-counts
+# every array handed to an inlined helper: one helper for the whole location more than
+# doubled its time), and settle, a call made for the few points the fast path does not
+# place.  LOCATED_CLEAR, LOCATED_NEAR_FACE, NOT_IN_CELL: the fast path's outcomes.
+LOCATED_CLEAR, LOCATED_NEAR_FACE, NOT_IN_CELL = 0, 1, 2
+
+
+@numba.njit(cache=True, inline="always")
+def fast_path_outcome(converged, s0, s1, s2, c0, c1, c2, last0, last1, last2):
+    """The fast path's outcome from Newton's (``converged``, local s) in cell c, whose
+    block has cells 0..last along each axis: inside and clear of the FACE_BAND of
+    the faces to the neighbouring cells, inside but within the band, or not inside.
+    (Scalars: arrays handed to an inlined helper are reference-counted.)"""
+    if not converged:
+        return NOT_IN_CELL
+    lo = min(s0, s1, s2)
+    hi = max(s0, s1, s2)
+    if not (lo >= -EPS_INSIDE and hi <= 1.0 + EPS_INSIDE):     # (a NaN is not inside)
+        return NOT_IN_CELL
+    if ((s0 > 1.0 - FACE_BAND and c0 < last0) or (s0 < -FACE_BAND and c0 > 0)
+            or (s1 > 1.0 - FACE_BAND and c1 < last1) or (s1 < -FACE_BAND and c1 > 0)
+            or (s2 > 1.0 - FACE_BAND and c2 < last2) or (s2 < -FACE_BAND and c2 > 0)):
+        return LOCATED_NEAR_FACE
+    return LOCATED_CLEAR
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds, nb_block, nb_perm, nb_off,
-                   method, out_u, out_w):
-    """Locate every particle from its cached guess; method 0 mapped, 1 physical,
-    −1 locate only. Updates blk, cell, local in place.
-
-    Fast path: Newton in the cached cell; only when the point has left it does the
-    walk (:func:`_walk`) run.
+def settle(x0, x1, x2, b, c, s, outcome, guess, grid, coef, move):
+    """Place a point the fast path did not: walk from the cached local coordinates
+    ``guess`` (3,) when it is not in its cached cell, then move a point within
+    FACE_BAND of a face between two cells to the upper cell and solve it again from
+    that cell's centre.  c and s (in/out) are its cell and local coordinates; returns
+    (status, block).
 
     The answer depends on the point only, never on the cached guess: Newton starts from
     the cell centre, a point within FACE_BAND of a face between two cells of a block
@@ -347,6 +387,48 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
     block.)  The last bits of the mapped coordinates would otherwise depend
     on each particle's history, which differs between runs on different numbers of MPI
     ranks, and the runs would part (chaotically) after a few seconds."""
+    rec, dims, offset = grid.record, grid.dims, grid.offset
+    st = INSIDE
+    resolve = False
+    if outcome == NOT_IN_CELL:
+        for d in range(3):
+            s[d] = guess[d]
+        st, b = _walk(x0, x1, x2, b, c, s, grid, coef, move)
+        resolve = True
+    if st == INSIDE:
+        for _ in range(3):
+            # a point within FACE_BAND of a face between two cells takes the upper
+            # cell, whichever cell its Newton iteration ran in (a band far wider than
+            # round-off, so the choice is the same from either side)
+            for d in range(3):
+                if s[d] > 1.0 - FACE_BAND and c[d] < dims[b, d] - 2:
+                    c[d] += 1
+                    resolve = True
+                elif s[d] < -FACE_BAND and c[d] > 0:
+                    c[d] -= 1
+                    resolve = True
+            if not resolve:
+                break
+            resolve = False
+            nj = dims[b, 1]
+            nk = dims[b, 2]
+            base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
+            trilinear_coefficients(rec, base, nj * nk, nk, coef)
+            for d in range(3):
+                s[d] = 0.5
+            newton(coef, x0, x1, x2, s)
+    return st, b
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _locate_kernel(pos, blk, cell, local, status, grid, method, out_u, out_w):
+    """Locate every particle from its cached guess; method 0 mapped, 1 physical,
+    −1 locate only. Updates blk, cell, local in place; rows of points not inside are
+    NaN.
+
+    Fast path: Newton from the centre of the cached cell; only when the point is not
+    clear inside it does :func:`settle` (the walk) run."""
+    rec, phys, dims, offset = grid.record, grid.physical, grid.dims, grid.offset
     coef = np.empty((8, 3))
     move = np.empty(3, dtype=np.int64)
     c = np.empty(3, dtype=np.int64)
@@ -357,50 +439,25 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
         if b < 0:
             status[p] = FAILED
             continue
-        for d in range(3):
-            c[d] = cell[p, d]
-            s[d] = 0.5
         x0 = pos[p, 0]
         x1 = pos[p, 1]
         x2 = pos[p, 2]
+        # the fast path (as in coupling.fluid_coupling.fluid_update_kernel)
+        for d in range(3):
+            c[d] = cell[p, d]
+            s[d] = 0.5
         nj = dims[b, 1]
         nk = dims[b, 2]
         base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
-        _trilinear_coefficients(rec, base, nj * nk, nk, coef)
-        st = FAILED
-        resolve = False
-        if _newton(coef, x0, x1, x2, s):
-            lo = min(s[0], s[1], s[2])
-            hi = max(s[0], s[1], s[2])
-            if lo >= -EPS_INSIDE and hi <= 1.0 + EPS_INSIDE:
-                st = INSIDE
-        if st != INSIDE:
-            for d in range(3):
-                s[d] = local[p, d]
-            st, b = _walk(x0, x1, x2, b, c, s, rec, dims, offset, kinds, nb_block, nb_perm, nb_off, coef, move)
-            resolve = True
-        if st == INSIDE:
-            for _ in range(3):
-                # a point within FACE_BAND of a face between two cells takes the upper
-                # cell, whichever cell its Newton iteration ran in (a band far wider than
-                # round-off, so the choice is the same from either side)
-                for d in range(3):
-                    if s[d] > 1.0 - FACE_BAND and c[d] < dims[b, d] - 2:
-                        c[d] += 1
-                        resolve = True
-                    elif s[d] < -FACE_BAND and c[d] > 0:
-                        c[d] -= 1
-                        resolve = True
-                if not resolve:
-                    break
-                resolve = False
-                nj = dims[b, 1]
-                nk = dims[b, 2]
-                base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
-                _trilinear_coefficients(rec, base, nj * nk, nk, coef)
-                for d in range(3):
-                    s[d] = 0.5
-                _newton(coef, x0, x1, x2, s)
+        trilinear_coefficients(rec, base, nj * nk, nk, coef)
+        outcome = fast_path_outcome(newton(coef, x0, x1, x2, s), s[0], s[1], s[2], c[0], c[1], c[2],
+                                    dims[b, 0] - 2, nj - 2, nk - 2)
+        st = INSIDE
+        if outcome != LOCATED_CLEAR:
+            st, b = settle(x0, x1, x2, b, c, s, outcome, local[p], grid, coef, move)
+            nj = dims[b, 1]
+            nk = dims[b, 2]
+            base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
         status[p] = st
         blk[p] = b
         for d in range(3):
@@ -413,13 +470,13 @@ def _locate_kernel(pos, blk, cell, local, status, rec, phys, dims, offset, kinds
                 out_u[p, d] = nan
                 out_w[p, d] = nan
             continue
-        nj = dims[b, 1]
-        nk = dims[b, 2]
-        base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
         if method == 0:
-            _interpolate_mapped(rec, base, nj * nk, nk, s, out_u, out_w, p)
+            u, w = interpolate_mapped(rec, base, nj * nk, nk, s)
         else:
-            _interpolate_physical(phys, base, nj * nk, nk, s, out_u, out_w, p)
+            u, w = interpolate_physical(phys, base, nj * nk, nk, s)
+        for d in range(3):
+            out_u[p, d] = u[d]
+            out_w[p, d] = w[d]
 
 
 @numba.njit(cache=True)
@@ -544,13 +601,14 @@ class ParticleSampler:
                     self.nb_block[i, f] = grid.block_index(c.neighbour)
                     self.nb_perm[i, f] = c.permutation
                     self.nb_off[i, f] = c.offset
+        self.arrays = GridArrays(rec, phys, self.dims, self.offset, self.kinds, self.nb_block, self.nb_perm,
+                                 self.nb_off)
         self._tree = cKDTree(rec[:, 0:3])
         self._cache: LocationCache | None = None
 
     # ------------------------------------------------------------ internals
     def _kernel(self, pos, cache, status, method, out_u, out_w):
-        _locate_kernel(pos, cache.block, cache.cell, cache.local, status, self._rec, self._phys, self.dims,
-                       self.offset, self.kinds, self.nb_block, self.nb_perm, self.nb_off, method, out_u, out_w)
+        _locate_kernel(pos, cache.block, cache.cell, cache.local, status, self.arrays, method, out_u, out_w)
 
     def _cold_start(self, pos, cache, index, rank=0):
         if len(index) == 0:
@@ -563,6 +621,52 @@ class ParticleSampler:
         local = np.empty((len(index), 3))
         _first_guess(np.ascontiguousarray(pos[index]), nearest, self._rec, self.dims, self.offset, blk, cell, local)
         cache.block[index], cache.cell[index], cache.local[index] = blk, cell, local
+
+    def cold_start(self, positions, cache: LocationCache, rows) -> None:
+        """First guesses (KD-tree + eq. 3) for these rows of the cache, in place."""
+        self._cold_start(positions, cache, rows)
+
+    def confirm(self, positions, cache: LocationCache, rows, status, method: int):
+        """Points of these rows that were not found inside from their cached guess
+        (``status`` theirs, INSIDE = 0 excluded), tried again from their nearest nodes
+        (coincident nodes of other blocks too).  Returns (status, u_f, ω_f) of the rows;
+        those found have their cache rows updated.  ``method``: 0 mapped, 1 physical,
+        −1 locate only (u_f, ω_f then meaningless)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        status = np.array(status, dtype=np.int64)
+        out_u = np.full((len(rows), 3), np.nan)
+        out_w = np.full((len(rows), 3), np.nan)
+        bad = np.arange(len(rows))
+        for rank in range(_CONFIRM_CANDIDATES):
+            if len(bad) == 0:
+                break
+            at = rows[bad]
+            sub = cache.take(at)
+            self._cold_start(positions[at], sub, np.arange(len(at)), rank=rank)
+            st = np.empty(len(at), dtype=np.int64)
+            su = np.empty((len(at), 3))
+            sw = np.empty((len(at), 3))
+            _locate_kernel(np.ascontiguousarray(positions[at]), sub.block, sub.cell, sub.local, st, self.arrays,
+                           method, su, sw)
+            ok = st == INSIDE
+            found = at[ok]
+            cache.block[found], cache.cell[found], cache.local[found] = sub.block[ok], sub.cell[ok], sub.local[ok]
+            status[bad[ok]] = INSIDE
+            out_u[bad[ok]], out_w[bad[ok]] = su[ok], sw[ok]
+            # a walk that ended outside outranks one that did not settle
+            rest = bad[~ok]
+            status[rest] = np.minimum(status[rest], st[~ok])
+            bad = rest
+        return status, out_u, out_w
+
+    @staticmethod
+    def warn_unsettled(status, stacklevel: int = 2) -> None:
+        """A RuntimeWarning counting the points whose walk did not settle, if any
+        (``stacklevel`` as for ``warnings.warn``, counted from the caller)."""
+        failed = int(np.count_nonzero(status == FAILED))
+        if failed:
+            warnings.warn(f"{failed} points could not be located (walk did not settle); reported as outside",
+                          RuntimeWarning, stacklevel=stacklevel + 1)
 
     def _run(self, pos, cache, method):
         pos = np.ascontiguousarray(pos, dtype=np.float64)
@@ -577,31 +681,11 @@ class ParticleSampler:
         out_w = np.empty((n, 3))
         self._kernel(pos, cache, status, method, out_u, out_w)
         bad = np.flatnonzero(status != INSIDE)
-        # confirm: restart from the nearest nodes (coincident nodes of other blocks too)
-        for rank in range(_CONFIRM_CANDIDATES):
-            if len(bad) == 0:
-                break
-            sub = cache.take(bad)
-            self._cold_start(pos[bad], sub, np.arange(len(bad)), rank=rank)
-            st = np.empty(len(bad), dtype=np.int64)
-            su = np.empty((len(bad), 3))
-            sw = np.empty((len(bad), 3))
-            _locate_kernel(np.ascontiguousarray(pos[bad]), sub.block, sub.cell, sub.local, st, self._rec,
-                           self._phys, self.dims, self.offset, self.kinds, self.nb_block, self.nb_perm,
-                           self.nb_off, method, su, sw)
-            ok = st == INSIDE
-            found = bad[ok]
-            cache.block[found], cache.cell[found], cache.local[found] = sub.block[ok], sub.cell[ok], sub.local[ok]
-            status[found] = INSIDE
-            out_u[found], out_w[found] = su[ok], sw[ok]
-            # a walk that ended outside outranks one that did not settle
-            rest = bad[~ok]
-            status[rest] = np.minimum(status[rest], st[~ok])
-            bad = rest
-        failed = int(np.count_nonzero(status == FAILED))
-        if failed:
-            warnings.warn(f"{failed} points could not be located (walk did not settle); reported as outside",
-                          RuntimeWarning, stacklevel=3)
+        if len(bad):
+            st, su, sw = self.confirm(pos, cache, bad, status[bad], method)
+            status[bad] = st
+            out_u[bad], out_w[bad] = su, sw
+        self.warn_unsettled(status, stacklevel=3)
         return status, out_u, out_w
 
     def _default_cache(self, n):

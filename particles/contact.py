@@ -227,6 +227,27 @@ def _add_opposite(acc, a, b, x, inv_quantum):
     acc[b, 2] -= qz
 
 
+@njit(cache=True, inline="always")
+def _add_torques(acc, a, b, n, ft, la, lb, inv_quantum):
+    """ℓ_a n × F_t on a and ℓ_b n × F_t on b; equal levers (a pair of like spheres) are
+    one torque, quantised once."""
+    ta = tangential_torque(n, ft, la)
+    qx = _to_fixed(ta[0], inv_quantum)
+    qy = _to_fixed(ta[1], inv_quantum)
+    qz = _to_fixed(ta[2], inv_quantum)
+    acc[a, 0] += qx
+    acc[a, 1] += qy
+    acc[a, 2] += qz
+    if lb != la:
+        tb = tangential_torque(n, ft, lb)
+        qx = _to_fixed(tb[0], inv_quantum)
+        qy = _to_fixed(tb[1], inv_quantum)
+        qz = _to_fixed(tb[2], inv_quantum)
+    acc[b, 0] += qx
+    acc[b, 1] += qy
+    acc[b, 2] += qz
+
+
 @njit(cache=True)
 def row3(a, i):
     """Row i of an (N, 3) array as a tuple (no view is made)."""
@@ -417,8 +438,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
             n_bad += 1
             continue
         _add_opposite(force, a, b, f, sums.inv_force_quantum)
-        add_fixed(torque, a, tangential_torque(n, ft, la), sums.inv_torque_quantum)
-        add_fixed(torque, b, tangential_torque(n, ft, lb), sums.inv_torque_quantum)
+        _add_torques(torque, a, b, n, ft, la, lb, sums.inv_torque_quantum)
         roll = mu_roll[sa, sb]
         if roll > 0.0 and fn > 0.0:
             ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]

@@ -154,7 +154,7 @@ class KernelProbe:
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
         # a list without entries: the call does no work (its time is the dispatch from Python)
-        self.no_rows = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
+        self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
                                   touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0],
                                   ghost_entries=p.ghost_entries[:0])
         self.no_walls = w._replace(row_start=w.row_start[:1])
@@ -210,8 +210,8 @@ class KernelProbe:
         t["pairs_float"] = timed(self.pairs_float)
         t["walls_untouched"] = timed(lambda: self.walls(self.pointlike_bodies, self.untouched_walls))
         t["kick_empty"] = timed(lambda: self.kick(0))
-        t["pairs_empty"] = timed(lambda: self.pairs(self.no_rows))
-        t["pairs_float_empty"] = timed(lambda: self.pairs_float(self.no_rows))
+        t["pairs_empty"] = timed(lambda: self.pairs(self.empty_list))
+        t["pairs_float_empty"] = timed(lambda: self.pairs_float(self.empty_list))
         t["walls_empty"] = timed(lambda: self.walls(walls=self.no_walls))
         return t
 

@@ -205,47 +205,40 @@ def _to_fixed(x, inv_quantum):
     return np.int64(math.floor(x * inv_quantum + 0.5))
 
 
+@njit(cache=True, inline="always")
+def _fixed3(x, inv_quantum):
+    """A 3-vector in units of the quantum."""
+    return _to_fixed(x[0], inv_quantum), _to_fixed(x[1], inv_quantum), _to_fixed(x[2], inv_quantum)
+
+
+@njit(cache=True, inline="always")
+def _add_row(acc, i, q, sign):
+    acc[i, 0] += sign * q[0]
+    acc[i, 1] += sign * q[1]
+    acc[i, 2] += sign * q[2]
+
+
 @njit(cache=True)
 def add_fixed(acc, i, x, inv_quantum):
     """+x (a 3-vector) on row i of a fixed-point sum."""
-    acc[i, 0] += _to_fixed(x[0], inv_quantum)
-    acc[i, 1] += _to_fixed(x[1], inv_quantum)
-    acc[i, 2] += _to_fixed(x[2], inv_quantum)
+    _add_row(acc, i, _fixed3(x, inv_quantum), 1)
 
 
 @njit(cache=True)
 def _add_opposite(acc, a, b, x, inv_quantum):
     """+x on a and −x on b, quantised once, so the pair's sum is exactly zero."""
-    qx = _to_fixed(x[0], inv_quantum)
-    qy = _to_fixed(x[1], inv_quantum)
-    qz = _to_fixed(x[2], inv_quantum)
-    acc[a, 0] += qx
-    acc[a, 1] += qy
-    acc[a, 2] += qz
-    acc[b, 0] -= qx
-    acc[b, 1] -= qy
-    acc[b, 2] -= qz
+    q = _fixed3(x, inv_quantum)
+    _add_row(acc, a, q, 1)
+    _add_row(acc, b, q, -1)
 
 
 @njit(cache=True, inline="always")
 def _add_torques(acc, a, b, n, ft, la, lb, inv_quantum):
     """ℓ_a n × F_t on a and ℓ_b n × F_t on b; equal levers (a pair of like spheres) are
     one torque, quantised once."""
-    ta = tangential_torque(n, ft, la)
-    qx = _to_fixed(ta[0], inv_quantum)
-    qy = _to_fixed(ta[1], inv_quantum)
-    qz = _to_fixed(ta[2], inv_quantum)
-    acc[a, 0] += qx
-    acc[a, 1] += qy
-    acc[a, 2] += qz
-    if lb != la:
-        tb = tangential_torque(n, ft, lb)
-        qx = _to_fixed(tb[0], inv_quantum)
-        qy = _to_fixed(tb[1], inv_quantum)
-        qz = _to_fixed(tb[2], inv_quantum)
-    acc[b, 0] += qx
-    acc[b, 1] += qy
-    acc[b, 2] += qz
+    qa = _fixed3(tangential_torque(n, ft, la), inv_quantum)
+    _add_row(acc, a, qa, 1)
+    _add_row(acc, b, qa if lb == la else _fixed3(tangential_torque(n, ft, lb), inv_quantum), 1)
 
 
 @njit(cache=True)

@@ -50,8 +50,9 @@ import numpy as np
 from numba import njit
 
 from particles import contact
+from particles import contact as K  # the block's field offsets, read by the measuring device
 from particles import walls as walls_mod
-from particles.contact import contact_force, contact_velocity, relax_spring, rolling_torque, row3, tangential_torque
+from particles.contact import contact_law, contact_velocity, rolling_torque, tangential_torque
 from particles.dem import DEM
 from particles.integrate import kick_drift
 
@@ -65,64 +66,96 @@ REBUILDS_PER_ROUND = 3
 
 # -- the measuring device: the pair kernel with floating-point sums ---------------------
 # A copy of ``contact.pair_forces`` (the step's version, without a report) in which the
-# contact sums are plain float64 additions instead of quantised int64 ones.  It exists
-# only to time the fixed-point conversion by difference; it is not product code.
+# contact sums are plain float64 additions instead of quantised int64 ones: the same
+# gather, the same vectorised loop over a block (the torques kept as floats where the
+# kernel quantises them), float additions.  It exists only to time the fixed-point
+# conversion by difference; it is not product code.
 
-@njit(cache=True)
-def pair_forces_float_sums(bodies, force, torque, force_limit, pairs, table, dt):
-    position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
-    radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
-    neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
-    kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    n_contacts = contact.find_contacts(position, pairs, contact.ALL_PAIRS, True)
-    n_bad = 0
-    for c in range(n_contacts):
-        k = pairs.contacts[c]
-        i = row[k]
-        j = neighbour[k]
-        dx = position[j, 0] - position[i, 0]
-        dy = position[j, 1] - position[i, 1]
-        dz = position[j, 2] - position[i, 2]
-        rsum = reach[k]
-        d2 = dx * dx + dy * dy + dz * dz
-        if ids[i] < ids[j]:
-            a, b = i, j
-        else:
-            a, b = j, i
-            dx, dy, dz = -dx, -dy, -dz
-        if not touching[k]:
-            relax_spring(history, k)
-            touching[k] = 1
-        dist = math.sqrt(d2)
+@njit(cache=True, error_model="numpy")
+def _block_laws_float(block, kind, dt):
+    B = K.BLOCK
+    for c in range(B):
+        dx, dy, dz = block[K._DX + c], block[K._DY + c], block[K._DZ + c]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         inv = 1.0 / dist
         n = (dx * inv, dy * inv, dz * inv)
-        overlap = rsum - dist
-        la = radius[a] - 0.5 * overlap
-        lb = radius[b] - 0.5 * overlap
-        v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
-        sa, sb = species[a], species[b]
-        coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
-        f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt, True)
-        if fn > force_limit:
+        overlap = block[K._REACH + c] - dist
+        la = block[K._RA + c] - 0.5 * overlap
+        lb = block[K._RB + c] - 0.5 * overlap
+        v = contact_velocity(n, la, lb, (block[K._DVX + c], block[K._DVY + c], block[K._DVZ + c]),
+                             (0.0, 0.0, 0.0), (block[K._WAX + c], block[K._WAY + c], block[K._WAZ + c]),
+                             (block[K._WBX + c], block[K._WBY + c], block[K._WBZ + c]))
+        coefficients = (block[K._KN + c], block[K._KT + c], block[K._CN + c],
+                        block[K._CT + c], block[K._MU + c])
+        f, ft, fn, spring = contact_law(kind, np.int64(block[K._LAW + c]), coefficients, n, overlap, v,
+                                        (block[K._SX + c], block[K._SY + c], block[K._SZ + c]),
+                                        dt, True)
+        block[K._SX + c], block[K._SY + c], block[K._SZ + c] = spring
+        block[K._NX + c], block[K._NY + c], block[K._NZ + c] = n
+        block[K._OVERLAP + c] = overlap
+        block[K._FN + c] = fn
+        block[K._FX + c], block[K._FY + c], block[K._FZ + c] = f
+        # the kernel's quantised fields hold the float force and torques here
+        block[K._QFX + c], block[K._QFY + c], block[K._QFZ + c] = f
+        block[K._QAX + c], block[K._QAY + c], block[K._QAZ + c] = tangential_torque(n, ft, la)
+        block[K._QBX + c], block[K._QBY + c], block[K._QBZ + c] = tangential_torque(n, ft, lb)
+
+
+@njit(cache=True)
+def _add_block_float(force, torque, history, force_limit, count, block, lanes):
+    n_bad = 0
+    B = K.BLOCK
+    for c in range(count):
+        k, a, b = lanes[3 * c], lanes[3 * c + 1], lanes[3 * c + 2]
+        for q in range(3):
+            history[k, q] = block[K._SX + q * B + c]
+        if not block[K._FN + c] <= force_limit:
             n_bad += 1
             continue
-        ta = tangential_torque(n, ft, la)
-        tb = tangential_torque(n, ft, lb)
         for q in range(3):
-            force[a, q] += f[q]
-            force[b, q] -= f[q]
-            torque[a, q] += ta[q]
-            torque[b, q] += tb[q]
-        roll = mu_roll[sa, sb]
-        if roll > 0.0 and fn > 0.0:
+            f = block[K._QFX + q * B + c]
+            force[a, q] += f
+            force[b, q] -= f
+            torque[a, q] += block[K._QAX + q * B + c]
+            torque[b, q] += block[K._QBX + q * B + c]
+    return n_bad
+
+
+@njit(cache=True)
+def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
+    n_contacts = contact.find_contacts(bodies.position, pairs, contact.ALL_PAIRS, True)
+    block, lanes = contact.new_block()
+    flat = contact.flat_rows(bodies, sums, pairs, table)
+    n_species = np.uint64(table.kn.shape[1])
+    rolling = table.mu_roll.max() > 0.0
+    n_bad = 0
+    for first in range(0, n_contacts, K.BLOCK):
+        count = min(K.BLOCK, n_contacts - first)
+        K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
+        _block_laws_float(block, table.kind, dt)
+        n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
+        if rolling:
+            _add_rolling_float(bodies, torque, flat, n_species, sums.force_limit, dt, count, block, lanes)
+    contact.end_parted_contacts(pairs.marks, pairs.touching)
+    return n_contacts, n_bad
+
+
+@njit(cache=True)
+def _add_rolling_float(bodies, torque, flat, n_species, force_limit, dt, count, block, lanes):
+    radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
+    for c in range(count):
+        a, b = np.int64(lanes[3 * c + 1]), np.int64(lanes[3 * c + 2])
+        roll = flat.mu_roll[np.uint64(species[a]) * n_species + np.uint64(species[b])]
+        fn = block[K._FN + c]
+        if roll > 0.0 and fn > 0.0 and fn <= force_limit:
             ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
-            w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
+            w_rel = (block[K._WAX + c] - block[K._WBX + c], block[K._WAY + c] - block[K._WBY + c],
+                     block[K._WAZ + c] - block[K._WBZ + c])
+            n = (block[K._NX + c], block[K._NY + c], block[K._NZ + c])
             m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
             for q in range(3):
                 torque[a, q] += m[q]
                 torque[b, q] -= m[q]
-    contact.end_parted_contacts(pairs.marks, touching)
-    return n_contacts, n_bad
 
 
 # -- one fixed state and the kernels called on it ---------------------------------------
@@ -188,7 +221,7 @@ class KernelProbe:
                                    contact.ALL_PAIRS)
 
     def pairs_float(self, pairs=None):
-        return pair_forces_float_sums(self.bodies, *self.float_sums, self.sums.force_limit, pairs or self.dem.pairs,
+        return pair_forces_float_sums(self.bodies, self.sums, *self.float_sums, pairs or self.dem.pairs,
                                       self.dem.pair_law, self.dem.dt)
 
     def walls(self, bodies=None, walls=None):

@@ -29,6 +29,7 @@ the lightest particle.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,83 +53,75 @@ def fixed_point_quanta(force_limit: float, max_radius: float) -> tuple[float, fl
 
 
 # inlined in numba's IR: compiled as a function of its own, LLVM left it a call per
-# contact, its tuples passed through memory (12 % of the pair kernel)
+# contact, its tuples passed through memory (12 % of the pair kernel).  Its branches are
+# selects, so that the pair kernel's loop over a block of contacts is vectorised.
 @njit(cache=True, inline="always")
-def linear_contact(n, overlap, v, hist, h, coefficients, dt, update, spring_slides=False):
-    """Force on A and the tangential force F_t of one contact, ((fx, fy, fz), (ftx, fty,
-    ftz), f_n); updates ``hist[h]`` when ``update`` (else reports the force of the last
-    update at the same state).
+def spring_dashpot(n, overlap, v, spring, coefficients, dt, update, spring_slides=False):
+    """The linear law of one contact: (force on A (fx, fy, fz), tangential force F_t
+    (ftx, fty, ftz), f_n, the spring ξ after the step).
 
     n: unit normal from A to B; v: velocity of A's contact point relative to B's;
-    ``hist[h]``: tangential displacement ξ of A relative to B; ``coefficients``:
-    (k_n, k_t, c_n, c_t, μ) of the contact.  When the contact slides, the spring is
-    reset to the length that gives the Coulomb force with the dashpot's force, or with
-    ``spring_slides`` to the length that gives it alone (the history scaled back to
-    the limit, which a spring that stiffens as the contact loads needs: see
-    :func:`hertz_mindlin_contact`).
+    ``spring``: the tangential displacement ξ of A relative to B the last step left,
+    moved on by this step's when ``update`` (else the force is the one the last
+    evaluation at the same state applied); ``coefficients``: (k_n, k_t, c_n, c_t, μ).
+    When the contact slides, the spring is reset to the length that gives the Coulomb
+    force with the dashpot's force, or with ``spring_slides`` to the length that gives it
+    alone (the history scaled back to the limit, which a spring that stiffens as the
+    contact loads needs: see :func:`hertz_mindlin_contact`).
     """
     nx, ny, nz = n
     vx, vy, vz = v
     kn, kt, cn, ct, mu = coefficients
     vn = vx * nx + vy * ny + vz * nz
     fn = kn * overlap + cn * vn
-    if fn < 0.0:
-        fn = 0.0
+    fn = 0.0 if fn < 0.0 else fn
     # tangential relative velocity
     vtx = vx - vn * nx
     vty = vy - vn * ny
     vtz = vz - vn * nz
-    sx = hist[h, 0]
-    sy = hist[h, 1]
-    sz = hist[h, 2]
+    sx, sy, sz = spring
     if update:
         # history: project onto the current tangent plane, keep its length, then add
         # this step's tangential displacement
         old2 = sx * sx + sy * sy + sz * sz
-        if old2 > 0.0:
-            sn = sx * nx + sy * ny + sz * nz
-            sx -= sn * nx
-            sy -= sn * ny
-            sz -= sn * nz
-            new2 = sx * sx + sy * sy + sz * sz
-            if new2 > 0.0:
-                scale = math.sqrt(old2 / new2)
-                sx *= scale
-                sy *= scale
-                sz *= scale
+        sn = sx * nx + sy * ny + sz * nz
+        px = sx - sn * nx
+        py = sy - sn * ny
+        pz = sz - sn * nz
+        new2 = px * px + py * py + pz * pz
+        held = old2 > 0.0
+        rescaled = held & (new2 > 0.0)
+        scale = math.sqrt(old2 / (new2 if rescaled else 1.0))
+        sx = px * scale if rescaled else (px if held else sx)
+        sy = py * scale if rescaled else (py if held else sy)
+        sz = pz * scale if rescaled else (pz if held else sz)
         sx += vtx * dt
         sy += vty * dt
         sz += vtz * dt
-    # (without ``update`` the stored ξ is the one the last force evaluation left, so the
-    # force below is exactly the one that evaluation applied)
     ftx = -kt * sx - ct * vtx
     fty = -kt * sy - ct * vty
     ftz = -kt * sz - ct * vtz
     ft2 = ftx * ftx + fty * fty + ftz * ftz
     limit = mu * fn
-    if ft2 > limit * limit:
-        if ft2 > 0.0:
-            ratio = limit / math.sqrt(ft2)
-            ftx *= ratio
-            fty *= ratio
-            ftz *= ratio
-            # the spring length the slider allows (one division, off the force's path)
-            compliance = -1.0 / kt
-            if spring_slides:
-                sx, sy, sz = ftx * compliance, fty * compliance, ftz * compliance
-            else:
-                sx = (ftx + ct * vtx) * compliance
-                sy = (fty + ct * vty) * compliance
-                sz = (ftz + ct * vtz) * compliance
-    if update:
-        hist[h, 0] = sx
-        hist[h, 1] = sy
-        hist[h, 2] = sz
-    return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz), (ftx, fty, ftz), fn
+    slides = ft2 > limit * limit
+    ratio = limit / math.sqrt(ft2 if slides else 1.0)
+    ftx = ftx * ratio if slides else ftx
+    fty = fty * ratio if slides else fty
+    ftz = ftz * ratio if slides else ftz
+    # the spring length the slider allows (one division, off the force's path)
+    compliance = -1.0 / (kt if slides else 1.0)
+    if spring_slides:
+        rx, ry, rz = ftx * compliance, fty * compliance, ftz * compliance
+    else:
+        rx, ry, rz = (ftx + ct * vtx) * compliance, (fty + ct * vty) * compliance, (ftz + ct * vtz) * compliance
+    sx = rx if slides else sx
+    sy = ry if slides else sy
+    sz = rz if slides else sz
+    return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz), (ftx, fty, ftz), fn, (sx, sy, sz)
 
 
 @njit(cache=True, inline="always")
-def hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update):
+def hertz_mindlin_contact(n, overlap, v, spring, coefficients, dt, update):
     """The Hertz–Mindlin law (``particles.laws``): the linear law's kernel with the
     stiffnesses K √δ and dampings C δ^{1/4} of the current overlap, from
     ``coefficients`` (K_n, K_t, C_n, C_t, μ).
@@ -141,36 +134,53 @@ def hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update):
     kn, kt, cn, ct, mu = coefficients
     root = math.sqrt(overlap)
     quarter = math.sqrt(root)
-    return linear_contact(n, overlap, v, hist, h, (kn * root, kt * root, cn * quarter, ct * quarter, mu), dt,
+    return spring_dashpot(n, overlap, v, spring, (kn * root, kt * root, cn * quarter, ct * quarter, mu), dt,
                           update, True)
 
 
-def contact_force(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+def contact_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
     """The force of one contact under the law with registry code ``law``
     (``particles.laws``), in a table of ``kind`` (``bundles.LinearOnly``,
-    ``HertzMindlinOnly`` or ``PerPairLaws``).  Compiled code is chosen by the kind's
-    type: a table of one law compiles that law's kernel alone, with no branch; a table
-    of several branches on each contact's code.  (Python stand-in of the overload.)"""
+    ``HertzMindlinOnly`` or ``PerPairLaws``): what :func:`spring_dashpot` returns.
+    Compiled code is chosen by the kind's type: a table of one law compiles that law's
+    kernel alone, with no branch; a table of several selects on each contact's code.
+    (Python stand-in of the overload.)"""
     if law == HERTZ_MINDLIN:
-        return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
-    return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+        return hertz_mindlin_contact(n, overlap, v, spring, coefficients, dt, update)
+    return spring_dashpot(n, overlap, v, spring, coefficients, dt, update)
 
 
-@overload(contact_force, inline="always")
-def _contact_force_of_kind(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+@overload(contact_law, inline="always")
+def _contact_law_of_kind(kind, law, coefficients, n, overlap, v, spring, dt, update):
     table = getattr(kind, "instance_class", None)
     if table is LinearOnly:
-        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
-            return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+        def one_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
+            return spring_dashpot(n, overlap, v, spring, coefficients, dt, update)
     elif table is HertzMindlinOnly:
-        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
-            return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
+        def one_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
+            return hertz_mindlin_contact(n, overlap, v, spring, coefficients, dt, update)
     else:
-        def one_law(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
-            if law == HERTZ_MINDLIN:
-                return hertz_mindlin_contact(n, overlap, v, hist, h, coefficients, dt, update)
-            return linear_contact(n, overlap, v, hist, h, coefficients, dt, update)
+        def one_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
+            kn, kt, cn, ct, mu = coefficients
+            hertz = law == HERTZ_MINDLIN
+            root = math.sqrt(overlap if hertz else 1.0)
+            quarter = math.sqrt(root)
+            scaled = (kn * root, kt * root, cn * quarter, ct * quarter, mu)
+            return spring_dashpot(n, overlap, v, spring, scaled if hertz else coefficients, dt, update, hertz)
     return one_law
+
+
+@njit(cache=True, inline="always")
+def contact_force(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
+    """:func:`contact_law` with the spring read from ``hist[h]`` and, when ``update``,
+    written back; returns (force on A, F_t, f_n)."""
+    spring = (hist[h, 0], hist[h, 1], hist[h, 2])
+    f, ft, fn, spring = contact_law(kind, law, coefficients, n, overlap, v, spring, dt, update)
+    if update:
+        hist[h, 0] = spring[0]
+        hist[h, 1] = spring[1]
+        hist[h, 2] = spring[2]
+    return f, ft, fn
 
 
 @njit(cache=True)
@@ -200,9 +210,16 @@ def rolling_torque(n, w, fn, mu_roll, r_eff, i_eff, dt):
     return -m * wx / w, -m * wy / w, -m * wz / w
 
 
+@njit(cache=True, inline="always")
+def quantised(x, inv_quantum):
+    """x in units of the quantum, rounded to the nearest (a float holding an integer:
+    exact, as every rounding is done by the time it is one)."""
+    return np.floor(x * inv_quantum + 0.5)
+
+
 @njit(cache=True)
 def _to_fixed(x, inv_quantum):
-    return np.int64(math.floor(x * inv_quantum + 0.5))
+    return np.int64(quantised(x, inv_quantum))
 
 
 @njit(cache=True, inline="always")
@@ -232,22 +249,13 @@ def _add_opposite(acc, a, b, x, inv_quantum):
     _add_row(acc, b, q, -1)
 
 
-@njit(cache=True, inline="always")
-def _add_torques(acc, a, b, n, ft, la, lb, inv_quantum):
-    """ℓ_a n × F_t on a and ℓ_b n × F_t on b; equal levers (a pair of like spheres) are
-    one torque, quantised once."""
-    qa = _fixed3(tangential_torque(n, ft, la), inv_quantum)
-    _add_row(acc, a, qa, 1)
-    _add_row(acc, b, qa if lb == la else _fixed3(tangential_torque(n, ft, lb), inv_quantum), 1)
-
-
 @njit(cache=True)
 def row3(a, i):
     """Row i of an (N, 3) array as a tuple (no view is made)."""
     return a[i, 0], a[i, 1], a[i, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def contact_velocity(n, la, lb, va, vb, wa, wb):
     """v_rel = v_a − v_b + (ℓ_a ω_a + ℓ_b ω_b) × n, the velocity of A's contact point
     relative to B's (ℓ_b = 0 and ω_b = 0 for a wall, whose own velocity is in v_b)."""
@@ -259,7 +267,7 @@ def contact_velocity(n, la, lb, va, vb, wa, wb):
             va[2] - vb[2] + (wx * ny - wy * nx))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def tangential_torque(n, ft, lever):
     """ℓ n × F_t: the torque of the tangential force about a body's centre."""
     nx, ny, nz = n
@@ -365,6 +373,209 @@ def find_contacts(position, pairs, part, update):
     return listed_contacts(pairs.marks, pairs.contacts)
 
 
+#: contacts evaluated together: gathered into a block, their geometry and law computed in
+#: one loop over the block that LLVM vectorises, then added into the sums.  A block of 32
+#: (11 KB) stays in the L1 cache; 256 ran 15 % slower.
+BLOCK = 32
+# a block's fields, each a run of BLOCK lanes of one flat float64 array (constant offsets,
+# so that LLVM sees that the fields never overlap and vectorises without runtime checks).
+# In: the canonical pair's separation x_B − x_A, r_A + r_B, the radii, v_A − v_B, ω_A,
+# ω_B, the spring, the law's coefficients and code; out: the unit normal, the overlap,
+# f_n, the force on A, and the quantised force on A and torques on A and on B.  The
+# spring is updated in place.
+(_DX, _DY, _DZ, _REACH, _RA, _RB, _DVX, _DVY, _DVZ, _WAX, _WAY, _WAZ, _WBX, _WBY, _WBZ, _SX, _SY, _SZ,
+ _KN, _KT, _CN, _CT, _MU, _LAW, _NX, _NY, _NZ, _OVERLAP, _FN, _FX, _FY, _FZ, _QFX, _QFY, _QFZ,
+ _QAX, _QAY, _QAZ, _QBX, _QBY, _QBZ) = range(0, 41 * BLOCK, BLOCK)
+BLOCK_FIELDS = 41
+
+
+@njit(cache=True)
+def new_block():
+    """Scratch for one block of contacts (``pair_forces``): its fields, and the entry and
+    the particles A and B of each lane."""
+    return np.zeros(BLOCK_FIELDS * BLOCK), np.zeros(3 * BLOCK, np.uint64)
+
+
+class FlatRows(NamedTuple):
+    """Flat views of the (N, 3) arrays and species tables a block reads and writes, made
+    once per call of :func:`pair_forces`: a flat row is three consecutive elements,
+    whose index costs no multiply by a stride."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    omega: np.ndarray
+    history: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    law: np.ndarray
+    kn: np.ndarray
+    kt: np.ndarray
+    cn: np.ndarray
+    ct: np.ndarray
+    mu: np.ndarray
+    mu_roll: np.ndarray
+
+
+@njit(cache=True)
+def _flat(a):
+    return a.reshape(a.size)
+
+
+@njit(cache=True)
+def flat_rows(bodies, sums, pairs, table):
+    return FlatRows(_flat(bodies.position), _flat(bodies.velocity), _flat(bodies.angular_velocity),
+                    _flat(pairs.history), _flat(sums.force), _flat(sums.torque), _flat(table.law), _flat(table.kn),
+                    _flat(table.kt), _flat(table.cn), _flat(table.ct), _flat(table.mu), _flat(table.mu_roll))
+
+
+@njit(cache=True, inline="always")
+def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes):
+    """The contacts ``pairs.contacts[first:first + count]`` into the block's lanes, each
+    pair oriented with A the particle of the lower global id; a contact just begun
+    starts with a relaxed spring.  Indices are unsigned and rows flat, so that an
+    index costs no wraparound test and no multiply by a stride."""
+    position, velocity, omega, history = flat.position, flat.velocity, flat.omega, flat.history
+    radius, species, ids, touching = bodies.radius, bodies.species, bodies.ids, pairs.touching
+    law, kn, kt, cn, ct, mu = flat.law, flat.kn, flat.kt, flat.cn, flat.ct, flat.mu
+    three = np.uint64(3)
+    for c in range(count):
+        k = np.uint64(pairs.contacts[first + c])
+        i = np.uint64(pairs.row[k])
+        j = np.uint64(pairs.neighbour[k])
+        swap = ids[j] < ids[i]
+        a = j if swap else i
+        b = i if swap else j
+        lanes[3 * c] = k
+        lanes[3 * c + 1] = a
+        lanes[3 * c + 2] = b
+        a3, b3, k3 = three * a, three * b, three * k
+        if not touching[k]:                # a contact just begun: a relaxed spring
+            history[k3] = 0.0
+            history[k3 + 1] = 0.0
+            history[k3 + 2] = 0.0
+            if update:
+                touching[k] = 1
+        block[_DX + c] = position[b3] - position[a3]
+        block[_DY + c] = position[b3 + 1] - position[a3 + 1]
+        block[_DZ + c] = position[b3 + 2] - position[a3 + 2]
+        block[_REACH + c] = pairs.reach[k]
+        block[_RA + c] = radius[a]
+        block[_RB + c] = radius[b]
+        block[_DVX + c] = velocity[a3] - velocity[b3]
+        block[_DVY + c] = velocity[a3 + 1] - velocity[b3 + 1]
+        block[_DVZ + c] = velocity[a3 + 2] - velocity[b3 + 2]
+        block[_WAX + c] = omega[a3]
+        block[_WAY + c] = omega[a3 + 1]
+        block[_WAZ + c] = omega[a3 + 2]
+        block[_WBX + c] = omega[b3]
+        block[_WBY + c] = omega[b3 + 1]
+        block[_WBZ + c] = omega[b3 + 2]
+        block[_SX + c] = history[k3]
+        block[_SY + c] = history[k3 + 1]
+        block[_SZ + c] = history[k3 + 2]
+        s = np.uint64(species[a]) * n_species + np.uint64(species[b])
+        block[_KN + c] = kn[s]
+        block[_KT + c] = kt[s]
+        block[_CN + c] = cn[s]
+        block[_CT + c] = ct[s]
+        block[_MU + c] = mu[s]
+        block[_LAW + c] = law[s]
+
+
+# error_model="numpy": a division is IEEE's, without the test for zero that would keep
+# the loop scalar (every divisor here is a length or a stiffness, or selected away)
+@njit(cache=True, error_model="numpy")
+def _block_laws(block, kind, dt, update, inv_force_quantum, inv_torque_quantum):
+    """Geometry, relative velocity, law and quantised sums of every lane of a block
+    (lanes past the block's contacts compute on stale data, and are not read)."""
+    for c in range(BLOCK):
+        dx, dy, dz = block[_DX + c], block[_DY + c], block[_DZ + c]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        inv = 1.0 / dist
+        n = (dx * inv, dy * inv, dz * inv)
+        overlap = block[_REACH + c] - dist
+        la = block[_RA + c] - 0.5 * overlap
+        lb = block[_RB + c] - 0.5 * overlap
+        # v_A − v_B is gathered as one difference, so B's velocity here is zero
+        v = contact_velocity(n, la, lb, (block[_DVX + c], block[_DVY + c], block[_DVZ + c]), (0.0, 0.0, 0.0),
+                             (block[_WAX + c], block[_WAY + c], block[_WAZ + c]),
+                             (block[_WBX + c], block[_WBY + c], block[_WBZ + c]))
+        coefficients = (block[_KN + c], block[_KT + c], block[_CN + c], block[_CT + c], block[_MU + c])
+        f, ft, fn, spring = contact_law(kind, np.int64(block[_LAW + c]), coefficients, n, overlap, v,
+                                        (block[_SX + c], block[_SY + c], block[_SZ + c]), dt, update)
+        block[_SX + c], block[_SY + c], block[_SZ + c] = spring
+        block[_NX + c], block[_NY + c], block[_NZ + c] = n
+        block[_OVERLAP + c] = overlap
+        block[_FN + c] = fn
+        block[_FX + c], block[_FY + c], block[_FZ + c] = f
+        block[_QFX + c] = quantised(f[0], inv_force_quantum)
+        block[_QFY + c] = quantised(f[1], inv_force_quantum)
+        block[_QFZ + c] = quantised(f[2], inv_force_quantum)
+        ta = tangential_torque(n, ft, la)
+        tb = tangential_torque(n, ft, lb)
+        block[_QAX + c] = quantised(ta[0], inv_torque_quantum)
+        block[_QAY + c] = quantised(ta[1], inv_torque_quantum)
+        block[_QAZ + c] = quantised(ta[2], inv_torque_quantum)
+        block[_QBX + c] = quantised(tb[0], inv_torque_quantum)
+        block[_QBY + c] = quantised(tb[1], inv_torque_quantum)
+        block[_QBZ + c] = quantised(tb[2], inv_torque_quantum)
+
+
+@njit(cache=True, inline="always")
+def _add_block(sums, flat, count, block, lanes, report):
+    """The block's springs into the list and its forces and torques into the sums (or,
+    with a report, its forces and overlaps into the report); returns how many of its
+    forces are beyond ``sums.force_limit`` (not a number counts as beyond), which are
+    not added."""
+    force, torque, history = flat.force, flat.torque, flat.history
+    three = np.uint64(3)
+    n_bad = 0
+    for c in range(count):
+        k, a, b = lanes[3 * c], lanes[3 * c + 1], lanes[3 * c + 2]
+        if report is not None:             # (a branch numba removes from the step's version)
+            record_contact(report, k, block[_OVERLAP + c], (block[_FX + c], block[_FY + c], block[_FZ + c]))
+            continue
+        k3, a3, b3 = three * k, three * a, three * b
+        history[k3] = block[_SX + c]
+        history[k3 + 1] = block[_SY + c]
+        history[k3 + 2] = block[_SZ + c]
+        fn = block[_FN + c]
+        if not fn <= sums.force_limit:
+            n_bad += 1
+            continue
+        qx, qy, qz = np.int64(block[_QFX + c]), np.int64(block[_QFY + c]), np.int64(block[_QFZ + c])
+        force[a3] += qx
+        force[a3 + 1] += qy
+        force[a3 + 2] += qz
+        force[b3] -= qx
+        force[b3 + 1] -= qy
+        force[b3 + 2] -= qz
+        torque[a3] += np.int64(block[_QAX + c])
+        torque[a3 + 1] += np.int64(block[_QAY + c])
+        torque[a3 + 2] += np.int64(block[_QAZ + c])
+        torque[b3] += np.int64(block[_QBX + c])
+        torque[b3 + 1] += np.int64(block[_QBY + c])
+        torque[b3 + 2] += np.int64(block[_QBZ + c])
+    return n_bad
+
+
+@njit(cache=True)
+def _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes):
+    """The rolling resistance of the block's contacts on A, and its opposite on B."""
+    radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
+    for c in range(count):
+        a, b = np.int64(lanes[3 * c + 1]), np.int64(lanes[3 * c + 2])
+        roll = flat.mu_roll[np.uint64(species[a]) * n_species + np.uint64(species[b])]
+        fn = block[_FN + c]
+        if roll > 0.0 and fn > 0.0 and fn <= sums.force_limit:
+            ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
+            w_rel = (block[_WAX + c] - block[_WBX + c], block[_WAY + c] - block[_WBY + c],
+                     block[_WAZ + c] - block[_WBZ + c])
+            n = (block[_NX + c], block[_NY + c], block[_NZ + c])
+            m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
+            _add_opposite(sums.torque, a, b, m, sums.inv_torque_quantum)
+
+
 @njit(cache=True)
 def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     """Add the particle–particle contacts of the list entries of ``part`` (``ALL_PAIRS``
@@ -377,67 +588,30 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
     so that the many entries not in contact need not look up the radius of j.
     The entries in contact are found first (:func:`find_contacts`), then evaluated
-    one after another.
+    ``BLOCK`` at a time: gathered, computed in one vectorised loop, added.
     Returns (number of contacts, number of forces beyond ``sums.force_limit``).
 
     With a ``report`` (a ``Report`` bundle) the springs and sums are left as they are
     and each entry's force on its lower-id particle and its overlap are written to it,
     as the last force evaluation applied them.  Without one (None) numba compiles the
     step's own version, in which the report's branches do not exist."""
-    position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
-    radius, inertia, species, ids = bodies.radius, bodies.inertia, bodies.species, bodies.ids
-    neighbour, row, reach, history, touching = pairs.neighbour, pairs.row, pairs.reach, pairs.history, pairs.touching
-    force, torque = sums.force, sums.torque
-    kind, law, kn, kt, cn, ct, mu, mu_roll = table
     update = report is None
     if report is not None:
         report.overlap[:] = 0.0
         report.force[:] = 0.0
-    n_contacts = find_contacts(position, pairs, part, update)
+    n_contacts = find_contacts(bodies.position, pairs, part, update)
+    block, lanes = new_block()
+    flat = flat_rows(bodies, sums, pairs, table)
+    n_species = np.uint64(table.kn.shape[1])
+    rolling = table.mu_roll.max() > 0.0
     n_bad = 0
-    for c in range(n_contacts):
-        k = pairs.contacts[c]
-        i = row[k]
-        j = neighbour[k]
-        dx = position[j, 0] - position[i, 0]
-        dy = position[j, 1] - position[i, 1]
-        dz = position[j, 2] - position[i, 2]
-        rsum = reach[k]
-        d2 = dx * dx + dy * dy + dz * dz
-        # canonical orientation: A has the lower global id
-        if ids[i] < ids[j]:
-            a, b = i, j
-        else:
-            a, b = j, i
-            dx, dy, dz = -dx, -dy, -dz
-        if not touching[k]:                # a contact just begun: a relaxed spring
-            relax_spring(history, k)
-            if update:
-                touching[k] = 1
-        dist = math.sqrt(d2)
-        inv = 1.0 / dist
-        n = (dx * inv, dy * inv, dz * inv)
-        overlap = rsum - dist
-        la = radius[a] - 0.5 * overlap
-        lb = radius[b] - 0.5 * overlap
-        v = contact_velocity(n, la, lb, row3(velocity, a), row3(velocity, b), row3(omega, a), row3(omega, b))
-        sa, sb = species[a], species[b]
-        coefficients = (kn[sa, sb], kt[sa, sb], cn[sa, sb], ct[sa, sb], mu[sa, sb])
-        f, ft, fn = contact_force(kind, law[sa, sb], coefficients, n, overlap, v, history, k, dt, update)
-        if report is not None:             # (a branch numba removes from the step's version)
-            record_contact(report, k, overlap, f)
-            continue
-        if fn > sums.force_limit:
-            n_bad += 1
-            continue
-        _add_opposite(force, a, b, f, sums.inv_force_quantum)
-        _add_torques(torque, a, b, n, ft, la, lb, sums.inv_torque_quantum)
-        roll = mu_roll[sa, sb]
-        if roll > 0.0 and fn > 0.0:
-            ra, rb, ia, ib = radius[a], radius[b], inertia[a], inertia[b]
-            w_rel = (omega[a, 0] - omega[b, 0], omega[a, 1] - omega[b, 1], omega[a, 2] - omega[b, 2])
-            m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
-            _add_opposite(torque, a, b, m, sums.inv_torque_quantum)
+    for first in range(0, n_contacts, BLOCK):
+        count = min(BLOCK, n_contacts - first)
+        _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes)
+        _block_laws(block, table.kind, dt, update, sums.inv_force_quantum, sums.inv_torque_quantum)
+        n_bad += _add_block(sums, flat, count, block, lanes, report)
+        if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)
+            _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes)
     if update and part != GHOST_PAIRS:
-        end_parted_contacts(pairs.marks, touching)
+        end_parted_contacts(pairs.marks, pairs.touching)
     return n_contacts, n_bad

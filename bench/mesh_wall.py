@@ -47,7 +47,7 @@ def time_wall(name, wall, dem):
     assert not over
     el = el[: rs[-1]].copy()
     walls = WallList(rs, el, np.zeros((len(el), 3)), np.zeros(len(el), np.uint8), ws.element_type,
-                     ws.element_params, ws.moving, ws.reference)
+                     ws.element_params, ws.moving, ws.reference, int(np.diff(rs).max(initial=0)))
     sums = dem.sums._replace(force=np.zeros((st.n, 3), np.int64), torque=np.zeros((st.n, 3), np.int64))
 
     def call():

@@ -58,7 +58,7 @@ class Motion(NamedTuple):
 class PairList(NamedTuple):
     row_start: np.ndarray        # (N + 1,) CSR half list
     neighbour: np.ndarray        # (K,) int32
-    row: np.ndarray              # (K,) int32, the row of each entry (i of the pair i, j)
+    row: np.ndarray              # (K,) int32, the row of each entry: its pair's lower-id particle
     reach: np.ndarray            # (K,) r_i + r_j
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
@@ -76,6 +76,7 @@ class WallList(NamedTuple):
     element_params: np.ndarray   # (E, walls.N_PARAMS), the moving rows placed at the time
     moving: np.ndarray           # (M,) the elements that move (walls.Triangles(moves=True))
     reference: np.ndarray        # (M, walls.N_PARAMS) their rows at t = 0
+    longest_row: int             # the most candidates of one particle (room for the kernel's scratch)
 
 
 class LinearOnly(NamedTuple):

@@ -18,8 +18,9 @@ relative to B's, v_rel:
   r − δ for a wall contact.
 
 Decomposition-independent sums: a pair is always evaluated with A the particle of the
-lower global id, and the per-particle sums are accumulated in 64-bit fixed point
-(``force_quantum`` newtons per unit).  Integer addition is associative, so the total
+lower global id (the list keeps each pair in the row of that particle), and the
+per-particle sums are accumulated in 64-bit fixed point (``force_quantum`` newtons per
+unit).  Integer addition is associative, so the total
 on every particle is bitwise the same whatever the order in which its contacts are
 visited, whatever the memory order of the particles and whatever the split over MPI
 ranks.  The quantum is set so that no credible contact force can overflow
@@ -170,19 +171,6 @@ def _contact_law_of_kind(kind, law, coefficients, n, overlap, v, spring, dt, upd
     return one_law
 
 
-@njit(cache=True, inline="always")
-def contact_force(kind, law, coefficients, n, overlap, v, hist, h, dt, update):
-    """:func:`contact_law` with the spring read from ``hist[h]`` and, when ``update``,
-    written back; returns (force on A, F_t, f_n)."""
-    spring = (hist[h, 0], hist[h, 1], hist[h, 2])
-    f, ft, fn, spring = contact_law(kind, law, coefficients, n, overlap, v, spring, dt, update)
-    if update:
-        hist[h, 0] = spring[0]
-        hist[h, 1] = spring[1]
-        hist[h, 2] = spring[2]
-    return f, ft, fn
-
-
 @njit(cache=True)
 def rolling_torque(n, w, fn, mu_roll, r_eff, i_eff, dt):
     """Rolling resistance on A: the torque (mx, my, mz) of the constant directional
@@ -247,12 +235,6 @@ def _add_opposite(acc, a, b, x, inv_quantum):
     q = _fixed3(x, inv_quantum)
     _add_row(acc, a, q, 1)
     _add_row(acc, b, q, -1)
-
-
-@njit(cache=True)
-def row3(a, i):
-    """Row i of an (N, 3) array as a tuple (no view is made)."""
-    return a[i, 0], a[i, 1], a[i, 2]
 
 
 @njit(cache=True, inline="always")
@@ -430,21 +412,19 @@ def flat_rows(bodies, sums, pairs, table):
 
 @njit(cache=True, inline="always")
 def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes):
-    """The contacts ``pairs.contacts[first:first + count]`` into the block's lanes, each
-    pair oriented with A the particle of the lower global id; a contact just begun
-    starts with a relaxed spring.  Indices are unsigned and rows flat, so that an
+    """The contacts ``pairs.contacts[first:first + count]`` into the block's lanes, A
+    the entry's row, which the list keeps to be its pair's lower-id particle
+    (``neighbours.rows_by_lower_id``); a contact just begun starts with a relaxed
+    spring.  Indices are unsigned and rows flat, so that an
     index costs no wraparound test and no multiply by a stride."""
     position, velocity, omega, history = flat.position, flat.velocity, flat.omega, flat.history
-    radius, species, ids, touching = bodies.radius, bodies.species, bodies.ids, pairs.touching
+    radius, species, touching = bodies.radius, bodies.species, pairs.touching
     law, kn, kt, cn, ct, mu = flat.law, flat.kn, flat.kt, flat.cn, flat.ct, flat.mu
     three = np.uint64(3)
     for c in range(count):
         k = np.uint64(pairs.contacts[first + c])
-        i = np.uint64(pairs.row[k])
-        j = np.uint64(pairs.neighbour[k])
-        swap = ids[j] < ids[i]
-        a = j if swap else i
-        b = i if swap else j
+        a = np.uint64(pairs.row[k])        # (a row is its pairs' lower-id particle)
+        b = np.uint64(pairs.neighbour[k])
         lanes[3 * c] = k
         lanes[3 * c + 1] = a
         lanes[3 * c + 2] = b

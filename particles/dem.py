@@ -255,6 +255,7 @@ class DEM:
         old_pairs = 0 if self.pairs is None else len(self.pairs.neighbour)
         row_start, neighbour, _ = neighbours.build_half_list(
             st.position, st.radius, self.skin, capacity_hint=int(1.2 * old_pairs), grids=grids, n_owned=n_own)
+        row_start, neighbour = neighbours.rows_by_lower_id(row_start, neighbour, st.ids)
         reach = np.empty(len(neighbour))
         neighbours.pair_reach(row_start, neighbour, st.radius, reach)
         k = len(neighbour)
@@ -269,7 +270,8 @@ class DEM:
         wrs, wel = self._build_wall_candidates()
         ws = self.walls
         self.wall_list = WallList(wrs, wel, np.zeros((len(wel), 3)), np.zeros(len(wel), np.uint8),
-                                  ws.element_type, ws.element_params, ws.moving, ws.reference)
+                                  ws.element_type, ws.element_params, ws.moving, ws.reference,
+                                  int(np.diff(wrs).max(initial=0)))
         if len(records):
             index = neighbours.index_of_ids(st.ids)
             p, w = self.pairs, self.wall_list

@@ -4,7 +4,7 @@ Hertz–Mindlin law's damping calibration.
 A law is chosen when the engine is built: every species pair and every species against
 a wall gets a registry code in the ``LawTable`` the kernels read.  The table's ``kind``
 says whether one law acts throughout (``bundles.LinearOnly``, ``HertzMindlinOnly``) or
-several (``PerPairLaws``), and the per-contact dispatch (``contact.contact_force``) is
+several (``PerPairLaws``), and the per-contact dispatch (``contact.contact_law``) is
 compiled for that kind: a run of one law has that law's kernel alone, without a branch
 (a branch per contact on the pair's code cost the linear drum 6 %).  Case validation
 reads the same registry, so a case naming a law that is not here is refused with the

@@ -141,6 +141,34 @@ def _search(position, radius, level, n_levels, level_rmax, origin, cell_size, di
 
 
 @njit(cache=True)
+def rows_by_lower_id(row_start, neighbour, ids):
+    """The same half list with every pair in the row of its lower-id particle: the pair
+    kernel evaluates a pair with A the lower id, and finds it as the entry's row
+    without looking the ids up (a random load per contact, 11 % of the pair kernel at
+    100,000 particles).  Each row keeps the order in which the search found its pairs."""
+    n = row_start.shape[0] - 1
+    start = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = neighbour[k]
+            start[(i if ids[i] < ids[j] else j) + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:n].copy()
+    out = np.empty_like(neighbour)
+    for i in range(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = neighbour[k]
+            if ids[i] < ids[j]:
+                out[fill[i]] = j
+                fill[i] += 1
+            else:
+                out[fill[j]] = i
+                fill[j] += 1
+    return start, out
+
+
+@njit(cache=True)
 def pair_reach(row_start, neighbour, radius, reach):
     """reach[k] = r_i + r_j for every entry k = (i, j) of the half list: the contact
     distance, stored beside the list (the pair kernel reads it in list order instead

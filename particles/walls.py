@@ -69,12 +69,13 @@ import numpy as np
 from numba import njit
 
 from .contact import (
+    BLOCK,
     add_fixed,
-    contact_force,
+    contact_law,
+    quantised,
     record_contact,
     relax_spring,
     rolling_torque,
-    row3,
     tangential_torque,
 )
 from .neighbours import touching_entries
@@ -740,12 +741,9 @@ def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry
 
 
 @njit(cache=True)
-def _wall_scratch(row_start):
-    """Room for one particle's candidates: geometry (gap, normal, contact point), region,
-    accepted and dropped flags."""
-    longest = 0
-    for i in range(row_start.shape[0] - 1):
-        longest = max(longest, row_start[i + 1] - row_start[i])
+def _wall_scratch(longest):
+    """Room for one particle's candidates (at most ``longest``): geometry (gap, normal,
+    contact point), region, accepted and dropped flags."""
     return (np.empty((longest, 7)), np.empty(longest, np.int64), np.empty(longest, np.bool_),
             np.empty(longest, np.bool_))
 
@@ -758,7 +756,7 @@ def wall_velocity(P, e, c):
             P[e, 2] + P[e, 3] * oy - P[e, 4] * ox)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def wall_contact_velocity(n, lever, v, w, wall_v):
     """v + (ℓ ω) × n − v_wall: the velocity of the particle's contact point relative to
     the wall's."""
@@ -770,26 +768,124 @@ def wall_contact_velocity(n, lever, v, w, wall_v):
             v[2] + (wx * ny - wy * nx) - wall_v[2])
 
 
+# a block of wall contacts (``contact.BLOCK`` lanes a field, as the pair kernel's): in,
+# the unit normal from the particle to the wall, the overlap, the radius, the
+# particle's velocity and spin, the wall's velocity at the contact point, the spring and
+# the law's coefficients and code; out, f_n, the force and the quantised force and
+# torque.  The spring is updated in place.
+(_NX, _NY, _NZ, _OVERLAP, _R, _VX, _VY, _VZ, _WX, _WY, _WZ, _UX, _UY, _UZ, _SX, _SY, _SZ, _KN, _KT, _CN, _CT,
+ _MU, _LAW, _FN, _FX, _FY, _FZ, _QFX, _QFY, _QFZ, _QTX, _QTY, _QTZ) = range(0, 33 * BLOCK, BLOCK)
+WALL_BLOCK_FIELDS = 33
+
+
+@njit(cache=True, inline="always")
+def _gather_wall_contact(bodies, walls, table, i, k, e, geometry, j, r, block, lanes, c):
+    """Candidate j of particle i (list entry k, element e) into lane c."""
+    s = bodies.species[i]
+    gap = geometry[j, 0]
+    lanes[3 * c], lanes[3 * c + 1], lanes[3 * c + 2] = k, i, e
+    block[_NX + c], block[_NY + c], block[_NZ + c] = geometry[j, 1], geometry[j, 2], geometry[j, 3]
+    block[_OVERLAP + c] = r - gap
+    block[_R + c] = r
+    for d in range(3):
+        block[_VX + d * BLOCK + c] = bodies.velocity[i, d]
+        block[_WX + d * BLOCK + c] = bodies.angular_velocity[i, d]
+        block[_SX + d * BLOCK + c] = walls.history[k, d]
+    point = (geometry[j, 4], geometry[j, 5], geometry[j, 6])
+    block[_UX + c], block[_UY + c], block[_UZ + c] = wall_velocity(walls.element_params, e, point)
+    block[_KN + c], block[_KT + c], block[_CN + c] = table.kn[s], table.kt[s], table.cn[s]
+    block[_CT + c], block[_MU + c], block[_LAW + c] = table.ct[s], table.mu[s], table.law[s]
+
+
+# error_model="numpy": see contact._block_laws
+@njit(cache=True, error_model="numpy")
+def _wall_block_laws(block, kind, dt, update, inv_force_quantum, inv_torque_quantum):
+    """Relative velocity, law and quantised sums of every lane of a block of wall
+    contacts (lanes past the block's contacts compute on stale data, and are not read)."""
+    for c in range(BLOCK):
+        n = (block[_NX + c], block[_NY + c], block[_NZ + c])
+        overlap = block[_OVERLAP + c]
+        lever = block[_R + c] - overlap
+        v = wall_contact_velocity(n, lever, (block[_VX + c], block[_VY + c], block[_VZ + c]),
+                                  (block[_WX + c], block[_WY + c], block[_WZ + c]),
+                                  (block[_UX + c], block[_UY + c], block[_UZ + c]))
+        coefficients = (block[_KN + c], block[_KT + c], block[_CN + c], block[_CT + c], block[_MU + c])
+        f, ft, fn, spring = contact_law(kind, np.int64(block[_LAW + c]), coefficients, n, overlap, v,
+                                        (block[_SX + c], block[_SY + c], block[_SZ + c]), dt, update)
+        block[_SX + c], block[_SY + c], block[_SZ + c] = spring
+        block[_FN + c] = fn
+        block[_FX + c], block[_FY + c], block[_FZ + c] = f
+        block[_QFX + c] = quantised(f[0], inv_force_quantum)
+        block[_QFY + c] = quantised(f[1], inv_force_quantum)
+        block[_QFZ + c] = quantised(f[2], inv_force_quantum)
+        t = tangential_torque(n, ft, lever)
+        block[_QTX + c] = quantised(t[0], inv_torque_quantum)
+        block[_QTY + c] = quantised(t[1], inv_torque_quantum)
+        block[_QTZ + c] = quantised(t[2], inv_torque_quantum)
+
+
+@njit(cache=True)
+def _wall_block(bodies, sums, walls, table, dt, count, block, lanes, report):
+    """A block's law, then its springs into the list and its forces and torques into the
+    sums (with a report, its forces and overlaps into the report); returns how many of
+    its forces are beyond ``sums.force_limit`` (not a number counts as beyond), which
+    are not added."""
+    _wall_block_laws(block, table.kind, dt, report is None, sums.inv_force_quantum, sums.inv_torque_quantum)
+    n_bad = 0
+    for c in range(count):
+        k, i = lanes[3 * c], lanes[3 * c + 1]
+        if report is not None:             # (a branch numba removes from the step's version)
+            record_contact(report, k, block[_OVERLAP + c], (block[_FX + c], block[_FY + c], block[_FZ + c]))
+            continue
+        for d in range(3):
+            walls.history[k, d] = block[_SX + d * BLOCK + c]
+        if not block[_FN + c] <= sums.force_limit:
+            n_bad += 1
+            continue
+        for d in range(3):
+            sums.force[i, d] += np.int64(block[_QFX + d * BLOCK + c])
+            sums.torque[i, d] += np.int64(block[_QTX + d * BLOCK + c])
+    if report is None and table.mu_roll.max() > 0.0:
+        _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes)
+    return n_bad
+
+
+@njit(cache=True)
+def _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes):
+    """The rolling resistance of a block's wall contacts, relative to each wall's own
+    rotation Ω."""
+    P, omega = walls.element_params, bodies.angular_velocity
+    for c in range(count):
+        i, e = lanes[3 * c + 1], lanes[3 * c + 2]
+        s = bodies.species[i]
+        fn = block[_FN + c]
+        if table.mu_roll[s] > 0.0 and fn > 0.0 and fn <= sums.force_limit:
+            n = (block[_NX + c], block[_NY + c], block[_NZ + c])
+            mr = rolling_torque(n, (omega[i, 0] - P[e, 3], omega[i, 1] - P[e, 4], omega[i, 2] - P[e, 5]), fn,
+                                table.mu_roll[s], block[_R + c], bodies.inertia[i], dt)
+            add_fixed(sums.torque, i, mr, sums.inv_torque_quantum)
+
+
 @njit(cache=True)
 def wall_forces(bodies, sums, walls, table, dt, report=None):
     """Add every particle–wall contact to the fixed-point sums.
 
     A particle's candidates are first measured (gap, normal, contact point, region);
     when it touches more than one triangle, repeated mesh contacts are dropped
-    (module docstring) and count as not touching.  Returns (number of contacts,
-    number beyond ``sums.force_limit``).  With a ``report`` the springs and sums are
-    left as they are and each candidate's force and overlap are written to it
-    (``contact.pair_forces``)."""
-    position, velocity, omega = bodies.position, bodies.velocity, bodies.angular_velocity
-    radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
+    (module docstring) and count as not touching.  The contacts are gathered into
+    blocks of ``contact.BLOCK`` and their law computed in one vectorised loop per block
+    (as the pair kernel's).  Returns (number of contacts, number beyond
+    ``sums.force_limit``).  With a ``report`` the springs and sums are left as they are
+    and each candidate's force and overlap are written to it (``contact.pair_forces``)."""
+    position, radius = bodies.position, bodies.radius
     row_start, element, history, touching = walls.row_start, walls.element, walls.history, walls.touching
     element_type, P = walls.element_type, walls.element_params
-    kind, law, kn, kt, cn, ct, mu, mu_roll = table
-    force, torque = sums.force, sums.torque
-    geometry, region, accept, drop = _wall_scratch(row_start)
+    geometry, region, accept, drop = _wall_scratch(walls.longest_row)
+    block, lanes = np.zeros(WALL_BLOCK_FIELDS * BLOCK), np.zeros(3 * BLOCK, np.int64)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
     n_contacts = 0
     n_bad = 0
+    filled = 0
     for i in range(row_start.shape[0] - 1):
         k0 = row_start[i]
         m = row_start[i + 1] - k0
@@ -832,29 +928,14 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
                 relax_spring(history, k)
                 if report is None:
                     touching[k] = 1
-            e = element[k]
-            overlap = r - geometry[j, 0]
-            n = (geometry[j, 1], geometry[j, 2], geometry[j, 3])
-            lever = r - overlap
-            v = wall_contact_velocity(n, lever, row3(velocity, i), row3(omega, i),
-                                      wall_velocity(P, e, (geometry[j, 4], geometry[j, 5], geometry[j, 6])))
-            s = species[i]
-            f, ft, fn = contact_force(kind, law[s], (kn[s], kt[s], cn[s], ct[s], mu[s]), n, overlap, v, history, k, dt,
-                                      report is None)
+            _gather_wall_contact(bodies, walls, table, i, k, element[k], geometry, j, r, block, lanes, filled)
+            filled += 1
             n_contacts += 1
-            if report is not None:         # (a branch numba removes from the step's version)
-                record_contact(report, k, overlap, f)
-                continue
-            if fn > sums.force_limit:
-                n_bad += 1
-                continue
-            add_fixed(force, i, f, sums.inv_force_quantum)
-            add_fixed(torque, i, tangential_torque(n, ft, lever), sums.inv_torque_quantum)
-            if mu_roll[s] > 0.0 and fn > 0.0:
-                # relative to the wall's own rotation Ω
-                mr = rolling_torque(n, (omega[i, 0] - P[e, 3], omega[i, 1] - P[e, 4], omega[i, 2] - P[e, 5]), fn,
-                                    mu_roll[s], r, inertia[i], dt)
-                add_fixed(torque, i, mr, sums.inv_torque_quantum)
+            if filled == BLOCK:
+                n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, report)
+                filled = 0
+    if filled > 0:
+        n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, report)
     return n_contacts, n_bad
 
 

@@ -100,6 +100,33 @@ def test_half_list_equals_brute_force(ratio):
     assert got == want
 
 
+def test_rows_by_lower_id_keep_the_pairs_and_put_each_in_its_lower_ids_row():
+    rng = np.random.default_rng(5)
+    n = 800
+    radius = np.full(n, R)
+    position = rng.uniform(0, 0.02, (n, 3))
+    ids = rng.permutation(n).astype(np.int64) * 3 + 7     # not the memory order
+    row_start, neighbour, _ = neighbours.build_half_list(position, radius, 0.3 * R)
+    start, oriented = neighbours.rows_by_lower_id(row_start, neighbour, ids)
+    assert start[-1] == len(oriented) == len(neighbour)
+    assert ({tuple(p) for p in neighbours.list_pairs(start, oriented)}
+            == {tuple(p) for p in neighbours.list_pairs(row_start, neighbour)})
+    rows = np.repeat(np.arange(n), np.diff(start))
+    assert np.all(ids[rows] < ids[oriented])
+    assert np.any(ids[np.repeat(np.arange(n), np.diff(row_start))] > ids[neighbour])   # the test means something
+
+
+def test_the_engines_list_keeps_every_pair_in_its_lower_ids_row():
+    sp, drum, st = drum_bed()
+    dem = DEM(sp, st, walls=[drum], dt=2e-6)
+    dem.step(1000)
+    dem.rebuild()                 # (renumbers the particles)
+    p, ids = dem.pairs, dem.state.ids
+    assert dem.rebuilds > 1 and len(p.neighbour) > 0
+    assert np.array_equal(p.row, np.repeat(np.arange(len(ids)), np.diff(p.row_start)))
+    assert np.all(ids[p.row] < ids[p.neighbour])
+
+
 def test_size_levels_split_by_ratio():
     level, rmax = neighbours.size_levels(np.array([1.0, 1.2, 3.3, 6.4, 1.4]))
     assert rmax.tolist() == [1.4, 3.3, 6.4]

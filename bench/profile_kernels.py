@@ -136,7 +136,7 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:
             _add_rolling_float(bodies, torque, flat, n_species, sums.force_limit, dt, count, block, lanes)
-    contact.end_parted_contacts(pairs.marks, pairs.touching)
+    contact.end_parted_contacts(pairs)
     return n_contacts, n_bad
 
 
@@ -189,7 +189,7 @@ class KernelProbe:
         # a list without entries: the call does no work (its time is the dispatch from Python)
         self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
                                   touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0],
-                                  ghost_entries=p.ghost_entries[:0])
+                                  ghost_entries=p.ghost_entries[:0], near=p.near[:0], near_count=np.zeros(1, np.int64))
         self.no_walls = w._replace(row_start=w.row_start[:1])
 
     def restore(self):
@@ -268,7 +268,7 @@ class KernelProbe:
         fixed = self.dem.force_acc * self.sums.force_quantum
         deviation = float(np.max(np.abs(fixed - self.float_sums[0]), initial=0.0))
         self.restore()
-        return dict(n=self.dem.n_owned, candidates=len(self.dem.pairs.neighbour), contacts=contacts,
+        return dict(n=self.dem.n_owned, candidates=int(self.dem.pairs.near_count[0]), contacts=contacts,
                     wall_candidates=len(self.dem.wall_list.element), wall_contacts=wall_contacts,
                     float_sum_deviation=deviation, largest_pair_force=float(np.max(np.abs(fixed), initial=0.0)))
 

@@ -53,6 +53,7 @@ class Motion(NamedTuple):
     build_step: int              # the step of the last list build
     skin: float
     wall_speed: float            # the fastest point of a moving triangle [m/s]; 0 without
+    near_skin: float             # contact.NEAR_SKIN_FRACTION × skin
 
 
 class PairList(NamedTuple):
@@ -63,8 +64,11 @@ class PairList(NamedTuple):
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
     contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
-    marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks
+    marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks, one per near entry
     ghost_entries: np.ndarray    # (G,) int32 the entries of pairs with a ghost (none serially)
+    near: np.ndarray             # (K,) int32: the near entries (contact.list_near_entries), near_count[0] of them
+    near_count: np.ndarray       # (1,) int64
+    near_moved: np.ndarray       # (1,) the most a particle may have moved since the near entries were listed [m]
 
 
 class WallList(NamedTuple):

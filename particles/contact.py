@@ -277,63 +277,111 @@ def relax_spring(history, k):
 #: owned particles (a parallel step, while the ghosts are on their way); those with a
 #: ghost (``PairList.ghost_entries``, once the ghosts have arrived)
 ALL_PAIRS, OWNED_PAIRS, GHOST_PAIRS = 0, 1, 2
-#: ``PairList.marks`` of an entry: its spheres overlap (1), they do not (0), or the entry
-#: is not among the call's (2)
-MARK_CONTACT, MARK_NOT_CALLED = np.uint8(1), np.uint8(2)
+#: ``PairList.marks`` of a near entry whose spheres overlap
+MARK_CONTACT = np.uint8(1)
+#: the near list's skin as a fraction of the list's (``Motion.near_skin``)
+NEAR_SKIN_FRACTION = 1.0 / 6.0
 
 
 @njit(cache=True, inline="always")
-def _overlaps(position, pairs, k):
+def _gap_below(position, pairs, k, margin):
+    """Whether entry k's spheres are closer than ``margin`` (overlap for 0)."""
     i = pairs.row[k]
     j = pairs.neighbour[k]
     dx = position[j, 0] - position[i, 0]
     dy = position[j, 1] - position[i, 1]
     dz = position[j, 2] - position[i, 2]
-    r = pairs.reach[k]
+    r = pairs.reach[k] + margin
     return dx * dx + dy * dy + dz * dz < r * r
 
 
 @njit(cache=True)
-def mark_contacts(position, pairs):
-    """``pairs.marks`` of every entry: overlapping or not.
+def list_near_entries(position, pairs, near_skin):
+    """The near entries into ``pairs.near``: those among owned particles whose spheres
+    are closer than ``near_skin``, and those touching.
 
-    One flat pass over the whole list that only stores, without a branch: rows hold
-    about five entries, too few for a loop over a row's entries to run well (its exit
-    is mispredicted at every row), and a contact among ~25 entries is a mispredicted
-    branch of its own."""
-    marks = pairs.marks
-    for k in range(marks.shape[0]):
-        marks[k] = np.uint8(_overlaps(position, pairs, k))
+    Only they are tested for contact, until the particles may have moved half the near
+    skin since (:func:`keep_near_entries`): in a dense bed about 60 % of the list's
+    entries lie within a sixth of its skin, most of them within microns of contact.
+    The entries with a ghost are left out; every call that evaluates them tests them
+    all (:func:`listed_ghost_contacts`)."""
+    ghosts, touching, near = pairs.ghost_entries, pairs.touching, pairs.near
+    g = 0
+    count = 0
+    for k in range(pairs.neighbour.shape[0]):
+        if g < ghosts.shape[0] and ghosts[g] == k:      # (ghost_entries are sorted)
+            g += 1
+            continue
+        near[count] = k
+        count += _gap_below(position, pairs, k, near_skin) | (touching[k] != 0)
+    pairs.near_count[0] = count
+    pairs.near_moved[0] = 0.0
 
 
 @njit(cache=True)
-def listed_contacts(marks, out):
-    """The entries marked ``MARK_CONTACT``, in list order, into ``out``; returns how many."""
+def keep_near_entries(position, pairs, fastest, dt, near_skin):
+    """After a drift in which no particle moved more than ``fastest`` × Δt: the near
+    entries listed anew once two particles may together have closed the near skin (an
+    entry left out could then touch)."""
+    moved = pairs.near_moved[0] + fastest * dt
+    pairs.near_moved[0] = moved
+    if 2.0 * moved >= near_skin:
+        list_near_entries(position, pairs, near_skin)
+
+
+@njit(cache=True)
+def mark_contacts(position, pairs):
+    """``pairs.marks`` of every near entry: overlapping or not.
+
+    One flat pass over the near entries that only stores, without a branch: rows hold
+    about five entries, too few for a loop over a row's entries to run well (its exit
+    is mispredicted at every row), and a contact among ~25 entries is a mispredicted
+    branch of its own."""
+    marks, near, row, neighbour, reach = pairs.marks, pairs.near, pairs.row, pairs.neighbour, pairs.reach
+    flat = position.reshape(position.size)
+    three = np.uint64(3)
+    for q in range(pairs.near_count[0]):
+        # unsigned indices into flat rows: no wraparound tests, no multiply by a stride
+        # (a third of the pass)
+        k = np.uint64(near[q])
+        i, j = three * np.uint64(row[k]), three * np.uint64(neighbour[k])
+        dx = flat[j] - flat[i]
+        dy = flat[j + 1] - flat[i + 1]
+        dz = flat[j + 2] - flat[i + 2]
+        r = reach[k]
+        marks[q] = np.uint8(dx * dx + dy * dy + dz * dz < r * r)
+
+
+@njit(cache=True)
+def listed_contacts(pairs):
+    """The near entries marked ``MARK_CONTACT``, in list order, into ``pairs.contacts``;
+    returns how many."""
+    marks, near, out = pairs.marks, pairs.near, pairs.contacts
     count = 0
-    for k in range(marks.shape[0]):
-        out[count] = k
-        count += marks[k] & MARK_CONTACT
+    for q in range(pairs.near_count[0]):
+        out[count] = near[q]
+        count += marks[q] & MARK_CONTACT
     return count
 
 
 @njit(cache=True)
-def end_parted_contacts(marks, touching):
-    """The call's entries not in contact stop touching (their springs are relaxed when
+def end_parted_contacts(pairs):
+    """The near entries not in contact stop touching (their springs are relaxed when
     they touch again); the others keep their flag."""
-    for k in range(marks.shape[0]):
-        m = marks[k]
-        touching[k] &= (m | (m >> 1)) & MARK_CONTACT
+    marks, near, touching = pairs.marks, pairs.near, pairs.touching
+    for q in range(pairs.near_count[0]):
+        touching[near[q]] &= marks[q]
 
 
 @njit(cache=True)
-def listed_ghost_contacts(position, pairs, update):
-    """The ghost entries in contact into ``pairs.contacts`` (how many); with ``update``
-    the others stop touching.  (They are few, at the sub-domain's faces.)"""
+def listed_ghost_contacts(position, pairs, first, update):
+    """The ghost entries in contact into ``pairs.contacts`` from ``first`` on (how many);
+    with ``update`` the others stop touching.  (They are few, at the sub-domain's faces.)"""
     count = 0
     for q in range(pairs.ghost_entries.shape[0]):
         k = pairs.ghost_entries[q]
-        inside = _overlaps(position, pairs, k)
-        pairs.contacts[count] = k
+        inside = _gap_below(position, pairs, k, 0.0)
+        pairs.contacts[first + count] = k
         count += inside
         if update:
             pairs.touching[k] &= np.uint8(inside)
@@ -343,16 +391,16 @@ def listed_ghost_contacts(position, pairs, update):
 @njit(cache=True)
 def find_contacts(position, pairs, part, update):
     """The entries of ``part`` in contact, listed in ``pairs.contacts``; returns how many.
-    With ``update`` the entries of ``part`` that have parted stop touching: at once for
-    ghost entries, by :func:`end_parted_contacts` after the evaluation for the others
-    (whose flags the evaluation still reads)."""
-    if part == GHOST_PAIRS:
-        return listed_ghost_contacts(position, pairs, update)
-    mark_contacts(position, pairs)
-    if part == OWNED_PAIRS:
-        for k in pairs.ghost_entries:
-            pairs.marks[k] = MARK_NOT_CALLED
-    return listed_contacts(pairs.marks, pairs.contacts)
+    The entries among owned particles are the near ones; with ``update`` those that have
+    parted stop touching: at once for ghost entries, by :func:`end_parted_contacts`
+    after the evaluation for the others (whose flags the evaluation still reads)."""
+    count = 0
+    if part != GHOST_PAIRS:
+        mark_contacts(position, pairs)
+        count = listed_contacts(pairs)
+    if part != OWNED_PAIRS:
+        count += listed_ghost_contacts(position, pairs, count, update)
+    return count
 
 
 #: contacts evaluated together: gathered into a block, their geometry and law computed in
@@ -593,5 +641,5 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
         if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)
             _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes)
     if update and part != GHOST_PAIRS:
-        end_parted_contacts(pairs.marks, pairs.touching)
+        end_parted_contacts(pairs)
     return n_contacts, n_bad

@@ -86,6 +86,7 @@ class DEM:
         self.skin = DEFAULT_SKIN_FRACTION * d_min if skin is None else float(skin)
         if not (math.isfinite(self.skin) and self.skin > 0):
             raise ValueError(f"skin = {skin!r} is invalid; allowed: a finite number > 0 (metres)")
+        self.near_skin = contact.NEAR_SKIN_FRACTION * self.skin
         if len(np.unique(state.ids)) != state.n:
             raise ValueError("particle ids must be unique")
         self.state = state
@@ -128,7 +129,8 @@ class DEM:
     @property
     def motion(self) -> Motion:
         return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self.dt,
-                      (0.5 * self.skin) ** 2, self.step_count, self._build_step, self.skin, self.walls.moving_speed)
+                      (0.5 * self.skin) ** 2, self.step_count, self._build_step, self.skin, self.walls.moving_speed,
+                      self.near_skin)
 
     def _exchange(self):
         """The peers' exchange bundle, handles and functions (none for a serial run)."""
@@ -265,7 +267,8 @@ class DEM:
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
         ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
         self.pairs = PairList(row_start, neighbour, row, reach, np.zeros((k, 3)), np.zeros(k, np.uint8),
-                              np.empty(k, np.int32), np.empty(k, np.uint8), ghost_entries)
+                              np.empty(k, np.int32), np.empty(k, np.uint8), ghost_entries, np.empty(k, np.int32),
+                              np.zeros(1, np.int64), np.zeros(1))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
         ws = self.walls
@@ -279,6 +282,7 @@ class DEM:
                                        p.history, p.touching)
             walls_mod.restore_wall_records(records.wall_keys, records.wall_history, index, w.row_start,
                                            w.element, w.history, w.touching)
+        contact.list_near_entries(st.position, self.pairs, self.near_skin)
         self._reference = st.position[:n_own].copy()
         self._build_step = self.step_count
         self.rebuilds += 1
@@ -346,7 +350,7 @@ class DEM:
     def _python_step(self):
         """One step, each phase called from Python; the external forces are evaluated
         at its end when the step is a multiple of ``external_interval``."""
-        local = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
+        local, fastest2 = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
@@ -356,6 +360,7 @@ class DEM:
             self.rebuild()
         else:
             self._refresh_ghosts()
+            contact.keep_near_entries(self.state.position, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
         self.compute_forces(external=self.step_count % self.external_interval == 0)
 
     def _max_over_ranks(self, local: float) -> float:

@@ -29,7 +29,8 @@ def kick_drift(bodies, sums, motion, kick, n):
     a = F/m + g with F the fixed-point contact sum plus ``motion.external_force`` (an
     (N, 3) array, or (0, 3) for none; it is held, not cleared: fluid forces are
     re-evaluated only every coupling interval).  Returns the largest squared
-    displacement from ``motion.reference`` (the positions at the last list build)."""
+    displacement from ``motion.reference`` (the positions at the last list build) and
+    the largest squared speed after the kick (the drift's)."""
     position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
     force_acc, torque_acc = sums.force, sums.torque
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
@@ -40,6 +41,7 @@ def kick_drift(bodies, sums, motion, kick, n):
     gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
     worst = 0.0
+    fastest2 = 0.0
     for p in range(n):
         fx = force_acc[p, 0] * force_quantum
         fy = force_acc[p, 1] * force_quantum
@@ -67,6 +69,8 @@ def kick_drift(bodies, sums, motion, kick, n):
         velocity[p, 0] = vx
         velocity[p, 1] = vy
         velocity[p, 2] = vz
+        v2 = vx * vx + vy * vy + vz * vz
+        fastest2 = v2 if v2 > fastest2 else fastest2
         ki = kick / inertia[p]
         angular_velocity[p, 0] += ki * tx
         angular_velocity[p, 1] += ki * ty
@@ -83,7 +87,7 @@ def kick_drift(bodies, sums, motion, kick, n):
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > worst:
             worst = d2
-    return worst
+    return worst, fastest2
 
 
 @njit(cache=True)

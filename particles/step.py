@@ -8,8 +8,10 @@ steps stay inside one numba call.  Per step:
 1. kick and drift the owned particles (``integrate.kick_drift``);
 2. agree on the largest displacement since the last list build (a reduction over the
    ranks); past half the skin (less where moving triangles have used it up:
-   ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; moving
-   triangles are placed at the step's time;
+   ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; the near
+   entries are listed anew when the particles may have closed the near skin
+   (``contact.keep_near_entries``, a rank's own business); moving triangles are placed
+   at the step's time;
 3. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
 4. meanwhile evaluate the pairs among owned particles and the wall contacts;
@@ -22,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, pair_forces
+from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, keep_near_entries, pair_forces
 from .integrate import kick_drift
 from .walls import place_moving_triangles, wall_forces
 
@@ -125,13 +127,14 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     nw = 0
     moving = walls.moving.shape[0] > 0
     for step in range(n_steps):
-        local = kick_drift(bodies, sums, motion, kick, m)
+        local, fastest2 = kick_drift(bodies, sums, motion, kick, m)
         kick = dt
         worst, err = _largest_displacement(local, exchange, handles, functions, scratch)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
         if not worst < rebuild_limit2(motion, motion.step + step + 1):
             return step + 1, False, nc, nw, 0, 0
+        keep_near_entries(bodies.position, pairs, np.sqrt(fastest2), dt, motion.near_skin)
         if moving:
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)

@@ -165,3 +165,28 @@ def test_contact_law_is_chosen_by_name_and_an_unknown_name_is_refused():
     default.step(50)
     assert np.array_equal(named.state.position, default.state.position)
     assert not np.array_equal(named.state.position, st.position)       # they have pushed apart
+
+
+def test_a_collision_from_beyond_the_near_skin_is_caught_on_time():
+    """Two spheres start half the Verlet skin apart, outside the near skin: the near
+    entries must be listed anew as they close in, before they touch, or the collision
+    starts late and overshoots the closed form's peak overlap."""
+    e = 0.77
+    sp = [Species("s", 2 * R, RHO, e, 0.4, KN)]
+    duration, peak = closed_form(e, sp[0].mass / 2, v0=1.0)
+    dt = duration / 2000
+    skin = 0.3 * 2 * R                                     # the default skin
+    gap = 0.5 * skin + 0.37 * dt * 1.0
+    st = ParticleState.from_species(sp, [0, 0], [[0, 0, 0], [2 * R + gap, 0, 0]],
+                                    velocity=[[0.5, 0, 0], [-0.5, 0, 0]])
+    dem = DEM(sp, st, dt=dt, gravity=(0, 0, 0))
+    assert len(dem.pairs.neighbour) == 1 and dem.pairs.near_count[0] == 0
+    before = int(gap / dt) - 20
+    dem.step(before)
+    assert dem.rebuilds == 1 and dem.pairs.near_count[0] == 1
+    forced, peak_sim = run_collision(dem, 2200)
+    v, _ = dem.synchronized_velocities()
+    v = v[np.argsort(dem.state.ids)]
+    assert (v[1, 0] - v[0, 0]) / 1.0 == pytest.approx(e, rel=5e-3)
+    assert forced * dt == pytest.approx(duration, rel=5e-3)
+    assert peak_sim == pytest.approx(peak, rel=5e-3)

@@ -228,3 +228,20 @@ def test_wall_record_of_a_particle_now_a_ghost_is_skipped():
     assert kept == 1
     assert history[1].tolist() == [1.0, 2.0, 3.0] and history[0].tolist() == [0.0, 0.0, 0.0]
     assert touching.tolist() == [0, 1]
+
+
+def test_every_overlapping_pair_of_the_list_is_a_near_entry_at_every_step():
+    sp, drum, st = drum_bed()
+    dem = DEM(sp, st, walls=[drum], dt=2e-6)
+    relisted = 0
+    for _ in range(1000):                # the bed falls: 10 ms of free fall cover a near skin thrice
+        moved = dem.pairs.near_moved[0]
+        dem.step(5)
+        p, x = dem.pairs, dem.state.position
+        relisted += dem.pairs.near_moved[0] < moved
+        gap = np.linalg.norm(x[p.neighbour] - x[p.row], axis=1) - p.reach
+        near = p.near[: p.near_count[0]]
+        assert set(np.flatnonzero(gap < 0)) <= set(near)
+        assert set(np.flatnonzero(p.touching)) <= set(near)
+        assert len(near) < len(p.neighbour)
+    assert relisted >= 3                 # the near entries were listed anew along the way

@@ -1,6 +1,6 @@
 """The contact laws' kernels and the particle–particle force kernel.
 
-The linear law (:func:`linear_contact`, registered as ``"linear"`` in ``particles.laws``),
+The linear law (:func:`spring_dashpot`, registered as ``"linear"`` in ``particles.laws``),
 for a contact of body A with body B along the unit
 normal n (from A towards B), overlap δ > 0 and the velocity of A's contact point
 relative to B's, v_rel:

@@ -132,11 +132,18 @@ def hertz_mindlin_contact(n, overlap, v, spring, coefficients, dt, update):
     pointing backwards whenever the dashpot alone exceeds the limit, as it does as a
     contact begins (both forces grow as δ^{1/4} there); the spring then stiffens as
     √δ, faster than the dashpot, and turns the friction against the slip."""
+    return spring_dashpot(n, overlap, v, spring, hertz_mindlin_coefficients(coefficients, overlap), dt, update,
+                          True)
+
+
+@njit(cache=True, inline="always")
+def hertz_mindlin_coefficients(coefficients, overlap):
+    """(K_n √δ, K_t √δ, C_n δ^{1/4}, C_t δ^{1/4}, μ): the linear law's coefficients of a
+    Hertz–Mindlin contact of overlap δ."""
     kn, kt, cn, ct, mu = coefficients
     root = math.sqrt(overlap)
     quarter = math.sqrt(root)
-    return spring_dashpot(n, overlap, v, spring, (kn * root, kt * root, cn * quarter, ct * quarter, mu), dt,
-                          update, True)
+    return kn * root, kt * root, cn * quarter, ct * quarter, mu
 
 
 def contact_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
@@ -162,11 +169,8 @@ def _contact_law_of_kind(kind, law, coefficients, n, overlap, v, spring, dt, upd
             return hertz_mindlin_contact(n, overlap, v, spring, coefficients, dt, update)
     else:
         def one_law(kind, law, coefficients, n, overlap, v, spring, dt, update):
-            kn, kt, cn, ct, mu = coefficients
             hertz = law == HERTZ_MINDLIN
-            root = math.sqrt(overlap if hertz else 1.0)
-            quarter = math.sqrt(root)
-            scaled = (kn * root, kt * root, cn * quarter, ct * quarter, mu)
+            scaled = hertz_mindlin_coefficients(coefficients, overlap if hertz else 1.0)
             return spring_dashpot(n, overlap, v, spring, scaled if hertz else coefficients, dt, update, hertz)
     return one_law
 

@@ -825,7 +825,7 @@ def _wall_block_laws(block, kind, dt, update, inv_force_quantum, inv_torque_quan
 
 
 @njit(cache=True)
-def _wall_block(bodies, sums, walls, table, dt, count, block, lanes, report):
+def _wall_block(bodies, sums, walls, table, dt, count, block, lanes, rolling, report):
     """A block's law, then its springs into the list and its forces and torques into the
     sums (with a report, its forces and overlaps into the report); returns how many of
     its forces are beyond ``sums.force_limit`` (not a number counts as beyond), which
@@ -845,7 +845,7 @@ def _wall_block(bodies, sums, walls, table, dt, count, block, lanes, report):
         for d in range(3):
             sums.force[i, d] += np.int64(block[_QFX + d * BLOCK + c])
             sums.torque[i, d] += np.int64(block[_QTX + d * BLOCK + c])
-    if report is None and table.mu_roll.max() > 0.0:
+    if rolling and report is None:
         _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes)
     return n_bad
 
@@ -883,6 +883,7 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
     geometry, region, accept, drop = _wall_scratch(walls.longest_row)
     block, lanes = np.zeros(WALL_BLOCK_FIELDS * BLOCK), np.zeros(3 * BLOCK, np.int64)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
+    rolling = table.mu_roll.max() > 0.0
     n_contacts = 0
     n_bad = 0
     filled = 0
@@ -932,10 +933,10 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             filled += 1
             n_contacts += 1
             if filled == BLOCK:
-                n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, report)
+                n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, rolling, report)
                 filled = 0
     if filled > 0:
-        n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, report)
+        n_bad += _wall_block(bodies, sums, walls, table, dt, filled, block, lanes, rolling, report)
     return n_contacts, n_bad
 
 

@@ -14,17 +14,23 @@ def numba_cache_root():
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bfcdem"
 
 
+#: the packages whose kernels compile into one another (coupling's fused update
+#: inlines grids' location and these laws): the cache key covers them all
+KERNEL_PACKAGES = ("particles", "grids", "fluid", "coupling")
+
+
 def numba_cache_dir():
-    """This package's numba cache folder: ``numba-KEY`` in :func:`numba_cache_root`,
-    KEY a hash of every module here."""
+    """bfcdem's numba cache folder: ``numba-KEY`` in :func:`numba_cache_root`, KEY a
+    hash of every module of :data:`KERNEL_PACKAGES`."""
     import hashlib
     from pathlib import Path
 
-    here = Path(__file__).resolve().parent
+    top = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
-    for path in sorted(here.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+    for package in KERNEL_PACKAGES:
+        for path in sorted((top / package).glob("*.py")):
+            digest.update(f"{package}/{path.name}".encode())
+            digest.update(path.read_bytes())
     return numba_cache_root() / f"numba-{digest.hexdigest()[:16]}"
 
 
@@ -52,9 +58,11 @@ def _key_numba_cache_by_source():
 
     numba checks a cached function against its own source file only, but the time loop
     (``dem._advance``) compiles the contact, wall and integrator kernels of other modules
-    into one: after an edit to ``contact.py`` alone it would go on running the old law,
-    silently.  Keying the cache folder by a hash of every module here makes any edit a
-    fresh compile.  An explicit NUMBA_CACHE_DIR is left alone.
+    into one, and the coupling's fused update inlines the grid's location and the fluid
+    laws: after an edit to ``contact.py`` or ``grids/sampling.py`` alone they would go
+    on running the old code, silently.  Keying the cache folder by a hash of every
+    module of the kernel packages makes any edit a fresh compile.  An explicit
+    NUMBA_CACHE_DIR is left alone.
     """
     import os
 

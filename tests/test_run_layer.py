@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,6 +116,32 @@ def test_stale_numba_caches_go_only_when_asked(tmp_path, monkeypatch):
     assert (root / "numba-old").is_dir()
     assert particles.drop_stale_numba_caches() == [root / "numba-old"]
     assert sorted(p.name for p in root.iterdir()) == sorted(["numba-recent", current.name, "other-old"])
+
+
+def test_an_edit_to_any_kernel_package_keys_a_fresh_numba_cache(tmp_path):
+    """The coupling's fused update inlines grids' location and the fluid laws: an edit
+    to any of those packages must compile anew, not run the cached old code."""
+    import shutil
+
+    import particles
+    top = Path(particles.__file__).resolve().parent.parent
+    for package in particles.KERNEL_PACKAGES:
+        shutil.copytree(top / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(tmp_path)
+
+    def key():
+        r = subprocess.run([sys.executable, "-c", "import particles; print(particles.numba_cache_dir().name)"],
+                           capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    keys = [key()]
+    for package in particles.KERNEL_PACKAGES:
+        module = sorted((tmp_path / package).glob("*.py"))[-1]
+        module.write_text(module.read_text() + "\n# an edit\n")
+        keys.append(key())
+    assert len(set(keys)) == len(keys), keys
 
 
 def test_bfcdem_run_drops_stale_caches_at_its_start(tmp_path, monkeypatch, capsys):

@@ -312,14 +312,20 @@ class DEM:
         self.walls.place(self.step_count * self.dt)
         nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, contact.ALL_PAIRS)
         nw, bad_w = walls_mod.wall_forces(bodies, sums, self.wall_list, self.wall_law, self.dt)
-        if external and self.external_forces:
-            self.external_force[:] = 0.0
-            self.external_torque[:] = 0.0
-            for add in self.external_forces:
-                add(self)
         self.n_contacts, self.n_wall_contacts = nc, nw
         if bad or bad_w:
             self._raise_blown_up(bad + bad_w)
+        if external:
+            self._evaluate_external_forces()
+
+    def _evaluate_external_forces(self):
+        """The held external (fluid) forces and torques anew, of the current state."""
+        if not self.external_forces:
+            return
+        self.external_force[:] = 0.0
+        self.external_torque[:] = 0.0
+        for add in self.external_forces:
+            add(self)
 
     def _raise_blown_up(self, bad: int):
         raise SimulationError(
@@ -331,25 +337,24 @@ class DEM:
         """Advance ``n`` steps of Δt."""
         n = int(n)
         while n > 0:
-            if self.external_forces:
-                # the external forces are evaluated (in Python) at the steps that are
-                # multiples of external_interval and held by the compiled steps between
-                r = (self.step_count + 1) % self.external_interval
-                between = 0 if r == 0 else self.external_interval - r
-                if between == 0:
-                    self._python_step()
-                    n -= 1
-                    continue
-                n -= self._advance(min(between, n))
-            else:
+            if not self.external_forces:
                 n -= self._advance(n)
+                continue
+            # the external forces are evaluated (in Python) after the contact forces of
+            # the steps that are multiples of external_interval, and held by the
+            # compiled steps up to the next one
+            interval = self.external_interval
+            taken = self._advance(min(interval - self.step_count % interval, n))
+            n -= taken
+            if taken and self.step_count % interval == 0:
+                self._evaluate_external_forces()
 
     def _kick(self) -> float:
         return 0.5 * self.dt if self._synchronized else self.dt
 
     def _python_step(self):
-        """One step, each phase called from Python; the external forces are evaluated
-        at its end when the step is a multiple of ``external_interval``."""
+        """One step, each phase called from Python, the external forces held (as one
+        compiled step; where the MPI library has no compiled entry points)."""
         local, fastest2 = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
         self._synchronized = False
         self.step_count += 1
@@ -361,7 +366,7 @@ class DEM:
         else:
             self._refresh_ghosts()
             contact.keep_near_entries(self.state.position, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
-        self.compute_forces(external=self.step_count % self.external_interval == 0)
+        self.compute_forces(external=False)
 
     def _max_over_ranks(self, local: float) -> float:
         """The largest of ``local`` over the ranks (a serial run has one)."""

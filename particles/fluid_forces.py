@@ -58,6 +58,13 @@ __all__ = [
 
 # --------------------------------------------------------------------------- drag laws
 
+@njit(cache=True, inline="always")
+def _power(x, exponent):
+    """x^exponent for x ≥ 0 as exp(exponent · ln x): about half the cost of ``pow``,
+    within a few ulp of it."""
+    return math.exp(exponent * math.log(x))
+
+
 @njit(cache=True)
 def stokes_drag_factor(reynolds):
     """Stokes drag, f = 1, i.e. C_D = 24/Re_p and F_D = 3π μ d u_r.
@@ -79,7 +86,7 @@ def schiller_naumann_drag_coefficient(reynolds):
     branches differ by 0.39 % (0.4383 vs 0.44).
     """
     if reynolds <= 1000.0:
-        return 24.0 / reynolds * (1.0 + 0.15 * reynolds**0.687)
+        return 24.0 / reynolds * (1.0 + 0.15 * _power(reynolds, 0.687))
     return 0.44
 
 
@@ -87,7 +94,7 @@ def schiller_naumann_drag_coefficient(reynolds):
 def schiller_naumann_drag_factor(reynolds):
     """f = C_D Re_p / 24 of Schiller–Naumann (see :func:`schiller_naumann_drag_coefficient`)."""
     if reynolds <= 1000.0:
-        return 1.0 + 0.15 * reynolds**0.687
+        return 1.0 + 0.15 * _power(reynolds, 0.687)
     return 0.44 * reynolds / 24.0
 
 
@@ -113,8 +120,9 @@ def oesterle_bui_dinh_lift_coefficient(reynolds, rotational_reynolds):
     Needs Re_p > 0.
     """
     spin_ratio = rotational_reynolds / reynolds
-    return 0.45 + (spin_ratio - 0.45) * math.exp(-0.05684 * rotational_reynolds**0.4
-                                                 * reynolds**0.3)
+    # Re_R^0.4 Re_p^0.3 as one exponential of the logarithms
+    return 0.45 + (spin_ratio - 0.45) * math.exp(
+        -0.05684 * math.exp(0.4 * math.log(rotational_reynolds) + 0.3 * math.log(reynolds)))
 
 
 @njit(cache=True)

@@ -158,8 +158,9 @@ def check_script_step(sim, coupling: FluidCoupling) -> None:
 
 #: the grid methods' codes in the compiled kernels
 _METHOD_CODE = {"mapped": 0, "physical": 1}
-#: particles located before their laws are evaluated (fluid_update_kernel)
-_CHUNK = 64
+#: particles located before their laws are evaluated (fluid_update_kernel): a block of
+#: grids.sampling's block Newton
+_CHUNK = sampling.LANES
 
 
 @njit(cache=True, error_model="numpy")
@@ -195,10 +196,32 @@ def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, 
     # holding the location's state would spill and reload around each call
     rows = np.empty(_CHUNK, dtype=np.int64)
     fluid_at = np.empty((_CHUNK, 6))
+    # the chunk's Newton iterations run for all its particles at once (sampling.newton_block)
+    work = np.zeros(sampling.BLOCK_FIELDS * _CHUNK)
+    lane_base = np.empty(_CHUNK, dtype=np.int64)
     n_missed = 0
     for start in range(0, n, _CHUNK):
+        count = min(_CHUNK, n - start)
+        for q in range(_CHUNK):
+            work[sampling.BLOCK_STATE * _CHUNK + q] = -1.0
+        for q in range(count):
+            p = start + q
+            b = block[p]
+            if b < 0:
+                continue
+            nj = dims[b, 1]
+            nk = dims[b, 2]
+            base = offset[b] + (cell[p, 0] * nj + cell[p, 1]) * nk + cell[p, 2]
+            lane_base[q] = base
+            sampling.block_coefficients(rec, base, nj * nk, nk, work, q)
+            for d in range(3):
+                work[(sampling.BLOCK_POINT + d) * _CHUNK + q] = position[p, d]
+                work[(sampling.BLOCK_S + d) * _CHUNK + q] = 0.5
+            work[sampling.BLOCK_STATE * _CHUNK + q] = 0.0
+        sampling.newton_block(work)
         located = 0
-        for p in range(start, min(start + _CHUNK, n)):
+        for q in range(count):
+            p = start + q
             b = block[p]
             x0 = position[p, 0]
             x1 = position[p, 1]
@@ -207,16 +230,16 @@ def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, 
             if b < 0:
                 st = FAILED
             else:
-                # the fast path of grids.sampling._locate_kernel, written out (helpers
-                # taking these arrays would cost numba's reference counting per call)
+                # the fast path of grids.sampling._locate_kernel, its Newton iterations
+                # done above for the whole chunk (helpers taking these arrays would cost
+                # numba's reference counting per call)
                 for d in range(3):
                     c[d] = cell[p, d]
-                    s[d] = 0.5
+                    s[d] = work[(sampling.BLOCK_S + d) * _CHUNK + q]
                 nj = dims[b, 1]
                 nk = dims[b, 2]
-                base = offset[b] + (c[0] * nj + c[1]) * nk + c[2]
-                sampling.trilinear_coefficients(rec, base, nj * nk, nk, coef)
-                converged = sampling.newton(coef, x0, x1, x2, s)
+                base = lane_base[q]
+                converged = work[sampling.BLOCK_STATE * _CHUNK + q] > 0.0
                 outcome = sampling.fast_path_outcome(converged, s[0], s[1], s[2], c[0], c[1], c[2],
                                                      dims[b, 0] - 2, nj - 2, nk - 2)
                 if outcome != sampling.LOCATED_CLEAR:

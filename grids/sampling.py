@@ -166,6 +166,106 @@ def newton(coef, x0, x1, x2, s):
     return False
 
 
+# Newton for a block of points at once (the coupling's fused update): the points'
+# cells' coefficients and the iterates lie in one flat array, field f of lane q at
+# f * LANES + q, and each step is one loop over all LANES lanes that LLVM vectorises.
+# A lane does what :func:`newton` does for its point, in the same arithmetic, so it
+# ends with the same bits; a lane that has converged or given up is left as it is.
+LANES = 64
+#: the fields of a lane: the point (0:3), its cell's coefficients coef[k, d] at 3 + 3k + d,
+#: the iterate s (27:30) and the outcome (30: 0 running, 1 converged, −1 given up)
+BLOCK_POINT, BLOCK_COEF, BLOCK_S, BLOCK_STATE, BLOCK_FIELDS = 0, 3, 27, 30, 31
+
+
+@numba.njit(cache=True, inline="always")
+def block_coefficients(rec, base, si, sj, work, q):
+    """Lane q's coefficients in ``work`` (:func:`trilinear_coefficients`' arithmetic)."""
+    for d in range(3):
+        x000 = rec[base, d]
+        x100 = rec[base + si, d]
+        x010 = rec[base + sj, d]
+        x110 = rec[base + si + sj, d]
+        x001 = rec[base + 1, d]
+        x101 = rec[base + si + 1, d]
+        x011 = rec[base + sj + 1, d]
+        x111 = rec[base + si + sj + 1, d]
+        at = (BLOCK_COEF + d) * LANES + q
+        work[at] = x000
+        work[at + 3 * LANES] = x100 - x000
+        work[at + 6 * LANES] = x010 - x000
+        work[at + 9 * LANES] = x001 - x000
+        work[at + 12 * LANES] = x110 - x100 - x010 + x000
+        work[at + 15 * LANES] = x101 - x100 - x001 + x000
+        work[at + 18 * LANES] = x011 - x010 - x001 + x000
+        work[at + 21 * LANES] = x111 - x110 - x101 - x011 + x100 + x010 + x001 - x000
+
+
+@numba.njit(cache=True, inline="always")
+def _lane_map(w, q, d, a, b, c):
+    """x_d(a, b, c) of lane q's cell (:func:`_map_component`'s arithmetic)."""
+    k = (BLOCK_COEF + d) * LANES + q
+    return (w[k] + w[k + 3 * LANES] * a + w[k + 6 * LANES] * b + w[k + 9 * LANES] * c
+            + w[k + 12 * LANES] * a * b + w[k + 15 * LANES] * a * c + w[k + 18 * LANES] * b * c
+            + w[k + 21 * LANES] * a * b * c)
+
+
+@numba.njit(cache=True, inline="always")
+def _lane_jacobian(w, q, d, a, b, c):
+    """Row d of lane q's Jacobian at (a, b, c) (:func:`newton`'s arithmetic)."""
+    k = (BLOCK_COEF + d) * LANES + q
+    c1, c2, c3 = w[k + 3 * LANES], w[k + 6 * LANES], w[k + 9 * LANES]
+    c4, c5, c6, c7 = w[k + 12 * LANES], w[k + 15 * LANES], w[k + 18 * LANES], w[k + 21 * LANES]
+    return (c1 + c4 * b + c5 * c + c7 * b * c, c2 + c4 * a + c6 * c + c7 * a * c, c3 + c5 * a + c6 * b + c7 * a * b)
+
+
+@numba.njit(cache=True, inline="always")
+def _clamped(v):
+    return -2.0 if v < -2.0 else (3.0 if v > 3.0 else v)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def newton_block(work):
+    """:func:`newton` for the running lanes of ``work`` (points, coefficients and start
+    filled in; state 0 for a lane to solve, −1 for one to leave), each step for all
+    lanes in one vectorised loop, until none runs."""
+    for it in range(_MAX_NEWTON):
+        running = 0
+        for q in range(LANES):
+            a = work[(BLOCK_S + 0) * LANES + q]
+            b = work[(BLOCK_S + 1) * LANES + q]
+            c = work[(BLOCK_S + 2) * LANES + q]
+            f0 = _lane_map(work, q, 0, a, b, c) - work[(BLOCK_POINT + 0) * LANES + q]
+            f1 = _lane_map(work, q, 1, a, b, c) - work[(BLOCK_POINT + 1) * LANES + q]
+            f2 = _lane_map(work, q, 2, a, b, c) - work[(BLOCK_POINT + 2) * LANES + q]
+            j00, j01, j02 = _lane_jacobian(work, q, 0, a, b, c)
+            j10, j11, j12 = _lane_jacobian(work, q, 1, a, b, c)
+            j20, j21, j22 = _lane_jacobian(work, q, 2, a, b, c)
+            adj = _adjugate(j00, j01, j02, j10, j11, j12, j20, j21, j22)
+            det = j00 * adj[0] + j10 * adj[1] + j20 * adj[2]
+            r0, r1, r2 = _scaled_product(adj, f0, f1, f2, 1.0 / det)
+            n0 = a + (-r0)
+            n1 = b + (-r1)
+            n2 = c + (-r2)
+            converged = max(abs(r0), abs(r1), abs(r2)) < _NEWTON_TOL
+            lo = min(n0, n1, n2)
+            hi = max(n0, n1, n2)
+            outside = it >= 2 and (lo < -0.5 or hi > 1.5)
+            state = work[BLOCK_STATE * LANES + q]
+            running_before = state == 0.0
+            singular = det == 0.0
+            settled = converged or outside
+            keep = not running_before or singular
+            work[(BLOCK_S + 0) * LANES + q] = a if keep else (n0 if settled else _clamped(n0))
+            work[(BLOCK_S + 1) * LANES + q] = b if keep else (n1 if settled else _clamped(n1))
+            work[(BLOCK_S + 2) * LANES + q] = c if keep else (n2 if settled else _clamped(n2))
+            new_state = state if not running_before else (-1.0 if singular else (
+                1.0 if converged else (-1.0 if outside else 0.0)))
+            work[BLOCK_STATE * LANES + q] = new_state
+            running += new_state == 0.0
+        if running == 0:
+            return
+
+
 @numba.njit(cache=True, inline="always")
 def _requested_moves(s, move):
     """move[a] = −1, 0 or +1: the neighbouring cell along axis a that local s lies in.

@@ -123,7 +123,7 @@ def _add_block_float(force, torque, history, force_limit, count, block, lanes):
 
 @njit(cache=True)
 def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
-    n_contacts = contact.find_contacts(bodies.position, pairs, contact.ALL_PAIRS, True)
+    n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
     block, lanes = contact.new_block()
     flat = contact.flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
@@ -182,12 +182,12 @@ class KernelProbe:
         self.bodies, self.sums, self.motion = dem.bodies, dem.sums, dem.motion
         k = len(p.neighbour)
         # out of reach: r_i + r_j = 0, own flags (all clear), so nothing ever touches
-        self.unreachable_pairs = p._replace(reach=np.zeros(k), touching=np.zeros(k, np.uint8))
+        self.untouched_pairs = p._replace(touching=np.zeros(k, np.uint8))
         self.pointlike_bodies = self.bodies._replace(radius=np.zeros_like(st.radius))
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
         # a list without entries: the call does no work (its time is the dispatch from Python)
-        self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0], reach=p.reach[:0],
+        self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0],
                                   touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0],
                                   ghost_entries=p.ghost_entries[:0], near=p.near[:0], near_count=np.zeros(1, np.int64))
         self.no_walls = w._replace(row_start=w.row_start[:1])
@@ -216,9 +216,9 @@ class KernelProbe:
     def kick(self, n=None):
         return kick_drift(self.bodies, self.sums, self.motion, self.dem.dt, self.dem.n_owned if n is None else n)
 
-    def pairs(self, pairs=None):
-        return contact.pair_forces(self.bodies, self.sums, pairs or self.dem.pairs, self.dem.pair_law, self.dem.dt,
-                                   contact.ALL_PAIRS)
+    def pairs(self, pairs=None, bodies=None):
+        return contact.pair_forces(bodies or self.bodies, self.sums, pairs or self.dem.pairs, self.dem.pair_law,
+                                   self.dem.dt, contact.ALL_PAIRS)
 
     def pairs_float(self, pairs=None):
         return pair_forces_float_sums(self.bodies, self.sums, *self.float_sums, pairs or self.dem.pairs,
@@ -238,7 +238,7 @@ class KernelProbe:
         t["pairs"] = timed(self.pairs)
         t["walls"] = timed(self.walls)
         self.clear_sums()
-        t["pairs_unreachable"] = timed(lambda: self.pairs(self.unreachable_pairs))
+        t["pairs_unreachable"] = timed(lambda: self.pairs(self.untouched_pairs, self.pointlike_bodies))
         self.restore_springs()
         t["pairs_float"] = timed(self.pairs_float)
         t["walls_untouched"] = timed(lambda: self.walls(self.pointlike_bodies, self.untouched_walls))
@@ -261,7 +261,7 @@ class KernelProbe:
         pair_contacts, _ = self.pairs()
         self.restore_springs()
         float_contacts, _ = self.pairs_float()
-        none_pairs, _ = self.pairs(self.unreachable_pairs)
+        none_pairs, _ = self.pairs(self.untouched_pairs, self.pointlike_bodies)
         none_walls, _ = self.walls(self.pointlike_bodies, self.untouched_walls)
         if none_pairs or none_walls or float_contacts != pair_contacts:
             raise RuntimeError("a measuring variant touched something it should not")

@@ -60,13 +60,13 @@ class PairList(NamedTuple):
     row_start: np.ndarray        # (N + 1,) CSR half list
     neighbour: np.ndarray        # (K,) int32
     row: np.ndarray              # (K,) int32, the row of each entry: its pair's lower-id particle
-    reach: np.ndarray            # (K,) r_i + r_j
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
     contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
     marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks, one per near entry
     ghost_entries: np.ndarray    # (G,) int32 the entries of pairs with a ghost (none serially)
     near: np.ndarray             # (K,) int32: the near entries (contact.list_near_entries), near_count[0] of them
+    near_particles: np.ndarray   # (K, 2) uint32: each near entry's particles, row then neighbour
     near_count: np.ndarray       # (1,) int64
     near_moved: np.ndarray       # (1,) the most a particle may have moved since the near entries were listed [m]
 

@@ -288,28 +288,30 @@ NEAR_SKIN_FRACTION = 1.0 / 6.0
 
 
 @njit(cache=True, inline="always")
-def _gap_below(position, pairs, k, margin):
+def _gap_below(position, radius, pairs, k, margin):
     """Whether entry k's spheres are closer than ``margin`` (overlap for 0)."""
     i = pairs.row[k]
     j = pairs.neighbour[k]
     dx = position[j, 0] - position[i, 0]
     dy = position[j, 1] - position[i, 1]
     dz = position[j, 2] - position[i, 2]
-    r = pairs.reach[k] + margin
+    r = radius[i] + radius[j] + margin
     return dx * dx + dy * dy + dz * dz < r * r
 
 
 @njit(cache=True)
-def list_near_entries(position, pairs, near_skin):
-    """The near entries into ``pairs.near``: those among owned particles whose spheres
-    are closer than ``near_skin``, and those touching.
+def list_near_entries(bodies, pairs, near_skin):
+    """The near entries into ``pairs.near`` (and their particles into
+    ``pairs.near_particles``): those among owned particles whose spheres are closer
+    than ``near_skin``, and those touching.
 
     Only they are tested for contact, until the particles may have moved half the near
     skin since (:func:`keep_near_entries`): in a dense bed about 60 % of the list's
     entries lie within a sixth of its skin, most of them within microns of contact.
     The entries with a ghost are left out; every call that evaluates them tests them
     all (:func:`listed_ghost_contacts`)."""
-    ghosts, touching, near = pairs.ghost_entries, pairs.touching, pairs.near
+    ghosts, touching, near, particles = pairs.ghost_entries, pairs.touching, pairs.near, pairs.near_particles
+    position, radius = bodies.position, bodies.radius
     g = 0
     count = 0
     for k in range(pairs.neighbour.shape[0]):
@@ -317,54 +319,55 @@ def list_near_entries(position, pairs, near_skin):
             g += 1
             continue
         near[count] = k
-        count += _gap_below(position, pairs, k, near_skin) | (touching[k] != 0)
+        particles[count, 0] = pairs.row[k]
+        particles[count, 1] = pairs.neighbour[k]
+        count += _gap_below(position, radius, pairs, k, near_skin) | (touching[k] != 0)
     pairs.near_count[0] = count
     pairs.near_moved[0] = 0.0
 
 
 @njit(cache=True)
-def keep_near_entries(position, pairs, fastest, dt, near_skin):
+def keep_near_entries(bodies, pairs, fastest, dt, near_skin):
     """After a drift in which no particle moved more than ``fastest`` × Δt: the near
     entries listed anew once two particles may together have closed the near skin (an
     entry left out could then touch)."""
     moved = pairs.near_moved[0] + fastest * dt
     pairs.near_moved[0] = moved
     if 2.0 * moved >= near_skin:
-        list_near_entries(position, pairs, near_skin)
+        list_near_entries(bodies, pairs, near_skin)
 
 
 @njit(cache=True)
-def mark_contacts(position, pairs):
-    """``pairs.marks`` of every near entry: overlapping or not.
+def mark_contacts(bodies, pairs):
+    """``pairs.marks`` of every near entry, overlapping or not, and the overlapping ones
+    in list order into ``pairs.contacts``; returns how many.
 
     One flat pass over the near entries that only stores, without a branch: rows hold
     about five entries, too few for a loop over a row's entries to run well (its exit
     is mispredicted at every row), and a contact among ~25 entries is a mispredicted
-    branch of its own."""
-    marks, near, row, neighbour, reach = pairs.marks, pairs.near, pairs.row, pairs.neighbour, pairs.reach
-    flat = position.reshape(position.size)
+    branch of its own.  It reads each entry's particles from ``pairs.near_particles``,
+    in the order of the pass, not through the entry's index (two dependent loads less:
+    a quarter of the pass)."""
+    marks, near, out = pairs.marks, pairs.near, pairs.contacts
+    particles = pairs.near_particles.reshape(pairs.near_particles.size)
+    flat = bodies.position.reshape(bodies.position.size)
+    radius = bodies.radius
     three = np.uint64(3)
+    count = 0
     for q in range(pairs.near_count[0]):
         # unsigned indices into flat rows: no wraparound tests, no multiply by a stride
         # (a third of the pass)
-        k = np.uint64(near[q])
-        i, j = three * np.uint64(row[k]), three * np.uint64(neighbour[k])
+        a = np.uint64(particles[2 * q])
+        b = np.uint64(particles[2 * q + 1])
+        i, j = three * a, three * b
         dx = flat[j] - flat[i]
         dy = flat[j + 1] - flat[i + 1]
         dz = flat[j + 2] - flat[i + 2]
-        r = reach[k]
-        marks[q] = np.uint8(dx * dx + dy * dy + dz * dz < r * r)
-
-
-@njit(cache=True)
-def listed_contacts(pairs):
-    """The near entries marked ``MARK_CONTACT``, in list order, into ``pairs.contacts``;
-    returns how many."""
-    marks, near, out = pairs.marks, pairs.near, pairs.contacts
-    count = 0
-    for q in range(pairs.near_count[0]):
+        r = radius[a] + radius[b]
+        mark = np.uint8(dx * dx + dy * dy + dz * dz < r * r)
+        marks[q] = mark
         out[count] = near[q]
-        count += marks[q] & MARK_CONTACT
+        count += mark
     return count
 
 
@@ -378,13 +381,13 @@ def end_parted_contacts(pairs):
 
 
 @njit(cache=True)
-def listed_ghost_contacts(position, pairs, first, update):
+def listed_ghost_contacts(bodies, pairs, first, update):
     """The ghost entries in contact into ``pairs.contacts`` from ``first`` on (how many);
     with ``update`` the others stop touching.  (They are few, at the sub-domain's faces.)"""
     count = 0
     for q in range(pairs.ghost_entries.shape[0]):
         k = pairs.ghost_entries[q]
-        inside = _gap_below(position, pairs, k, 0.0)
+        inside = _gap_below(bodies.position, bodies.radius, pairs, k, 0.0)
         pairs.contacts[first + count] = k
         count += inside
         if update:
@@ -393,17 +396,16 @@ def listed_ghost_contacts(position, pairs, first, update):
 
 
 @njit(cache=True)
-def find_contacts(position, pairs, part, update):
+def find_contacts(bodies, pairs, part, update):
     """The entries of ``part`` in contact, listed in ``pairs.contacts``; returns how many.
     The entries among owned particles are the near ones; with ``update`` those that have
     parted stop touching: at once for ghost entries, by :func:`end_parted_contacts`
     after the evaluation for the others (whose flags the evaluation still reads)."""
     count = 0
     if part != GHOST_PAIRS:
-        mark_contacts(position, pairs)
-        count = listed_contacts(pairs)
+        count = mark_contacts(bodies, pairs)
     if part != OWNED_PAIRS:
-        count += listed_ghost_contacts(position, pairs, count, update)
+        count += listed_ghost_contacts(bodies, pairs, count, update)
     return count
 
 
@@ -490,9 +492,10 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
         block[_DX + c] = position[b3] - position[a3]
         block[_DY + c] = position[b3 + 1] - position[a3 + 1]
         block[_DZ + c] = position[b3 + 2] - position[a3 + 2]
-        block[_REACH + c] = pairs.reach[k]
-        block[_RA + c] = radius[a]
-        block[_RB + c] = radius[b]
+        ra, rb = radius[a], radius[b]
+        block[_REACH + c] = ra + rb
+        block[_RA + c] = ra
+        block[_RB + c] = rb
         block[_DVX + c] = velocity[a3] - velocity[b3]
         block[_DVY + c] = velocity[a3 + 1] - velocity[b3 + 1]
         block[_DVZ + c] = velocity[a3 + 2] - velocity[b3 + 2]
@@ -617,8 +620,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
 
     ``pairs.history[k]``: ξ of entry k, in the lower-id particle's frame, valid while
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
-    byte of memory traffic, not 24).  ``pairs.reach[k]``: r_i + r_j, kept with the list
-    so that the many entries not in contact need not look up the radius of j.
+    byte of memory traffic, not 24).
     The entries in contact are found first (:func:`find_contacts`), then evaluated
     ``BLOCK`` at a time: gathered, computed in one vectorised loop, added.
     Returns (number of contacts, number of forces beyond ``sums.force_limit``).
@@ -631,7 +633,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     if report is not None:
         report.overlap[:] = 0.0
         report.force[:] = 0.0
-    n_contacts = find_contacts(bodies.position, pairs, part, update)
+    n_contacts = find_contacts(bodies, pairs, part, update)
     block, lanes = new_block()
     flat = flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])

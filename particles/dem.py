@@ -258,17 +258,15 @@ class DEM:
         row_start, neighbour, _ = neighbours.build_half_list(
             st.position, st.radius, self.skin, capacity_hint=int(1.2 * old_pairs), grids=grids, n_owned=n_own)
         row_start, neighbour = neighbours.rows_by_lower_id(row_start, neighbour, st.ids)
-        reach = np.empty(len(neighbour))
-        neighbours.pair_reach(row_start, neighbour, st.radius, reach)
         k = len(neighbour)
         if k >= 2**31:
             raise SimulationError(f"{k} neighbour-list entries on one rank; allowed: fewer than 2**31 "
                                   "(run on more ranks or with a smaller skin)")
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
         ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
-        self.pairs = PairList(row_start, neighbour, row, reach, np.zeros((k, 3)), np.zeros(k, np.uint8),
+        self.pairs = PairList(row_start, neighbour, row, np.zeros((k, 3)), np.zeros(k, np.uint8),
                               np.empty(k, np.int32), np.empty(k, np.uint8), ghost_entries, np.empty(k, np.int32),
-                              np.zeros(1, np.int64), np.zeros(1))
+                              np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
         ws = self.walls
@@ -282,7 +280,7 @@ class DEM:
                                        p.history, p.touching)
             walls_mod.restore_wall_records(records.wall_keys, records.wall_history, index, w.row_start,
                                            w.element, w.history, w.touching)
-        contact.list_near_entries(st.position, self.pairs, self.near_skin)
+        contact.list_near_entries(self.bodies, self.pairs, self.near_skin)
         self._reference = st.position[:n_own].copy()
         self._build_step = self.step_count
         self.rebuilds += 1
@@ -365,7 +363,7 @@ class DEM:
             self.rebuild()
         else:
             self._refresh_ghosts()
-            contact.keep_near_entries(self.state.position, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
+            contact.keep_near_entries(self.bodies, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
         self.compute_forces(external=False)
 
     def _max_over_ranks(self, local: float) -> float:

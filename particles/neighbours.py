@@ -169,16 +169,6 @@ def rows_by_lower_id(row_start, neighbour, ids):
 
 
 @njit(cache=True)
-def pair_reach(row_start, neighbour, radius, reach):
-    """reach[k] = r_i + r_j for every entry k = (i, j) of the half list: the contact
-    distance, stored beside the list (the pair kernel reads it in list order instead
-    of looking up the radius of j for every candidate)."""
-    for i in range(row_start.shape[0] - 1):
-        for k in range(row_start[i], row_start[i + 1]):
-            reach[k] = radius[i] + radius[neighbour[k]]
-
-
-@njit(cache=True)
 def count_touching(row_start, neighbour, touching, ids, n_owned):
     """The pairs of the list in contact, each once over all ranks: a pair of an owned
     particle and a ghost counts on the rank that owns its lower-id member."""

@@ -134,7 +134,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
             return step + 1, False, nc, nw, 0, err
         if not worst < rebuild_limit2(motion, motion.step + step + 1):
             return step + 1, False, nc, nw, 0, 0
-        keep_near_entries(bodies.position, pairs, np.sqrt(fastest2), dt, motion.near_skin)
+        keep_near_entries(bodies, pairs, np.sqrt(fastest2), dt, motion.near_skin)
         if moving:
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)

@@ -239,7 +239,8 @@ def test_every_overlapping_pair_of_the_list_is_a_near_entry_at_every_step():
         dem.step(5)
         p, x = dem.pairs, dem.state.position
         relisted += dem.pairs.near_moved[0] < moved
-        gap = np.linalg.norm(x[p.neighbour] - x[p.row], axis=1) - p.reach
+        r = dem.state.radius
+        gap = np.linalg.norm(x[p.neighbour] - x[p.row], axis=1) - r[p.neighbour] - r[p.row]
         near = p.near[: p.near_count[0]]
         assert set(np.flatnonzero(gap < 0)) <= set(near)
         assert set(np.flatnonzero(p.touching)) <= set(near)

@@ -136,7 +136,6 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:
             _add_rolling_float(bodies, torque, flat, n_species, sums.force_limit, dt, count, block, lanes)
-    contact.end_parted_contacts(pairs)
     return n_contacts, n_bad
 
 
@@ -188,7 +187,7 @@ class KernelProbe:
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
         # a list without entries: the call does no work (its time is the dispatch from Python)
         self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0],
-                                  touching=p.touching[:0], contacts=p.contacts[:0], marks=p.marks[:0],
+                                  touching=p.touching[:0], contacts=p.contacts[:0],
                                   ghost_entries=p.ghost_entries[:0], near=p.near[:0], near_count=np.zeros(1, np.int64))
         self.no_walls = w._replace(row_start=w.row_start[:1])
 

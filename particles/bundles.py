@@ -63,7 +63,6 @@ class PairList(NamedTuple):
     history: np.ndarray          # (K, 3) tangential spring, lower-id frame
     touching: np.ndarray         # (K,) uint8
     contacts: np.ndarray         # (K,) int32 scratch: the entries in contact in a force call
-    marks: np.ndarray            # (K,) uint8 scratch: contact.mark_contacts's marks, one per near entry
     ghost_entries: np.ndarray    # (G,) int32 the entries of pairs with a ghost (none serially)
     near: np.ndarray             # (K,) int32: the near entries (contact.list_near_entries), near_count[0] of them
     near_particles: np.ndarray   # (K, 2) uint32: each near entry's particles, row then neighbour

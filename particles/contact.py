@@ -281,8 +281,6 @@ def relax_spring(history, k):
 #: owned particles (a parallel step, while the ghosts are on their way); those with a
 #: ghost (``PairList.ghost_entries``, once the ghosts have arrived)
 ALL_PAIRS, OWNED_PAIRS, GHOST_PAIRS = 0, 1, 2
-#: ``PairList.marks`` of a near entry whose spheres overlap
-MARK_CONTACT = np.uint8(1)
 #: the near list's skin as a fraction of the list's (``Motion.near_skin``)
 NEAR_SKIN_FRACTION = 1.0 / 6.0
 
@@ -338,9 +336,10 @@ def keep_near_entries(bodies, pairs, fastest, dt, near_skin):
 
 
 @njit(cache=True)
-def mark_contacts(bodies, pairs):
-    """``pairs.marks`` of every near entry, overlapping or not, and the overlapping ones
-    in list order into ``pairs.contacts``; returns how many.
+def mark_contacts(bodies, pairs, update):
+    """The near entries in contact, in list order, into ``pairs.contacts``; returns how
+    many.  With ``update`` the others stop touching (their springs are relaxed when
+    they touch again); the contacts keep their flags, which the evaluation reads.
 
     One flat pass over the near entries that only stores, without a branch: rows hold
     about five entries, too few for a loop over a row's entries to run well (its exit
@@ -348,7 +347,7 @@ def mark_contacts(bodies, pairs):
     branch of its own.  It reads each entry's particles from ``pairs.near_particles``,
     in the order of the pass, not through the entry's index (two dependent loads less:
     a quarter of the pass)."""
-    marks, near, out = pairs.marks, pairs.near, pairs.contacts
+    near, out, touching = pairs.near, pairs.contacts, pairs.touching
     particles = pairs.near_particles.reshape(pairs.near_particles.size)
     flat = bodies.position.reshape(bodies.position.size)
     radius = bodies.radius
@@ -365,19 +364,12 @@ def mark_contacts(bodies, pairs):
         dz = flat[j + 2] - flat[i + 2]
         r = radius[a] + radius[b]
         mark = np.uint8(dx * dx + dy * dy + dz * dz < r * r)
-        marks[q] = mark
-        out[count] = near[q]
+        k = near[q]
+        out[count] = k
         count += mark
+        if update:
+            touching[k] &= mark
     return count
-
-
-@njit(cache=True)
-def end_parted_contacts(pairs):
-    """The near entries not in contact stop touching (their springs are relaxed when
-    they touch again); the others keep their flag."""
-    marks, near, touching = pairs.marks, pairs.near, pairs.touching
-    for q in range(pairs.near_count[0]):
-        touching[near[q]] &= marks[q]
 
 
 @njit(cache=True)
@@ -399,11 +391,10 @@ def listed_ghost_contacts(bodies, pairs, first, update):
 def find_contacts(bodies, pairs, part, update):
     """The entries of ``part`` in contact, listed in ``pairs.contacts``; returns how many.
     The entries among owned particles are the near ones; with ``update`` those that have
-    parted stop touching: at once for ghost entries, by :func:`end_parted_contacts`
-    after the evaluation for the others (whose flags the evaluation still reads)."""
+    parted stop touching, as they are tested."""
     count = 0
     if part != GHOST_PAIRS:
-        count = mark_contacts(bodies, pairs)
+        count = mark_contacts(bodies, pairs, update)
     if part != OWNED_PAIRS:
         count += listed_ghost_contacts(bodies, pairs, count, update)
     return count
@@ -646,6 +637,4 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
         n_bad += _add_block(sums, flat, count, block, lanes, report)
         if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)
             _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes)
-    if update and part != GHOST_PAIRS:
-        end_parted_contacts(pairs)
     return n_contacts, n_bad

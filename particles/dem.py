@@ -265,7 +265,7 @@ class DEM:
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
         ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
         self.pairs = PairList(row_start, neighbour, row, np.zeros((k, 3)), np.zeros(k, np.uint8),
-                              np.empty(k, np.int32), np.empty(k, np.uint8), ghost_entries, np.empty(k, np.int32),
+                              np.empty(k, np.int32), ghost_entries, np.empty(k, np.int32),
                               np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()

@@ -70,40 +70,54 @@ class GridArrays(NamedTuple):
 
 
 @numba.njit(cache=True, inline="always")
+def _corner_coefficients(rec, base, si, sj, d):
+    """(c0, ..., c7) of x_d(s,t,r) = c0 + c1 s + c2 t + c3 r + c4 st + c5 sr + c6 tr + c7 str
+    from the cell's corners (first node ``base``, strides ``si``, ``sj``, 1)."""
+    x000 = rec[base, d]
+    x100 = rec[base + si, d]
+    x010 = rec[base + sj, d]
+    x110 = rec[base + si + sj, d]
+    x001 = rec[base + 1, d]
+    x101 = rec[base + si + 1, d]
+    x011 = rec[base + sj + 1, d]
+    x111 = rec[base + si + sj + 1, d]
+    return (x000, x100 - x000, x010 - x000, x001 - x000, x110 - x100 - x010 + x000, x101 - x100 - x001 + x000,
+            x011 - x010 - x001 + x000, x111 - x110 - x101 - x011 + x100 + x010 + x001 - x000)
+
+
+@numba.njit(cache=True, inline="always")
 def trilinear_coefficients(rec, base, si, sj, coef):
-    """coef[0..7, d]: x_d(s,t,r) = c0 + c1 s + c2 t + c3 r + c4 st + c5 sr + c6 tr + c7 str."""
-    n000 = base
-    n100 = base + si
-    n010 = base + sj
-    n110 = base + si + sj
-    n001 = base + 1
-    n101 = base + si + 1
-    n011 = base + sj + 1
-    n111 = base + si + sj + 1
+    """coef[0..7, d]: the coefficients of x_d (:func:`_corner_coefficients`)."""
     for d in range(3):
-        x000 = rec[n000, d]
-        x100 = rec[n100, d]
-        x010 = rec[n010, d]
-        x110 = rec[n110, d]
-        x001 = rec[n001, d]
-        x101 = rec[n101, d]
-        x011 = rec[n011, d]
-        x111 = rec[n111, d]
-        coef[0, d] = x000
-        coef[1, d] = x100 - x000
-        coef[2, d] = x010 - x000
-        coef[3, d] = x001 - x000
-        coef[4, d] = x110 - x100 - x010 + x000
-        coef[5, d] = x101 - x100 - x001 + x000
-        coef[6, d] = x011 - x010 - x001 + x000
-        coef[7, d] = x111 - x110 - x101 - x011 + x100 + x010 + x001 - x000
+        cd = _corner_coefficients(rec, base, si, sj, d)
+        for k in range(8):
+            coef[k, d] = cd[k]
+
+
+@numba.njit(cache=True, inline="always")
+def _trilinear_map(cd, a, b, c):
+    """x_d(a, b, c) from x_d's coefficients ``cd`` (8-tuple)."""
+    return (cd[0] + cd[1] * a + cd[2] * b + cd[3] * c + cd[4] * a * b
+            + cd[5] * a * c + cd[6] * b * c + cd[7] * a * b * c)
+
+
+@numba.njit(cache=True, inline="always")
+def _jacobian_row(cd, a, b, c):
+    """(∂x_d/∂s, ∂x_d/∂t, ∂x_d/∂r) at (a, b, c) from x_d's coefficients ``cd``."""
+    return (cd[1] + cd[4] * b + cd[5] * c + cd[7] * b * c, cd[2] + cd[4] * a + cd[6] * c + cd[7] * a * c,
+            cd[3] + cd[5] * a + cd[6] * b + cd[7] * a * b)
+
+
+@numba.njit(cache=True, inline="always")
+def _column(coef, d):
+    """x_d's coefficients from coef[0..7, d], as an 8-tuple."""
+    return (coef[0, d], coef[1, d], coef[2, d], coef[3, d], coef[4, d], coef[5, d], coef[6, d], coef[7, d])
 
 
 @numba.njit(cache=True, inline="always")
 def _map_component(coef, d, a, b, c):
     """x_d(s, t, r) of the cell's trilinear map at (a, b, c)."""
-    return (coef[0, d] + coef[1, d] * a + coef[2, d] * b + coef[3, d] * c + coef[4, d] * a * b
-            + coef[5, d] * a * c + coef[6, d] * b * c + coef[7, d] * a * b * c)
+    return _trilinear_map(_column(coef, d), a, b, c)
 
 
 @numba.njit(cache=True, inline="always")
@@ -131,16 +145,10 @@ def newton(coef, x0, x1, x2, s):
         f0 = _map_component(coef, 0, a, b, c) - x0
         f1 = _map_component(coef, 1, a, b, c) - x1
         f2 = _map_component(coef, 2, a, b, c) - x2
-        # Jacobian columns ∂x/∂s, ∂x/∂t, ∂x/∂r
-        j00 = coef[1, 0] + coef[4, 0] * b + coef[5, 0] * c + coef[7, 0] * b * c
-        j10 = coef[1, 1] + coef[4, 1] * b + coef[5, 1] * c + coef[7, 1] * b * c
-        j20 = coef[1, 2] + coef[4, 2] * b + coef[5, 2] * c + coef[7, 2] * b * c
-        j01 = coef[2, 0] + coef[4, 0] * a + coef[6, 0] * c + coef[7, 0] * a * c
-        j11 = coef[2, 1] + coef[4, 1] * a + coef[6, 1] * c + coef[7, 1] * a * c
-        j21 = coef[2, 2] + coef[4, 2] * a + coef[6, 2] * c + coef[7, 2] * a * c
-        j02 = coef[3, 0] + coef[5, 0] * a + coef[6, 0] * b + coef[7, 0] * a * b
-        j12 = coef[3, 1] + coef[5, 1] * a + coef[6, 1] * b + coef[7, 1] * a * b
-        j22 = coef[3, 2] + coef[5, 2] * a + coef[6, 2] * b + coef[7, 2] * a * b
+        # the Jacobian, row d = ∇x_d
+        j00, j01, j02 = _jacobian_row(_column(coef, 0), a, b, c)
+        j10, j11, j12 = _jacobian_row(_column(coef, 1), a, b, c)
+        j20, j21, j22 = _jacobian_row(_column(coef, 2), a, b, c)
         adj = _adjugate(j00, j01, j02, j10, j11, j12, j20, j21, j22)
         det = j00 * adj[0] + j10 * adj[1] + j20 * adj[2]    # expanded down the first column
         if det == 0.0:
@@ -179,43 +187,20 @@ BLOCK_POINT, BLOCK_COEF, BLOCK_S, BLOCK_STATE, BLOCK_FIELDS = 0, 3, 27, 30, 31
 
 @numba.njit(cache=True, inline="always")
 def block_coefficients(rec, base, si, sj, work, q):
-    """Lane q's coefficients in ``work`` (:func:`trilinear_coefficients`' arithmetic)."""
+    """Lane q's coefficients in ``work`` (:func:`_corner_coefficients`), coef[k, d] at
+    field 3 + 3k + d."""
     for d in range(3):
-        x000 = rec[base, d]
-        x100 = rec[base + si, d]
-        x010 = rec[base + sj, d]
-        x110 = rec[base + si + sj, d]
-        x001 = rec[base + 1, d]
-        x101 = rec[base + si + 1, d]
-        x011 = rec[base + sj + 1, d]
-        x111 = rec[base + si + sj + 1, d]
-        at = (BLOCK_COEF + d) * LANES + q
-        work[at] = x000
-        work[at + 3 * LANES] = x100 - x000
-        work[at + 6 * LANES] = x010 - x000
-        work[at + 9 * LANES] = x001 - x000
-        work[at + 12 * LANES] = x110 - x100 - x010 + x000
-        work[at + 15 * LANES] = x101 - x100 - x001 + x000
-        work[at + 18 * LANES] = x011 - x010 - x001 + x000
-        work[at + 21 * LANES] = x111 - x110 - x101 - x011 + x100 + x010 + x001 - x000
+        cd = _corner_coefficients(rec, base, si, sj, d)
+        for k in range(8):
+            work[(BLOCK_COEF + 3 * k + d) * LANES + q] = cd[k]
 
 
 @numba.njit(cache=True, inline="always")
-def _lane_map(w, q, d, a, b, c):
-    """x_d(a, b, c) of lane q's cell (:func:`_map_component`'s arithmetic)."""
+def _lane_column(w, q, d):
+    """x_d's coefficients of lane q's cell, as an 8-tuple."""
     k = (BLOCK_COEF + d) * LANES + q
-    return (w[k] + w[k + 3 * LANES] * a + w[k + 6 * LANES] * b + w[k + 9 * LANES] * c
-            + w[k + 12 * LANES] * a * b + w[k + 15 * LANES] * a * c + w[k + 18 * LANES] * b * c
-            + w[k + 21 * LANES] * a * b * c)
-
-
-@numba.njit(cache=True, inline="always")
-def _lane_jacobian(w, q, d, a, b, c):
-    """Row d of lane q's Jacobian at (a, b, c) (:func:`newton`'s arithmetic)."""
-    k = (BLOCK_COEF + d) * LANES + q
-    c1, c2, c3 = w[k + 3 * LANES], w[k + 6 * LANES], w[k + 9 * LANES]
-    c4, c5, c6, c7 = w[k + 12 * LANES], w[k + 15 * LANES], w[k + 18 * LANES], w[k + 21 * LANES]
-    return (c1 + c4 * b + c5 * c + c7 * b * c, c2 + c4 * a + c6 * c + c7 * a * c, c3 + c5 * a + c6 * b + c7 * a * b)
+    return (w[k], w[k + 3 * LANES], w[k + 6 * LANES], w[k + 9 * LANES], w[k + 12 * LANES], w[k + 15 * LANES],
+            w[k + 18 * LANES], w[k + 21 * LANES])
 
 
 @numba.njit(cache=True, inline="always")
@@ -234,12 +219,13 @@ def newton_block(work):
             a = work[(BLOCK_S + 0) * LANES + q]
             b = work[(BLOCK_S + 1) * LANES + q]
             c = work[(BLOCK_S + 2) * LANES + q]
-            f0 = _lane_map(work, q, 0, a, b, c) - work[(BLOCK_POINT + 0) * LANES + q]
-            f1 = _lane_map(work, q, 1, a, b, c) - work[(BLOCK_POINT + 1) * LANES + q]
-            f2 = _lane_map(work, q, 2, a, b, c) - work[(BLOCK_POINT + 2) * LANES + q]
-            j00, j01, j02 = _lane_jacobian(work, q, 0, a, b, c)
-            j10, j11, j12 = _lane_jacobian(work, q, 1, a, b, c)
-            j20, j21, j22 = _lane_jacobian(work, q, 2, a, b, c)
+            c0, c1, c2 = _lane_column(work, q, 0), _lane_column(work, q, 1), _lane_column(work, q, 2)
+            f0 = _trilinear_map(c0, a, b, c) - work[(BLOCK_POINT + 0) * LANES + q]
+            f1 = _trilinear_map(c1, a, b, c) - work[(BLOCK_POINT + 1) * LANES + q]
+            f2 = _trilinear_map(c2, a, b, c) - work[(BLOCK_POINT + 2) * LANES + q]
+            j00, j01, j02 = _jacobian_row(c0, a, b, c)
+            j10, j11, j12 = _jacobian_row(c1, a, b, c)
+            j20, j21, j22 = _jacobian_row(c2, a, b, c)
             adj = _adjugate(j00, j01, j02, j10, j11, j12, j20, j21, j22)
             det = j00 * adj[0] + j10 * adj[1] + j20 * adj[2]
             r0, r1, r2 = _scaled_product(adj, f0, f1, f2, 1.0 / det)

@@ -47,6 +47,8 @@ class Motion(NamedTuple):
     external_force: np.ndarray   # (N, 3) held fluid forces, or (0, 3)
     external_torque: np.ndarray
     reference: np.ndarray        # (N_owned, 3) positions at the last list build
+    moved: np.ndarray            # (1,) a bound on any particle's displacement since then [m]
+    extent: float                # the largest |coordinate| of the reference positions [m]
     dt: float
     half_skin2: float            # (skin / 2)²: a larger displacement needs a rebuild
     step: int                    # steps taken before this call (the time is step · dt)

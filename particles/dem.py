@@ -18,7 +18,7 @@ from . import contact, neighbours
 from . import walls as walls_mod
 from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints
-from .integrate import kick_drift, synchronized
+from .integrate import displacement_bound, kick_drift, largest_displacement2, may_need_rebuild, synchronized
 from .laws import DEFAULT_LAW, contact_laws
 from .species import Species, contact_tables, elastic_energy
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
@@ -109,6 +109,8 @@ class DEM:
         self.pairs: PairList | None = None      # no lists yet
         self.wall_list: WallList | None = None
         self._reference = np.zeros((0, 3))
+        self._moved = np.zeros(1)
+        self._extent = 0.0
         self._build_step = 0
         self._synchronized = True
         self.rebuild()
@@ -128,7 +130,8 @@ class DEM:
 
     @property
     def motion(self) -> Motion:
-        return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self.dt,
+        return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self._moved,
+                      self._extent, self.dt,
                       (0.5 * self.skin) ** 2, self.step_count, self._build_step, self.skin, self.walls.moving_speed,
                       self.near_skin)
 
@@ -282,6 +285,8 @@ class DEM:
                                            w.element, w.history, w.touching)
         contact.list_near_entries(self.bodies, self.pairs, self.near_skin)
         self._reference = st.position[:n_own].copy()
+        self._moved[0] = 0.0
+        self._extent = float(np.abs(self._reference).max(initial=0.0))
         self._build_step = self.step_count
         self.rebuilds += 1
 
@@ -353,11 +358,11 @@ class DEM:
     def _python_step(self):
         """One step, each phase called from Python, the external forces held (as one
         compiled step; where the MPI library has no compiled entry points)."""
-        local, fastest2 = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
+        fastest2 = kick_drift(self.bodies, self.sums, self.motion, self._kick(), self.n_owned)
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        if not self._max_over_ranks(local) < rebuild_limit2(self.motion, self.step_count):
+        if self._must_rebuild(fastest2):
             if not np.all(np.isfinite(self.state.position[: self.n_owned])):
                 self._raise_non_finite()
             self.rebuild()
@@ -365,6 +370,17 @@ class DEM:
             self._refresh_ghosts()
             contact.keep_near_entries(self.bodies, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
         self.compute_forces(external=False)
+
+    def _must_rebuild(self, fastest2: float) -> bool:
+        """Whether a particle anywhere has moved past the rebuild limit, or is not finite
+        (``step._must_rebuild``, with the reductions from Python)."""
+        limit2 = rebuild_limit2(self.motion, self.step_count)
+        moved = displacement_bound(self.motion, self._max_over_ranks(math.sqrt(fastest2)))
+        if not may_need_rebuild(moved, limit2):
+            return False
+        worst = self._max_over_ranks(largest_displacement2(self.bodies, self.motion, self.n_owned))
+        self._moved[0] = math.sqrt(worst)
+        return not worst < limit2
 
     def _max_over_ranks(self, local: float) -> float:
         """The largest of ``local`` over the ranks (a serial run has one)."""

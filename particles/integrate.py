@@ -21,27 +21,31 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+# error_model="numpy": the divisions by the mass and the moment of inertia (both > 0)
+# are IEEE's, without the test for zero that would keep the loop scalar (5 % of it)
+@njit(cache=True, error_model="numpy")
 def kick_drift(bodies, sums, motion, kick, n):
     """v += kick·a, ω += kick·α, x += Δt·v for the first ``n`` particles (the owned
     ones), then clear their contact sums.
 
     a = F/m + g with F the fixed-point contact sum plus ``motion.external_force`` (an
     (N, 3) array, or (0, 3) for none; it is held, not cleared: fluid forces are
-    re-evaluated only every coupling interval).  Returns the largest squared
-    displacement from ``motion.reference`` (the positions at the last list build) and
-    the largest squared speed after the kick (the drift's)."""
+    re-evaluated only every coupling interval).  Returns the largest squared speed after
+    the kick (the drift's), +inf when a position is not finite.  The displacement since
+    the last list build is not measured here (:func:`largest_displacement2`, when the
+    bound on it this speed gives says it may matter): reading the reference positions
+    was a quarter of this pass."""
     position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
     force_acc, torque_acc = sums.force, sums.torque
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
     external_force, external_torque = motion.external_force, motion.external_torque
-    reference, dt = motion.reference, motion.dt
+    dt = motion.dt
     mass, inertia = bodies.mass, bodies.inertia
     has_external = external_force.shape[0] >= n and n > 0
     gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
-    worst = 0.0
     fastest2 = 0.0
+    total = 0.0                    # not finite once a position is not
     for p in range(n):
         fx = force_acc[p, 0] * force_quantum
         fy = force_acc[p, 1] * force_quantum
@@ -81,13 +85,51 @@ def kick_drift(bodies, sums, motion, kick, n):
         position[p, 0] = x
         position[p, 1] = y
         position[p, 2] = z
-        dx = x - reference[p, 0]
-        dy = y - reference[p, 1]
-        dz = z - reference[p, 2]
+        total += x + y + z
+    return fastest2 if total - total == 0.0 else np.inf
+
+
+@njit(cache=True)
+def largest_displacement2(bodies, motion, n):
+    """The largest squared displacement of the first ``n`` particles from
+    ``motion.reference`` (their positions at the last list build); +inf when one is not
+    finite."""
+    position, reference = bodies.position, motion.reference
+    worst = 0.0
+    for p in range(n):
+        dx = position[p, 0] - reference[p, 0]
+        dy = position[p, 1] - reference[p, 1]
+        dz = position[p, 2] - reference[p, 2]
         d2 = dx * dx + dy * dy + dz * dz
-        if d2 > worst:
-            worst = d2
-    return worst, fastest2
+        worst = d2 if not d2 <= worst else worst      # (NaN is taken, and stays)
+        if worst != worst:
+            return np.inf
+    return worst
+
+
+#: relative headroom of the displacement bound (:func:`may_need_rebuild`) over the
+#: rounding of its sum
+BOUND_HEADROOM = 1e-6
+
+
+@njit(cache=True)
+def displacement_bound(motion, speed):
+    """The bound on any particle's displacement since the last list build after a drift
+    at most at ``speed`` (``motion.moved[0]``, updated): each step adds Δt × the
+    fastest speed, and the rounding of x + Δt·v, at most 2⁻⁵² of the coordinates
+    (``motion.extent`` bounds them at the build)."""
+    moved = motion.moved[0]
+    moved += motion.dt * speed * (1.0 + 1e-12) + 2.3e-16 * (motion.extent + moved)
+    motion.moved[0] = moved
+    return moved
+
+
+@njit(cache=True)
+def may_need_rebuild(moved, limit2):
+    """Whether a displacement bounded by ``moved`` may be past the rebuild limit (its
+    square ``limit2``): the displacements must then be measured."""
+    reach = moved * (1.0 + BOUND_HEADROOM)
+    return not reach * reach < limit2
 
 
 @njit(cache=True)

@@ -7,7 +7,8 @@ steps stay inside one numba call.  Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
 2. agree on the largest displacement since the last list build (a reduction over the
-   ranks); past half the skin (less where moving triangles have used it up:
+   ranks of the fastest speed bounds it; the displacements are measured and reduced only
+   when that bound may be past the limit); past half the skin (less where moving triangles have used it up:
    ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; the near
    entries are listed anew when the particles may have closed the near skin
    (``contact.keep_near_entries``, a rank's own business); moving triangles are placed
@@ -25,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, keep_near_entries, pair_forces
-from .integrate import kick_drift
+from .integrate import displacement_bound, kick_drift, largest_displacement2, may_need_rebuild
 from .walls import place_moving_triangles, wall_forces
 
 
@@ -52,11 +53,11 @@ def scatter_kinematics(data, start, bodies):
 
 
 @njit(cache=True)
-def _largest_displacement(local_worst, exchange, handles, functions, scratch):
-    """(largest squared displacement over the ranks, MPI error code); NaN counts as +inf."""
+def _largest_over_ranks(local, exchange, handles, functions, scratch):
+    """(the largest of ``local`` over the ranks, MPI error code); NaN counts as +inf."""
     if exchange.peers.shape[0] == 0:
-        return local_worst, 0
-    scratch[0] = local_worst if local_worst == local_worst else np.inf
+        return local, 0
+    scratch[0] = local if local == local else np.inf
     err = functions.allreduce(scratch[0:].ctypes.data, scratch[1:].ctypes.data, 1, handles.double,
                               handles.op_max, handles.comm)
     return scratch[1], err
@@ -110,6 +111,23 @@ def rebuild_limit2(motion, step):
 
 
 @njit(cache=True)
+def _must_rebuild(bodies, motion, fastest2, step, exchange, handles, functions, scratch):
+    """(whether a particle anywhere has moved past the rebuild limit at ``step``, or is
+    not finite; MPI error code).  The displacements are measured only when the bound
+    on them from the fastest speeds may be past it (``integrate.displacement_bound``):
+    the answer, and so the steps of the rebuilds, are those of measuring every step."""
+    m = exchange.n_owned
+    speed, err = _largest_over_ranks(np.sqrt(fastest2), exchange, handles, functions, scratch)
+    limit2 = rebuild_limit2(motion, step)
+    if err != 0 or not may_need_rebuild(displacement_bound(motion, speed), limit2):
+        return False, err
+    worst, err = _largest_over_ranks(largest_displacement2(bodies, motion, m), exchange, handles, functions,
+                                     scratch)
+    motion.moved[0] = np.sqrt(worst)
+    return not worst < limit2, err
+
+
+@njit(cache=True)
 def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, wall_law, exchange, handles,
             functions):
     """Up to ``n_steps`` whole steps without leaving compiled code (module docstring).
@@ -127,12 +145,13 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     nw = 0
     moving = walls.moving.shape[0] > 0
     for step in range(n_steps):
-        local, fastest2 = kick_drift(bodies, sums, motion, kick, m)
+        fastest2 = kick_drift(bodies, sums, motion, kick, m)
         kick = dt
-        worst, err = _largest_displacement(local, exchange, handles, functions, scratch)
+        rebuild, err = _must_rebuild(bodies, motion, fastest2, motion.step + step + 1, exchange, handles,
+                                     functions, scratch)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
-        if not worst < rebuild_limit2(motion, motion.step + step + 1):
+        if rebuild:
             return step + 1, False, nc, nw, 0, 0
         keep_near_entries(bodies, pairs, np.sqrt(fastest2), dt, motion.near_skin)
         if moving:

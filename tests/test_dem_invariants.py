@@ -246,3 +246,43 @@ def test_every_overlapping_pair_of_the_list_is_a_near_entry_at_every_step():
         assert set(np.flatnonzero(p.touching)) <= set(near)
         assert len(near) < len(p.neighbour)
     assert relisted >= 3                 # the near entries were listed anew along the way
+
+
+def lone_sphere(speed, gravity=(0.0, 0.0, 0.0)):
+    sp = [Species("a", 2 * R, 1000.0, 0.8, 0.3, 1e3)]
+    st = ParticleState.from_species(sp, np.zeros(1, int), np.zeros((1, 3)), velocity=np.array([[speed, 0.0, 0.0]]))
+    return DEM(sp, st, dt=1e-5, gravity=gravity)
+
+
+@pytest.mark.parametrize("speed", [0.37, 3.1])
+def test_lists_are_rebuilt_at_the_first_step_past_half_the_skin(speed):
+    # the displacements are measured only when the bound from the fastest speed may be
+    # past the limit: the rebuilds must fall on the steps that measuring every step gives
+    dem = lone_sphere(speed)
+    start, half = dem.state.position[0, 0], 0.5 * dem.skin
+    builds = []
+    for step in range(1, 400):
+        before = dem.rebuilds
+        dem.step(1)
+        if dem.rebuilds > before:
+            builds.append(step)
+            start = dem.state.position[0, 0]
+        else:
+            assert dem.state.position[0, 0] - start < half
+    x = dem.state.position[0, 0]
+    assert len(builds) >= 3 and x - start < half
+    # each rebuild on the first step whose drift from the last build reaches half the skin
+    steps = np.diff([0] + builds)
+    first = math.ceil(half / (speed * dem.dt) - 1e-9)
+    assert set(steps.tolist()) <= {first, first + 1}
+
+
+@pytest.mark.parametrize("python_step", [False, True])
+def test_a_non_finite_velocity_stops_the_run(python_step):
+    from particles.dem import SimulationError
+    dem = lone_sphere(0.1, gravity=(0.0, 0.0, -9.81))
+    dem.step(3)
+    dem.state.velocity[0, 1] = np.nan
+    with pytest.raises(SimulationError, match="non-finite position"):
+        for _ in range(5):
+            dem._python_step() if python_step else dem.step(1)

@@ -20,7 +20,6 @@ from table import write_rows
 import grids
 from coupling import fill_drum
 from particles import walls as W
-from particles.bundles import WallList
 from particles.dem import DEM
 from particles.species import Species
 from particles.timestep import ContactResolutionWarning
@@ -46,8 +45,7 @@ def time_wall(name, wall, dem):
     t_build, (rs, el, over) = best_of(lambda: W.build_wall_list(*args_b), 5)
     assert not over
     el = el[: rs[-1]].copy()
-    walls = WallList(rs, el, np.zeros((len(el), 3)), np.zeros(len(el), np.uint8), ws.element_type,
-                     ws.element_params, ws.moving, ws.reference, int(np.diff(rs).max(initial=0)))
+    walls = W.new_wall_list(rs, el, ws)
     sums = dem.sums._replace(force=np.zeros((st.n, 3), np.int64), torque=np.zeros((st.n, 3), np.int64))
 
     def call():

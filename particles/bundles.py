@@ -75,6 +75,8 @@ class PairList(NamedTuple):
 class WallList(NamedTuple):
     row_start: np.ndarray        # (N_owned + 1,)
     element: np.ndarray          # (W,) element index
+    particle: np.ndarray         # (W,) uint32, the row (owned particle) of each entry
+    contacts: np.ndarray         # (W,) int64 scratch: the entries that may touch, in a force call
     history: np.ndarray          # (W, 3)
     touching: np.ndarray         # (W,) uint8
     element_type: np.ndarray     # (E,) walls.PLANE ...

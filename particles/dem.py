@@ -272,10 +272,7 @@ class DEM:
                               np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
-        ws = self.walls
-        self.wall_list = WallList(wrs, wel, np.zeros((len(wel), 3)), np.zeros(len(wel), np.uint8),
-                                  ws.element_type, ws.element_params, ws.moving, ws.reference,
-                                  int(np.diff(wrs).max(initial=0)))
+        self.wall_list = walls_mod.new_wall_list(wrs, wel, self.walls)
         if len(records):
             index = neighbours.index_of_ids(st.ids)
             p, w = self.pairs, self.wall_list
@@ -516,6 +513,6 @@ class DEM:
     def memory_bytes(self) -> int:
         arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque, self._reference]
         arrays += [a for a in self.pairs if isinstance(a, np.ndarray)]
-        arrays += list(self.wall_list[:4])
+        arrays += list(self.wall_list[:6])
         return self.state.nbytes() + sum(a.nbytes for a in arrays)
 

@@ -68,6 +68,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .bundles import WallList
 from .contact import (
     BLOCK,
     add_fixed,
@@ -695,22 +696,23 @@ def _deepest_overlaps(position, radius, element_type, element_params, row_start,
 # -- forces ----------------------------------------------------------------------------
 
 @njit(cache=True)
-def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry, region, accept, drop,
-                                  tol2, cos_fold):
+def _drop_duplicate_mesh_contacts(P, element_type, elements, m, geometry, region, accept, drop, tol2,
+                                  cos_fold):
     """Clear ``accept`` for the mesh contacts of one particle that repeat another (the
-    rules in the module docstring).  ``geometry[j]``: gap, normal, contact point of
-    candidate j; ``drop``: scratch of at least ``m`` flags.  ``tol2``: squared distance
-    within which a point lies on a triangle; ``cos_fold``: cos(FOLD_ANGLE_DEGREES)."""
+    rules in the module docstring).  ``elements[j]``, ``geometry[j]``: element and gap,
+    normal, contact point of candidate j (in increasing element order); ``drop``:
+    scratch of at least ``m`` flags.  ``tol2``: squared distance within which a point
+    lies on a triangle; ``cos_fold``: cos(FOLD_ANGLE_DEGREES)."""
     # (1) an edge/vertex contact whose point lies on a triangle in face contact
     for j in range(m):
         drop[j] = False
-        if not accept[j] or region[j] == FACE_REGION or element_type[wall_element[k0 + j]] != TRIANGLE:
+        if not accept[j] or region[j] == FACE_REGION or element_type[elements[j]] != TRIANGLE:
             continue
         px, py, pz = geometry[j, 4], geometry[j, 5], geometry[j, 6]
         for q in range(m):
             if q == j or not accept[q] or region[q] != FACE_REGION:
                 continue
-            eq = wall_element[k0 + q]
+            eq = elements[q]
             if element_type[eq] != TRIANGLE:
                 continue
             cx, cy, cz, _ = _closest_on_triangle(px, py, pz, P, eq)
@@ -724,10 +726,10 @@ def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry
     # (2) a contact with a deeper contact nearly along its own normal (all pairs are
     # compared, so the outcome does not depend on the order)
     for j in range(m):
-        if not accept[j] or element_type[wall_element[k0 + j]] != TRIANGLE:
+        if not accept[j] or element_type[elements[j]] != TRIANGLE:
             continue
         for q in range(m):
-            if q == j or not accept[q] or element_type[wall_element[k0 + q]] != TRIANGLE:
+            if q == j or not accept[q] or element_type[elements[q]] != TRIANGLE:
                 continue
             cos_nq = (geometry[j, 1] * geometry[q, 1] + geometry[j, 2] * geometry[q, 2]
                       + geometry[j, 3] * geometry[q, 3])
@@ -740,12 +742,22 @@ def _drop_duplicate_mesh_contacts(P, element_type, wall_element, k0, m, geometry
             accept[j] = False
 
 
+def new_wall_list(row_start: np.ndarray, element: np.ndarray, walls: WallSet) -> WallList:
+    """The wall candidates (``build_wall_list``'s CSR rows) of ``walls`` as the kernels'
+    bundle, no contact touching."""
+    w = len(element)
+    particle = np.repeat(np.arange(len(row_start) - 1, dtype=np.uint32), np.diff(row_start))
+    return WallList(row_start, element, particle, np.empty(w, np.int64), np.zeros((w, 3)), np.zeros(w, np.uint8),
+                    walls.element_type, walls.element_params, walls.moving, walls.reference,
+                    int(np.diff(row_start).max(initial=0)))
+
+
 @njit(cache=True)
 def _wall_scratch(longest):
-    """Room for one particle's candidates (at most ``longest``): geometry (gap, normal,
-    contact point), region, accepted and dropped flags."""
-    return (np.empty((longest, 7)), np.empty(longest, np.int64), np.empty(longest, np.bool_),
-            np.empty(longest, np.bool_))
+    """Room for one particle's candidates (at most ``longest``): entry, element, geometry
+    (gap, normal, contact point), region, accepted and dropped flags."""
+    return (np.empty(longest, np.int64), np.empty(longest, np.int64), np.empty((longest, 7)),
+            np.empty(longest, np.int64), np.empty(longest, np.bool_), np.empty(longest, np.bool_))
 
 
 @njit(cache=True)
@@ -866,38 +878,82 @@ def _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes):
             add_fixed(sums.torque, i, mr, sums.inv_torque_quantum)
 
 
+@njit(cache=True, inline="always")
+def _may_touch(etype, P, e, x, y, z, r):
+    """False only where the sphere cannot touch the element: ``clearly_apart``, and for
+    a plane or a disk the exact test's own arithmetic on its plane (the disk's rim is
+    left to the exact test)."""
+    if etype == PLANE or etype == DISK:
+        dist = (x - P[e, 9]) * P[e, 12] + (y - P[e, 10]) * P[e, 13] + (z - P[e, 11]) * P[e, 14]
+        return r - dist > 0.0
+    return not clearly_apart(etype, P, e, x, y, z, r)
+
+
+@njit(cache=True)
+def mark_wall_contacts(bodies, walls, update):
+    """The candidates that may touch (:func:`_may_touch`), in list order, into
+    ``walls.contacts``; returns how many.  With ``update`` the others stop touching.
+
+    One flat pass over the candidates that only stores, as the pairs' test for contact
+    (``contact.mark_contacts``): most candidates are within the skin, not in contact,
+    and a loop per particle paid a mispredicted branch at each of them and read every
+    particle, with candidates or not."""
+    position, radius = bodies.position, bodies.radius
+    element, particle, out, touching = walls.element, walls.particle, walls.contacts, walls.touching
+    element_type, P = walls.element_type, walls.element_params
+    count = 0
+    for k in range(element.shape[0]):
+        i = particle[k]
+        e = element[k]
+        mark = np.uint8(_may_touch(element_type[e], P, e, position[i, 0], position[i, 1], position[i, 2],
+                                   radius[i]))
+        out[count] = k
+        count += mark
+        if update:
+            touching[k] &= mark
+    return count
+
+
 @njit(cache=True)
 def wall_forces(bodies, sums, walls, table, dt, report=None):
     """Add every particle–wall contact to the fixed-point sums.
 
-    A particle's candidates are first measured (gap, normal, contact point, region);
-    when it touches more than one triangle, repeated mesh contacts are dropped
-    (module docstring) and count as not touching.  The contacts are gathered into
-    blocks of ``contact.BLOCK`` and their law computed in one vectorised loop per block
-    (as the pair kernel's).  Returns (number of contacts, number beyond
-    ``sums.force_limit``).  With a ``report`` the springs and sums are left as they are
-    and each candidate's force and overlap are written to it (``contact.pair_forces``)."""
+    The candidates that may touch are found first (:func:`mark_wall_contacts`); those
+    of each particle are then measured (gap, normal, contact point, region), and when
+    it touches more than one triangle, repeated mesh contacts are dropped (module
+    docstring) and count as not touching.  The contacts are gathered into blocks of
+    ``contact.BLOCK`` and their law computed in one vectorised loop per block (as the
+    pair kernel's).  Returns (number of contacts, number beyond ``sums.force_limit``).
+    With a ``report`` the springs and sums are left as they are and each candidate's
+    force and overlap are written to it (``contact.pair_forces``)."""
+    update = report is None
+    if report is not None:
+        report.overlap[:] = 0.0
+        report.force[:] = 0.0
     position, radius = bodies.position, bodies.radius
-    row_start, element, history, touching = walls.row_start, walls.element, walls.history, walls.touching
-    element_type, P = walls.element_type, walls.element_params
-    geometry, region, accept, drop = _wall_scratch(walls.longest_row)
+    history, touching, element_type, P = walls.history, walls.touching, walls.element_type, walls.element_params
+    entries, elements, geometry, region, accept, drop = _wall_scratch(walls.longest_row)
     block, lanes = np.zeros(WALL_BLOCK_FIELDS * BLOCK), np.zeros(3 * BLOCK, np.int64)
     cos_fold = math.cos(math.radians(FOLD_ANGLE_DEGREES))
     rolling = table.mu_roll.max() > 0.0
+    n_marked = mark_wall_contacts(bodies, walls, update)
     n_contacts = 0
     n_bad = 0
     filled = 0
-    for i in range(row_start.shape[0] - 1):
-        k0 = row_start[i]
-        m = row_start[i + 1] - k0
+    first = 0
+    while first < n_marked:
+        i = np.int64(walls.particle[walls.contacts[first]])
+        m = 1
+        while first + m < n_marked and walls.particle[walls.contacts[first + m]] == i:
+            m += 1
         r = radius[i]
         x, y, z = position[i, 0], position[i, 1], position[i, 2]
         n_mesh = 0
-        for j in range(m):
-            e = element[k0 + j]
-            if clearly_apart(element_type[e], P, e, x, y, z, r):
-                accept[j] = False            # (its geometry is never read)
-                continue
+        for j in range(m):                 # the exact geometry of the particle's candidates
+            k = walls.contacts[first + j]
+            e = walls.element[k]
+            entries[j] = k
+            elements[j] = e
             if element_type[e] == TRIANGLE:
                 gap, nx, ny, nz, cx, cy, cz, reg = _triangle_gap(P, e, x, y, z)
             else:
@@ -914,22 +970,21 @@ def wall_forces(bodies, sums, walls, table, dt, report=None):
             accept[j] = r - gap > 0.0
             if accept[j] and element_type[e] == TRIANGLE:
                 n_mesh += 1
+        first += m
         if n_mesh > 1:
-            _drop_duplicate_mesh_contacts(P, element_type, element, k0, m, geometry, region, accept, drop,
+            _drop_duplicate_mesh_contacts(P, element_type, elements, m, geometry, region, accept, drop,
                                           (SAME_POINT_FRACTION * r) ** 2, cos_fold)
         for j in range(m):
-            k = k0 + j
+            k = entries[j]
             if not accept[j]:
-                if report is not None:
-                    record_contact(report, k, 0.0, (0.0, 0.0, 0.0))
-                else:
+                if update:
                     touching[k] = 0
                 continue
             if not touching[k]:            # a contact just begun: a relaxed spring
                 relax_spring(history, k)
-                if report is None:
+                if update:
                     touching[k] = 1
-            _gather_wall_contact(bodies, walls, table, i, k, element[k], geometry, j, r, block, lanes, filled)
+            _gather_wall_contact(bodies, walls, table, i, k, elements[j], geometry, j, r, block, lanes, filled)
             filled += 1
             n_contacts += 1
             if filled == BLOCK:

@@ -189,7 +189,7 @@ class KernelProbe:
         self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0],
                                   touching=p.touching[:0], contacts=p.contacts[:0],
                                   ghost_entries=p.ghost_entries[:0], near=p.near[:0], near_count=np.zeros(1, np.int64))
-        self.no_walls = w._replace(row_start=w.row_start[:1])
+        self.no_walls = w._replace(row_start=w.row_start[:1], element=w.element[:0], particle=w.particle[:0])
 
     def restore(self):
         for live, saved in self.kinematics:

@@ -360,8 +360,7 @@ class DEM:
         self.step_count += 1
         self.time = self.step_count * self.dt
         if self._must_rebuild(fastest2):
-            if not np.all(np.isfinite(self.state.position[: self.n_owned])):
-                self._raise_non_finite()
+            self._check_finite()
             self.rebuild()
         else:
             self._refresh_ghosts()
@@ -371,8 +370,11 @@ class DEM:
     def _must_rebuild(self, fastest2: float) -> bool:
         """Whether a particle anywhere has moved past the rebuild limit, or is not finite
         (``step._must_rebuild``, with the reductions from Python)."""
+        speed = self._max_over_ranks(math.sqrt(fastest2))
+        if not speed < math.inf:
+            return True
         limit2 = rebuild_limit2(self.motion, self.step_count)
-        moved = displacement_bound(self.motion, self._max_over_ranks(math.sqrt(fastest2)))
+        moved = displacement_bound(self.motion, speed)
         if not may_need_rebuild(moved, limit2):
             return False
         worst = self._max_over_ranks(largest_displacement2(self.bodies, self.motion, self.n_owned))
@@ -426,18 +428,23 @@ class DEM:
                 self._raise_blown_up(bad)
             return taken
         # the last step stopped for a rebuild (or a non-finite state)
-        if not np.all(np.isfinite(self.state.position[: self.n_owned])):
-            self._raise_non_finite()
+        self._check_finite()
         self.rebuild()
         self.compute_forces(external=False)
         return taken
 
-    def _raise_non_finite(self):
-        st = self.state
-        bad = ~np.all(np.isfinite(st.position), axis=1)
-        p = int(np.flatnonzero(bad)[0])
-        raise SimulationError(f"step {self.step_count}: particle id {int(st.ids[p])} has a non-finite "
-                              f"position {st.position[p].tolist()}")
+    def _check_finite(self):
+        """A SimulationError naming the first owned particle whose position, velocity or
+        spin is not finite, if there is one."""
+        st, m = self.state, self.n_owned
+        for name, label in (("position", "position"), ("velocity", "velocity"),
+                            ("angular_velocity", "angular velocity")):
+            rows = getattr(st, name)[:m]
+            bad = np.flatnonzero(~np.all(np.isfinite(rows), axis=1))
+            if len(bad):
+                p = int(bad[0])
+                raise SimulationError(f"step {self.step_count}: particle id {int(st.ids[p])} has a non-finite "
+                                      f"{label} {rows[p].tolist()}")
 
     # -- reading the state -----------------------------------------------------------
     def synchronized_velocities(self) -> tuple[np.ndarray, np.ndarray]:

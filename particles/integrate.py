@@ -31,7 +31,8 @@ def kick_drift(bodies, sums, motion, kick, n):
     a = F/m + g with F the fixed-point contact sum plus ``motion.external_force`` (an
     (N, 3) array, or (0, 3) for none; it is held, not cleared: fluid forces are
     re-evaluated only every coupling interval).  Returns the largest squared speed after
-    the kick (the drift's), +inf when a position is not finite.  The displacement since
+    the kick (the drift's), +inf when a position or a spin is not finite (a NaN velocity
+    makes its position NaN).  The displacement since
     the last list build is not measured here (:func:`largest_displacement2`, when the
     bound on it this speed gives says it may matter): reading the reference positions
     was a quarter of this pass."""
@@ -45,7 +46,7 @@ def kick_drift(bodies, sums, motion, kick, n):
     gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
     fastest2 = 0.0
-    total = 0.0                    # not finite once a position is not
+    total = 0.0                    # not finite once a position or a spin is not
     for p in range(n):
         fx = force_acc[p, 0] * force_quantum
         fy = force_acc[p, 1] * force_quantum
@@ -76,16 +77,19 @@ def kick_drift(bodies, sums, motion, kick, n):
         v2 = vx * vx + vy * vy + vz * vz
         fastest2 = v2 if v2 > fastest2 else fastest2
         ki = kick / inertia[p]
-        angular_velocity[p, 0] += ki * tx
-        angular_velocity[p, 1] += ki * ty
-        angular_velocity[p, 2] += ki * tz
+        wx = angular_velocity[p, 0] + ki * tx
+        wy = angular_velocity[p, 1] + ki * ty
+        wz = angular_velocity[p, 2] + ki * tz
+        angular_velocity[p, 0] = wx
+        angular_velocity[p, 1] = wy
+        angular_velocity[p, 2] = wz
         x = position[p, 0] + dt * vx
         y = position[p, 1] + dt * vy
         z = position[p, 2] + dt * vz
         position[p, 0] = x
         position[p, 1] = y
         position[p, 2] = z
-        total += x + y + z
+        total += (x + y + z) + (wx + wy + wz)
     return fastest2 if total - total == 0.0 else np.inf
 
 

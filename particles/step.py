@@ -112,15 +112,20 @@ def rebuild_limit2(motion, step):
 
 @njit(cache=True)
 def _must_rebuild(bodies, motion, fastest2, step, exchange, handles, functions, scratch):
-    """(whether a particle anywhere has moved past the rebuild limit at ``step``, or is
-    not finite; MPI error code).  The displacements are measured only when the bound
-    on them from the fastest speeds may be past it (``integrate.displacement_bound``):
-    the answer, and so the steps of the rebuilds, are those of measuring every step."""
+    """(whether a particle anywhere has moved past the rebuild limit at ``step``, or has
+    a position or spin that is not finite; MPI error code).  The displacements are
+    measured only when the bound on them from the fastest speeds may be past it
+    (``integrate.displacement_bound``): the answer, and so the steps of the rebuilds,
+    are those of measuring every step."""
     m = exchange.n_owned
     speed, err = _largest_over_ranks(np.sqrt(fastest2), exchange, handles, functions, scratch)
-    limit2 = rebuild_limit2(motion, step)
-    if err != 0 or not may_need_rebuild(displacement_bound(motion, speed), limit2):
+    if err != 0:
         return False, err
+    if not speed < np.inf:             # a particle somewhere is not finite: every rank stops
+        return True, 0
+    limit2 = rebuild_limit2(motion, step)
+    if not may_need_rebuild(displacement_bound(motion, speed), limit2):
+        return False, 0
     worst, err = _largest_over_ranks(largest_displacement2(bodies, motion, m), exchange, handles, functions,
                                      scratch)
     motion.moved[0] = np.sqrt(worst)

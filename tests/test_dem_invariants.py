@@ -278,11 +278,14 @@ def test_lists_are_rebuilt_at_the_first_step_past_half_the_skin(speed):
 
 
 @pytest.mark.parametrize("python_step", [False, True])
-def test_a_non_finite_velocity_stops_the_run(python_step):
+@pytest.mark.parametrize("field, named", [("velocity", "position"), ("angular_velocity", "angular velocity")])
+def test_a_non_finite_velocity_or_spin_stops_the_run(python_step, field, named):
+    # a NaN velocity turns the position NaN in the same drift; a NaN spin of a particle
+    # touching nothing would change no position at all
     from particles.dem import SimulationError
     dem = lone_sphere(0.1, gravity=(0.0, 0.0, -9.81))
     dem.step(3)
-    dem.state.velocity[0, 1] = np.nan
-    with pytest.raises(SimulationError, match="non-finite position"):
+    getattr(dem.state, field)[0, 1] = np.nan
+    with pytest.raises(SimulationError, match=f"particle id 0 has a non-finite {named}"):
         for _ in range(5):
             dem._python_step() if python_step else dem.step(1)

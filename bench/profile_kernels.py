@@ -12,11 +12,12 @@ anchor's STL mesh drum, under the linear law.  Each repeat (round) does, in turn
    spins, force sums, springs and contact flags) and takes one step from it as the
    step loop does (``integrate.kick_drift``, ``contact.pair_forces``,
    ``walls.wall_forces``); then, on the same kicked state, it calls
-   ``contact.pair_forces`` on a copy of the lists whose ``reach`` is zero (nothing
-   touches: the distance test of every entry alone), a copy of the pair kernel that
+   ``contact.pair_forces`` on bodies of radius zero with the contact flags cleared
+   (nothing touches: the distance test of every near entry alone), a copy of the pair kernel that
    sums in floating point (a measuring device, below), and ``walls.wall_forces`` on
-   bodies of radius zero (no candidate touches: the geometry of every candidate
-   alone).  The cost of a call that does no work (no rows, n = 0) is subtracted from
+   bodies of radius zero (no candidate may touch: the marking pass over every candidate
+   alone, ``walls.mark_wall_contacts``).  The cost of a call that does no work (no
+   entries, n = 0) is subtracted from
    each: it is the dispatch from Python, which the compiled step loop does not pay.
 
 The contacts' cost is the real kernel's time less the out-of-reach one's, per contact;
@@ -317,7 +318,7 @@ PARTS = [
     ("pair: candidates (distance test)", "candidate", True),
     ("pair: contacts (law, history, Coulomb, torques, sums)", "contact", True),
     ("pair: fixed-point sums (within contacts)", "contact", False),
-    ("wall: candidates (geometry)", "candidate", True),
+    ("wall: candidates (test for contact)", "candidate", True),
     ("wall: contacts (law, history, Coulomb, torques, sums)", "contact", True),
     ("integration (kick_drift)", "particle", True),
     ("list rebuild (DEM.rebuild, amortised)", "particle rebuilt", True),

@@ -18,7 +18,7 @@ from . import contact, neighbours
 from . import walls as walls_mod
 from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints
-from .integrate import displacement_bound, kick_drift, largest_displacement2, may_need_rebuild, synchronized
+from .integrate import bound_may_pass, kick_drift, largest_displacement2, synchronized
 from .laws import DEFAULT_LAW, contact_laws
 from .species import Species, contact_tables, elastic_energy
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
@@ -374,8 +374,7 @@ class DEM:
         if not speed < math.inf:
             return True
         limit2 = rebuild_limit2(self.motion, self.step_count)
-        moved = displacement_bound(self.motion, speed)
-        if not may_need_rebuild(moved, limit2):
+        if not bound_may_pass(self.motion, speed, limit2):
             return False
         worst = self._max_over_ranks(largest_displacement2(self.bodies, self.motion, self.n_owned))
         self._moved[0] = math.sqrt(worst)

@@ -32,10 +32,10 @@ def kick_drift(bodies, sums, motion, kick, n):
     (N, 3) array, or (0, 3) for none; it is held, not cleared: fluid forces are
     re-evaluated only every coupling interval).  Returns the largest squared speed after
     the kick (the drift's), +inf when a position or a spin is not finite (a NaN velocity
-    makes its position NaN).  The displacement since
-    the last list build is not measured here (:func:`largest_displacement2`, when the
-    bound on it this speed gives says it may matter): reading the reference positions
-    was a quarter of this pass."""
+    makes its position NaN).  The displacement since the last list build is not
+    measured here but when the bound this speed gives may pass the limit
+    (:func:`bound_may_pass`, :func:`largest_displacement2`): reading the build's
+    positions was a quarter of this pass."""
     position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
     force_acc, torque_acc = sums.force, sums.torque
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
@@ -111,27 +111,21 @@ def largest_displacement2(bodies, motion, n):
     return worst
 
 
-#: relative headroom of the displacement bound (:func:`may_need_rebuild`) over the
+#: relative headroom of the displacement bound (:func:`bound_may_pass`) over the
 #: rounding of its sum
 BOUND_HEADROOM = 1e-6
 
 
 @njit(cache=True)
-def displacement_bound(motion, speed):
-    """The bound on any particle's displacement since the last list build after a drift
-    at most at ``speed`` (``motion.moved[0]``, updated): each step adds Δt × the
-    fastest speed, and the rounding of x + Δt·v, at most 2⁻⁵² of the coordinates
-    (``motion.extent`` bounds them at the build)."""
+def bound_may_pass(motion, speed, limit2):
+    """Whether any particle may have moved past the rebuild limit (its square
+    ``limit2``) since the last list build, after one more drift at most at ``speed``:
+    the displacements must then be measured.  The bound (``motion.moved[0]``, updated)
+    adds Δt × the fastest speed each step, and the rounding of x + Δt·v, at most 2⁻⁵²
+    of the coordinates (``motion.extent`` bounds them at the build)."""
     moved = motion.moved[0]
     moved += motion.dt * speed * (1.0 + 1e-12) + 2.3e-16 * (motion.extent + moved)
     motion.moved[0] = moved
-    return moved
-
-
-@njit(cache=True)
-def may_need_rebuild(moved, limit2):
-    """Whether a displacement bounded by ``moved`` may be past the rebuild limit (its
-    square ``limit2``): the displacements must then be measured."""
     reach = moved * (1.0 + BOUND_HEADROOM)
     return not reach * reach < limit2
 

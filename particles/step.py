@@ -7,9 +7,9 @@ steps stay inside one numba call.  Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
 2. agree on the largest displacement since the last list build (a reduction over the
-   ranks of the fastest speed bounds it; the displacements are measured and reduced only
-   when that bound may be past the limit); past half the skin (less where moving triangles have used it up:
-   ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; the near
+   ranks of the fastest speed bounds it; the displacements are measured and reduced
+   only when that bound may be past the limit); past half the skin (less where moving
+   triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; the near
    entries are listed anew when the particles may have closed the near skin
    (``contact.keep_near_entries``, a rank's own business); moving triangles are placed
    at the step's time;
@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, keep_near_entries, pair_forces
-from .integrate import displacement_bound, kick_drift, largest_displacement2, may_need_rebuild
+from .integrate import bound_may_pass, kick_drift, largest_displacement2
 from .walls import place_moving_triangles, wall_forces
 
 
@@ -115,7 +115,7 @@ def _must_rebuild(bodies, motion, fastest2, step, exchange, handles, functions, 
     """(whether a particle anywhere has moved past the rebuild limit at ``step``, or has
     a position or spin that is not finite; MPI error code).  The displacements are
     measured only when the bound on them from the fastest speeds may be past it
-    (``integrate.displacement_bound``): the answer, and so the steps of the rebuilds,
+    (``integrate.bound_may_pass``): the answer, and so the steps of the rebuilds,
     are those of measuring every step."""
     m = exchange.n_owned
     speed, err = _largest_over_ranks(np.sqrt(fastest2), exchange, handles, functions, scratch)
@@ -124,7 +124,7 @@ def _must_rebuild(bodies, motion, fastest2, step, exchange, handles, functions, 
     if not speed < np.inf:             # a particle somewhere is not finite: every rank stops
         return True, 0
     limit2 = rebuild_limit2(motion, step)
-    if not may_need_rebuild(displacement_bound(motion, speed), limit2):
+    if not bound_may_pass(motion, speed, limit2):
         return False, 0
     worst, err = _largest_over_ranks(largest_displacement2(bodies, motion, m), exchange, handles, functions,
                                      scratch)

@@ -404,12 +404,19 @@ def _triangle_gap(P, e, x, y, z):
 
 
 @njit(cache=True, inline="always")
+def _plane_distance(P, e, x, y, z):
+    """The signed distance of a point from the plane of a plane or disk element (along
+    its normal, into the wall's free side)."""
+    return (x - P[e, 9]) * P[e, 12] + (y - P[e, 10]) * P[e, 13] + (z - P[e, 11]) * P[e, 14]
+
+
+@njit(cache=True, inline="always")
 def element_gap(etype, P, e, x, y, z):
     """(signed gap between the element and a point, unit normal from the point to the
     element, contact point).  The sphere touches when gap < radius."""
     if etype == PLANE:
         nx, ny, nz = P[e, 12], P[e, 13], P[e, 14]
-        dist = (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz
+        dist = _plane_distance(P, e, x, y, z)
         return dist, -nx, -ny, -nz, x - dist * nx, y - dist * ny, z - dist * nz
     if etype == CYLINDER:
         ax, ay, az = P[e, 12], P[e, 13], P[e, 14]
@@ -427,7 +434,7 @@ def element_gap(etype, P, e, x, y, z):
                 P[e, 9] + s * ax + R * ux, P[e, 10] + s * ay + R * uy, P[e, 11] + s * az + R * uz)
     if etype == DISK:
         nx, ny, nz = P[e, 12], P[e, 13], P[e, 14]
-        dist = (x - P[e, 9]) * nx + (y - P[e, 10]) * ny + (z - P[e, 11]) * nz
+        dist = _plane_distance(P, e, x, y, z)
         cx, cy, cz = x - dist * nx, y - dist * ny, z - dist * nz
         ex, ey, ez = cx - P[e, 9], cy - P[e, 10], cz - P[e, 11]
         if ex * ex + ey * ey + ez * ez > P[e, 15] * P[e, 15]:
@@ -881,11 +888,10 @@ def _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes):
 @njit(cache=True, inline="always")
 def _may_touch(etype, P, e, x, y, z, r):
     """False only where the sphere cannot touch the element: ``clearly_apart``, and for
-    a plane or a disk the exact test's own arithmetic on its plane (the disk's rim is
+    a plane or a disk the exact test's own distance from its plane (the disk's rim is
     left to the exact test)."""
     if etype == PLANE or etype == DISK:
-        dist = (x - P[e, 9]) * P[e, 12] + (y - P[e, 10]) * P[e, 13] + (z - P[e, 11]) * P[e, 14]
-        return r - dist > 0.0
+        return r - _plane_distance(P, e, x, y, z) > 0.0
     return not clearly_apart(etype, P, e, x, y, z, r)
 
 

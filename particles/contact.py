@@ -37,6 +37,7 @@ from numba import njit
 from numba.extending import overload
 
 from .bundles import HertzMindlinOnly, LinearOnly
+from .cache_hints import prefetch
 from .laws import HERTZ_MINDLIN
 
 #: a contact's force beyond its elastic force at this many largest diameters of overlap
@@ -461,7 +462,9 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
     the entry's row, which the list keeps to be its pair's lower-id particle
     (``neighbours.rows_by_lower_id``); a contact just begun starts with a relaxed
     spring.  Indices are unsigned and rows flat, so that an
-    index costs no wraparound test and no multiply by a stride."""
+    index costs no wraparound test and no multiply by a stride.  With one species
+    (``n_species`` 1) the law's coefficients are the block's already
+    (:func:`_fill_coefficients`): six loads and six stores a contact less."""
     position, velocity, omega, history = flat.position, flat.velocity, flat.omega, flat.history
     radius, species, touching = bodies.radius, bodies.species, pairs.touching
     law, kn, kt, cn, ct, mu = flat.law, flat.kn, flat.kt, flat.cn, flat.ct, flat.mu
@@ -499,6 +502,8 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
         block[_SX + c] = history[k3]
         block[_SY + c] = history[k3 + 1]
         block[_SZ + c] = history[k3 + 2]
+        if n_species == 1:
+            continue
         s = np.uint64(species[a]) * n_species + np.uint64(species[b])
         block[_KN + c] = kn[s]
         block[_KT + c] = kt[s]
@@ -506,6 +511,31 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
         block[_CT + c] = ct[s]
         block[_MU + c] = mu[s]
         block[_LAW + c] = law[s]
+
+
+@njit(cache=True)
+def _fill_coefficients(flat, block):
+    """Every lane's law coefficients and code those of the one species pair."""
+    for c in range(BLOCK):
+        block[_KN + c] = flat.kn[0]
+        block[_KT + c] = flat.kt[0]
+        block[_CN + c] = flat.cn[0]
+        block[_CT + c] = flat.ct[0]
+        block[_MU + c] = flat.mu[0]
+        block[_LAW + c] = flat.law[0]
+
+
+@njit(cache=True, inline="always")
+def _prefetch_sums(flat, count, lanes):
+    """The lines of B's force and torque sums asked for while the block's laws are
+    computed: B is the lane's random access (A's rows come in list order), and its
+    sums' read-modify-write waited on them (a fifth of the block's adding, 100,000
+    particles)."""
+    three = np.uint64(3)
+    for c in range(count):
+        b3 = three * lanes[3 * c + 2]
+        prefetch(flat.force, b3)
+        prefetch(flat.torque, b3)
 
 
 # error_model="numpy": a division is IEEE's, without the test for zero that would keep
@@ -548,6 +578,13 @@ def _block_laws(block, kind, dt, update, inv_force_quantum, inv_torque_quantum):
 
 
 @njit(cache=True, inline="always")
+def _quanta_or_zero(block, field, ok):
+    """A quantised lane field as an integer, or 0 where not ``ok`` (a field beyond the
+    limit, or not a number, which no integer holds)."""
+    return np.int64(block[field]) if ok else np.int64(0)
+
+
+@njit(cache=True, inline="always")
 def _add_block(sums, flat, count, block, lanes, report):
     """The block's springs into the list and its forces and torques into the sums (or,
     with a report, its forces and overlaps into the report); returns how many of its
@@ -555,6 +592,7 @@ def _add_block(sums, flat, count, block, lanes, report):
     not added."""
     force, torque, history = flat.force, flat.torque, flat.history
     three = np.uint64(3)
+    limit = sums.force_limit
     n_bad = 0
     for c in range(count):
         k, a, b = lanes[3 * c], lanes[3 * c + 1], lanes[3 * c + 2]
@@ -565,23 +603,24 @@ def _add_block(sums, flat, count, block, lanes, report):
         history[k3] = block[_SX + c]
         history[k3 + 1] = block[_SY + c]
         history[k3 + 2] = block[_SZ + c]
-        fn = block[_FN + c]
-        if not fn <= sums.force_limit:
-            n_bad += 1
-            continue
-        qx, qy, qz = np.int64(block[_QFX + c]), np.int64(block[_QFY + c]), np.int64(block[_QFZ + c])
+        # a force beyond the limit adds zeros: selects, not a branch
+        ok = block[_FN + c] <= limit
+        n_bad += not ok
+        qx = _quanta_or_zero(block, _QFX + c, ok)
+        qy = _quanta_or_zero(block, _QFY + c, ok)
+        qz = _quanta_or_zero(block, _QFZ + c, ok)
         force[a3] += qx
         force[a3 + 1] += qy
         force[a3 + 2] += qz
         force[b3] -= qx
         force[b3 + 1] -= qy
         force[b3 + 2] -= qz
-        torque[a3] += np.int64(block[_QAX + c])
-        torque[a3 + 1] += np.int64(block[_QAY + c])
-        torque[a3 + 2] += np.int64(block[_QAZ + c])
-        torque[b3] += np.int64(block[_QBX + c])
-        torque[b3 + 1] += np.int64(block[_QBY + c])
-        torque[b3 + 2] += np.int64(block[_QBZ + c])
+        torque[a3] += _quanta_or_zero(block, _QAX + c, ok)
+        torque[a3 + 1] += _quanta_or_zero(block, _QAY + c, ok)
+        torque[a3 + 2] += _quanta_or_zero(block, _QAZ + c, ok)
+        torque[b3] += _quanta_or_zero(block, _QBX + c, ok)
+        torque[b3 + 1] += _quanta_or_zero(block, _QBY + c, ok)
+        torque[b3 + 2] += _quanta_or_zero(block, _QBZ + c, ok)
     return n_bad
 
 
@@ -629,10 +668,14 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     flat = flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
+    if n_species == 1:
+        _fill_coefficients(flat, block)
     n_bad = 0
     for first in range(0, n_contacts, BLOCK):
         count = min(BLOCK, n_contacts - first)
         _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes)
+        if report is None:
+            _prefetch_sums(flat, count, lanes)
         _block_laws(block, table.kind, dt, update, sums.inv_force_quantum, sums.inv_torque_quantum)
         n_bad += _add_block(sums, flat, count, block, lanes, report)
         if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)

@@ -163,6 +163,28 @@ def test_result_independent_of_memory_order_and_rebuilds():
         assert np.array_equal(x, y)
 
 
+def test_one_species_steps_as_two_identical_species():
+    """A bed of one species (the pair kernel takes its coefficients once for every
+    contact) steps to the bit as the same bed split into two species of the same
+    material (the coefficients gathered contact by contact)."""
+    from coupling.fill import fill_drum
+    one = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    two = one + [Species("n3-copy", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    drum = Drum(0.05, 0.09, angular_velocity=0.93 * 2 * math.pi)
+    st = fill_drum(drum, one, [250], seed=5)
+    split = st.take(np.arange(st.n))
+    split.species[:] = np.random.default_rng(1).integers(0, 2, st.n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        a = DEM(one, st, walls=[drum], dt=1e-5)
+        b = DEM(two, split, walls=[drum], dt=1e-5)
+    a.step(10000)         # the grains have landed: a hundred contacts
+    b.step(10000)
+    assert a.n_contacts > 50
+    for x, y in zip(sorted_state(a), sorted_state(b), strict=True):
+        assert np.array_equal(x, y)
+
+
 def test_particle_on_turning_drum_wall_is_dragged_up():
     sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
     omega = 0.93 * 2 * math.pi

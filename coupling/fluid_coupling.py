@@ -44,7 +44,20 @@ from numba import literally, njit
 
 from grids import MultiBlockGrid, NodeFields, ParticleSampler, sampling
 from grids.sampling import FAILED, INSIDE, LocationCache
-from particles.fluid_forces import FluidForceModel, fluid_force_on, law_codes
+from particles.fluid_forces import (
+    LANE_FIELDS,
+    LANE_FLUID_VELOCITY,
+    LANE_FLUID_VORTICITY,
+    LANE_FORCE,
+    LANE_RADIUS,
+    LANE_SPIN,
+    LANE_TORQUE,
+    LANE_VELOCITY,
+    LAW_LANES,
+    FluidForceModel,
+    law_codes,
+    laws_on_lanes,
+)
 from particles.neighbours import index_of_ids
 
 MAX_INTERVAL = 50
@@ -161,8 +174,8 @@ _METHOD_CODE = {"mapped": 0, "physical": 1}
 #: particles located before their laws are evaluated (fluid_update_kernel): a block of
 #: grids.sampling's block Newton
 _CHUNK = sampling.LANES
-
-
+# (the chunk's located particles then fill the laws' lanes)
+assert _CHUNK <= LAW_LANES
 @njit(cache=True, error_model="numpy")
 def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, block, cell, local, bodies, n,
                         fluid_density, fluid_viscosity, gravity, force_out, torque_out, missed, missed_status):
@@ -191,11 +204,10 @@ def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, 
     move = np.empty(3, dtype=np.int64)
     c = np.empty(3, dtype=np.int64)
     s = np.empty(3)
-    # the laws run over a chunk of located particles at a time: the libm calls they
-    # make (pow, exp) clobber every floating-point register, which one loop also
-    # holding the location's state would spill and reload around each call
+    # the laws run over a chunk of located particles at a time, in lanes (one loop over
+    # them is vectorised; the location's state would not fit beside them)
     rows = np.empty(_CHUNK, dtype=np.int64)
-    fluid_at = np.empty((_CHUNK, 6))
+    lanes = np.zeros(LANE_FIELDS * LAW_LANES)
     # the chunk's Newton iterations run for all its particles at once (sampling.newton_block)
     work = np.zeros(sampling.BLOCK_FIELDS * _CHUNK)
     lane_base = np.empty(_CHUNK, dtype=np.int64)
@@ -262,24 +274,20 @@ def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, 
                 u, w = sampling.interpolate_physical(phys, base, nj * nk, nk, s)
             rows[located] = p
             for d in range(3):
-                fluid_at[located, d] = u[d]
-                fluid_at[located, 3 + d] = w[d]
+                lanes[(LANE_FLUID_VELOCITY + d) * LAW_LANES + located] = u[d]
+                lanes[(LANE_FLUID_VORTICITY + d) * LAW_LANES + located] = w[d]
+                lanes[(LANE_VELOCITY + d) * LAW_LANES + located] = velocity[p, d]
+                lanes[(LANE_SPIN + d) * LAW_LANES + located] = spin[p, d]
+            lanes[LANE_RADIUS * LAW_LANES + located] = radius[p]
             located += 1
+        laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, located, fluid_density, fluid_viscosity, g)
         for q in range(located):
             p = rows[q]
-            force, torque = fluid_force_on(drag_law, lift_law, torque_law, buoyancy,
-                                           (fluid_at[q, 0], fluid_at[q, 1], fluid_at[q, 2]),
-                                           (fluid_at[q, 3], fluid_at[q, 4], fluid_at[q, 5]),
-                                           (velocity[p, 0], velocity[p, 1], velocity[p, 2]),
-                                           (spin[p, 0], spin[p, 1], spin[p, 2]),
-                                           radius[p], fluid_density, fluid_viscosity, g)
-            force_out[p, 0] += force[0]
-            force_out[p, 1] += force[1]
-            force_out[p, 2] += force[2]
+            for d in range(3):
+                force_out[p, d] += lanes[(LANE_FORCE + d) * LAW_LANES + q]
             if torque_law != 0:
-                torque_out[p, 0] += torque[0]
-                torque_out[p, 1] += torque[1]
-                torque_out[p, 2] += torque[2]
+                for d in range(3):
+                    torque_out[p, d] += lanes[(LANE_TORQUE + d) * LAW_LANES + q]
     return n_missed
 
 

@@ -45,6 +45,8 @@ from functools import cache, cached_property
 import numpy as np
 from numba import literally, njit
 
+from . import vector_math
+
 __all__ = [
     "DRAG_LAWS", "LIFT_LAWS", "TORQUE_LAWS",
     "stokes_drag_factor", "schiller_naumann_drag_factor", "schiller_naumann_drag_coefficient",
@@ -60,12 +62,13 @@ __all__ = [
 
 @njit(cache=True, inline="always")
 def _power(x, exponent):
-    """x^exponent for x ≥ 0 as exp(exponent · ln x): about half the cost of ``pow``,
-    within a few ulp of it."""
-    return math.exp(exponent * math.log(x))
+    """x^exponent for x ≥ 0 as exp(exponent · ln x), in the arithmetic of
+    ``particles.vector_math``: within a few ulp of ``pow``, and a loop of them is
+    vectorised."""
+    return vector_math.power(x, exponent)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stokes_drag_factor(reynolds):
     """Stokes drag, f = 1, i.e. C_D = 24/Re_p and F_D = 3π μ d u_r.
 
@@ -90,17 +93,18 @@ def schiller_naumann_drag_coefficient(reynolds):
     return 0.44
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def schiller_naumann_drag_factor(reynolds):
-    """f = C_D Re_p / 24 of Schiller–Naumann (see :func:`schiller_naumann_drag_coefficient`)."""
-    if reynolds <= 1000.0:
-        return 1.0 + 0.15 * _power(reynolds, 0.687)
-    return 0.44 * reynolds / 24.0
+    """f = C_D Re_p / 24 of Schiller–Naumann (see :func:`schiller_naumann_drag_coefficient`).
+    (Both branches computed and one selected, as every law's factor here: the
+    coupling's update evaluates the laws for many particles in one vectorised loop.)"""
+    low = 1.0 + 0.15 * _power(reynolds, 0.687)
+    return low if reynolds <= 1000.0 else 0.44 * reynolds / 24.0
 
 
 # --------------------------------------------------------------------------- lift laws
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rubinow_keller_lift_factor(reynolds, rotational_reynolds):
     """Rubinow–Keller rotational lift, g = 1: F_LR = π r³ ρ_f (Ω × u_r), C_LR = Re_R/Re_p.
 
@@ -110,7 +114,7 @@ def rubinow_keller_lift_factor(reynolds, rotational_reynolds):
     return 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def oesterle_bui_dinh_lift_coefficient(reynolds, rotational_reynolds):
     """C_LR = 0.45 + (Re_R/Re_p − 0.45) exp(−0.05684 Re_R^0.4 Re_p^0.3).
 
@@ -121,11 +125,11 @@ def oesterle_bui_dinh_lift_coefficient(reynolds, rotational_reynolds):
     """
     spin_ratio = rotational_reynolds / reynolds
     # Re_R^0.4 Re_p^0.3 as one exponential of the logarithms
-    return 0.45 + (spin_ratio - 0.45) * math.exp(
-        -0.05684 * math.exp(0.4 * math.log(rotational_reynolds) + 0.3 * math.log(reynolds)))
+    return 0.45 + (spin_ratio - 0.45) * vector_math.exp(
+        -0.05684 * vector_math.exp(0.4 * vector_math.log(rotational_reynolds) + 0.3 * vector_math.log(reynolds)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds):
     """g = C_LR / (Re_R/Re_p) of Oesterlé & Bui Dinh; needs Re_p > 0 and Re_R > 0."""
     spin_ratio = rotational_reynolds / reynolds
@@ -134,7 +138,7 @@ def oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds):
 
 # ------------------------------------------------------------------------- torque laws
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stokes_torque_factor(rotational_reynolds):
     """Stokes (rotlet) torque, h = 1: T_L = 8π μ r³ Ω, i.e. C_R = 64π/Re_R.
 
@@ -161,12 +165,11 @@ def dennis_singh_ingham_torque_coefficient(rotational_reynolds):
     return 12.9 / math.sqrt(rotational_reynolds) + 128.4 / rotational_reynolds
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dennis_singh_ingham_torque_factor(rotational_reynolds):
     """h = C_R Re_R / (64π) of Dennis, Singh & Ingham (see the coefficient)."""
-    if rotational_reynolds <= 32.0:
-        return 1.0
-    return (12.9 * math.sqrt(rotational_reynolds) + 128.4) / (64.0 * math.pi)
+    high = (12.9 * math.sqrt(rotational_reynolds) + 128.4) / (64.0 * math.pi)
+    return 1.0 if rotational_reynolds <= 32.0 else high
 
 
 # ------------------------------------------------------------------------- registries
@@ -241,13 +244,15 @@ def fluid_force_on(drag_law, lift_law, torque_law, buoyancy, fluid_velocity, flu
     fy = drag * ury
     fz = drag * urz
 
-    # lift  F_LR = (π/8) ρ_f d³ g (Ω × u_r)
-    if lift_law != 0 and speed > 0.0 and spin > 0.0:
+    # lift  F_LR = (π/8) ρ_f d³ g (Ω × u_r); none without relative motion or spin (the
+    # law then evaluated at Re = 1 and selected away: no branch, no division by zero)
+    if lift_law != 0:
+        moving = (speed > 0.0) & (spin > 0.0)
         if lift_law == 1:
             g = rubinow_keller_lift_factor(reynolds, rotational_reynolds)
         else:
-            g = oesterle_bui_dinh_lift_factor(reynolds, rotational_reynolds)
-        lift = 0.125 * math.pi * rho * d * d * d * g
+            g = oesterle_bui_dinh_lift_factor(reynolds if moving else 1.0, rotational_reynolds if moving else 1.0)
+        lift = 0.125 * math.pi * rho * d * d * d * g if moving else 0.0
         fx += lift * (oy * urz - oz * ury)
         fy += lift * (oz * urx - ox * urz)
         fz += lift * (ox * ury - oy * urx)
@@ -273,12 +278,49 @@ def fluid_force_on(drag_law, lift_law, torque_law, buoyancy, fluid_velocity, flu
     return (fx, fy, fz), (tx, ty, tz)
 
 
-@njit(cache=True)
+#: particles whose laws are evaluated together (:func:`laws_on_lanes`)
+LAW_LANES = 64
+#: the fields of the lanes, each a run of LAW_LANES values of one flat array: in, the
+#: fluid's velocity and vorticity at the particle, its velocity, spin and radius; out,
+#: the force and the torque of the laws
+LANE_FLUID_VELOCITY, LANE_FLUID_VORTICITY, LANE_VELOCITY, LANE_SPIN, LANE_RADIUS, LANE_FORCE, LANE_TORQUE = \
+    0, 3, 6, 9, 12, 13, 16
+LANE_FIELDS = 19
+
+
+@njit(cache=True, inline="always")
+def _lane3(lanes, field, q):
+    k = field * LAW_LANES + q
+    return lanes[k], lanes[k + LAW_LANES], lanes[k + 2 * LAW_LANES]
+
+
+@njit(cache=True, inline="always")
+def laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, count, fluid_density, fluid_viscosity, g):
+    """:func:`fluid_force_on` for the first ``count`` lanes of ``lanes`` (fields as
+    ``LANE_*``), in one loop that LLVM vectorises: the laws are selects and the
+    arithmetic of ``particles.vector_math``, no call and no branch.  (A caller compiled
+    with ``error_model="numpy"``: a division checked for zero would keep it scalar.)"""
+    for q in range(count):
+        force, torque = fluid_force_on(drag_law, lift_law, torque_law, buoyancy,
+                                       _lane3(lanes, LANE_FLUID_VELOCITY, q), _lane3(lanes, LANE_FLUID_VORTICITY, q),
+                                       _lane3(lanes, LANE_VELOCITY, q), _lane3(lanes, LANE_SPIN, q),
+                                       lanes[LANE_RADIUS * LAW_LANES + q], fluid_density, fluid_viscosity, g)
+        # (stored one by one: a tuple indexed in a loop keeps the loop scalar)
+        lanes[LANE_FORCE * LAW_LANES + q] = force[0]
+        lanes[(LANE_FORCE + 1) * LAW_LANES + q] = force[1]
+        lanes[(LANE_FORCE + 2) * LAW_LANES + q] = force[2]
+        lanes[LANE_TORQUE * LAW_LANES + q] = torque[0]
+        lanes[(LANE_TORQUE + 1) * LAW_LANES + q] = torque[1]
+        lanes[(LANE_TORQUE + 2) * LAW_LANES + q] = torque[2]
+
+
+@njit(cache=True, error_model="numpy")
 def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
                        fluid_velocity, fluid_vorticity, velocity, angular_velocity,
                        radius, mass, fluid_density, fluid_viscosity, gravity,
                        force_out, torque_out):
-    """Add F_D + F_LR + F_B to ``force_out`` and T_L to ``torque_out`` (all (N, 3)).
+    """Add F_D + F_LR + F_B to ``force_out`` and T_L to ``torque_out`` (all (N, 3)),
+    ``LAW_LANES`` particles at a time (:func:`laws_on_lanes`).
 
     ``drag_law``, ``lift_law``, ``torque_law`` are the codes of :func:`law_codes`,
     ``buoyancy`` 0 or 1; each distinct combination is compiled (and cached) once with
@@ -291,21 +333,26 @@ def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
     literally(torque_law)
     literally(buoyancy)
     g = (gravity[0], gravity[1], gravity[2])
-    for p in range(radius.shape[0]):
-        force, torque = fluid_force_on(
-            drag_law, lift_law, torque_law, buoyancy,
-            (fluid_velocity[p, 0], fluid_velocity[p, 1], fluid_velocity[p, 2]),
-            (fluid_vorticity[p, 0], fluid_vorticity[p, 1], fluid_vorticity[p, 2]),
-            (velocity[p, 0], velocity[p, 1], velocity[p, 2]),
-            (angular_velocity[p, 0], angular_velocity[p, 1], angular_velocity[p, 2]),
-            radius[p], fluid_density, fluid_viscosity, g)
-        force_out[p, 0] += force[0]
-        force_out[p, 1] += force[1]
-        force_out[p, 2] += force[2]
-        if torque_law != 0:
-            torque_out[p, 0] += torque[0]
-            torque_out[p, 1] += torque[1]
-            torque_out[p, 2] += torque[2]
+    lanes = np.zeros(LANE_FIELDS * LAW_LANES)
+    n = radius.shape[0]
+    for start in range(0, n, LAW_LANES):
+        count = min(LAW_LANES, n - start)
+        for q in range(count):
+            p = start + q
+            for d in range(3):
+                lanes[(LANE_FLUID_VELOCITY + d) * LAW_LANES + q] = fluid_velocity[p, d]
+                lanes[(LANE_FLUID_VORTICITY + d) * LAW_LANES + q] = fluid_vorticity[p, d]
+                lanes[(LANE_VELOCITY + d) * LAW_LANES + q] = velocity[p, d]
+                lanes[(LANE_SPIN + d) * LAW_LANES + q] = angular_velocity[p, d]
+            lanes[LANE_RADIUS * LAW_LANES + q] = radius[p]
+        laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, count, fluid_density, fluid_viscosity, g)
+        for q in range(count):
+            p = start + q
+            for d in range(3):
+                force_out[p, d] += lanes[(LANE_FORCE + d) * LAW_LANES + q]
+            if torque_law != 0:
+                for d in range(3):
+                    torque_out[p, d] += lanes[(LANE_TORQUE + d) * LAW_LANES + q]
 
 
 def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterle-bui-dinh",

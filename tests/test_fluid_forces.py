@@ -315,3 +315,30 @@ def test_the_cached_kernel_can_be_called_from_other_njit_code_with_law_codes():
     ff.make_fluid_force_kernel()(u_f, w_f, v, w, r, m, WATER.density, WATER.viscosity, GRAVITY, *factory)
     assert np.array_equal(direct[0], factory[0]) and np.array_equal(direct[1], factory[1])
     assert np.any(direct[0] != 0) and np.any(direct[1] != 0)
+
+
+def test_many_particles_get_each_its_own_force_to_the_bit():
+    """The laws run 64 particles at a time in one vectorised loop: each particle's force
+    is what a call for it alone gives, to the bit, wherever it falls in the lanes; one
+    without spin or without relative velocity gets no lift (the law's selects, no NaN
+    from the branch not taken)."""
+    rng = np.random.default_rng(4)
+    n = 150                                        # two full chunks and a remainder
+    u_f = rng.normal(0.0, 0.5, (n, 3))
+    w_f = rng.normal(0.0, 200.0, (n, 3))
+    v = rng.normal(0.0, 0.5, (n, 3))
+    w = rng.normal(0.0, 100.0, (n, 3))
+    radius = rng.uniform(2e-4, 2e-3, n)
+    w[::3] = 0.5 * w_f[::3]                        # Ω = 0
+    v[1::7] = u_f[1::7]                            # u_r = 0
+    laws = ("schiller-naumann", "oesterle-bui-dinh", "dennis-singh-ingham")
+    force, torque = forces(laws, AIR, u_f, w_f, v, w, radius, buoyancy=True)
+    assert np.all(np.isfinite(force)) and np.all(np.isfinite(torque))
+    for p in range(n):
+        alone = forces(laws, AIR, u_f[p], w_f[p], v[p], w[p], radius[p], buoyancy=True)
+        assert np.array_equal(alone[0][0], force[p]) and np.array_equal(alone[1][0], torque[p])
+    still = np.zeros(n, bool)
+    still[::3] = still[1::7] = True
+    no_lift, _ = forces((laws[0], "none", laws[2]), AIR, u_f, w_f, v, w, radius, buoyancy=True)
+    assert np.array_equal(force[still], no_lift[still])
+    assert not np.any(np.all(force[~still] == no_lift[~still], axis=1))

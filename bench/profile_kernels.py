@@ -68,8 +68,9 @@ REBUILDS_PER_ROUND = 3
 # -- the measuring device: the pair kernel with floating-point sums ---------------------
 # A copy of ``contact.pair_forces`` (the step's version, without a report) in which the
 # contact sums are plain float64 additions instead of quantised int64 ones: the same
-# gather, the same vectorised loop over a block (the torques kept as floats where the
-# kernel quantises them), float additions.  It exists only to time the fixed-point
+# gather (with the one species' coefficients filled once, B's sums prefetched), the same
+# vectorised loop over a block (the torques kept as floats where the kernel quantises
+# them), float additions.  It exists only to time the fixed-point
 # conversion by difference; it is not product code.
 
 @njit(cache=True, error_model="numpy")
@@ -129,10 +130,13 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     flat = contact.flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
+    if n_species == 1:
+        K._fill_coefficients(flat, block)
     n_bad = 0
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
         K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
+        K._prefetch_sums(flat, count, lanes)
         _block_laws_float(block, table.kind, dt)
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:

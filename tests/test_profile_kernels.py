@@ -38,3 +38,16 @@ def test_bad_arguments_exit_2(argv, capsys):
         pk.parse_args(argv)
     assert stop.value.code == 2
     assert len(capsys.readouterr().err.strip().splitlines()[-1]) > 0
+
+
+def test_the_float_sum_copy_gives_the_kernels_forces():
+    """The measuring device times the fixed-point sums by difference: it must compute
+    the forces the kernel does (one species: the coefficients filled once), to the
+    sums' rounding."""
+    from particles.dem import DEM
+    settling = DEM(du.species_for(du.KN_SOFT, False), du.lattice_fill(300, False), walls=[du.DRUM], dt=du.DT_SOFT)
+    settling.step(24000)                 # the lattice has fallen into a bed in contact
+    probe = pk.KernelProbe(pk.new_dem(settling.state, "analytic"))
+    state = probe.counts()
+    assert state["largest_pair_force"] > 0.0
+    assert state["float_sum_deviation"] <= 1e-9 * state["largest_pair_force"]

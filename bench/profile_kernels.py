@@ -53,6 +53,7 @@ from numba import njit
 from particles import contact
 from particles import contact as K  # the block's field offsets, read by the measuring device
 from particles import walls as walls_mod
+from particles.cache_hints import prefetch
 from particles.contact import contact_law, contact_velocity, rolling_torque, tangential_torque
 from particles.dem import DEM
 from particles.integrate import kick_drift
@@ -68,7 +69,7 @@ REBUILDS_PER_ROUND = 3
 # -- the measuring device: the pair kernel with floating-point sums ---------------------
 # A copy of ``contact.pair_forces`` (the step's version, without a report) in which the
 # contact sums are plain float64 additions instead of quantised int64 ones: the same
-# gather (with the one species' coefficients filled once, B's sums prefetched), the same
+# gather (with the one species' coefficients filled once, B's float sums prefetched), the same
 # vectorised loop over a block (the torques kept as floats where the kernel quantises
 # them), float additions.  It exists only to time the fixed-point
 # conversion by difference; it is not product code.
@@ -123,6 +124,16 @@ def _add_block_float(force, torque, history, force_limit, count, block, lanes):
     return n_bad
 
 
+@njit(cache=True, inline="always")
+def _prefetch_float_sums(force_rows, torque_rows, count, lanes):
+    """As ``contact._prefetch_sums``, for the float sums."""
+    three = np.uint64(3)
+    for c in range(count):
+        b3 = three * np.uint64(lanes[3 * c + 2])
+        prefetch(force_rows, b3)
+        prefetch(torque_rows, b3)
+
+
 @njit(cache=True)
 def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
@@ -130,13 +141,14 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     flat = contact.flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
+    force_rows, torque_rows = force.reshape(force.size), torque.reshape(torque.size)
     if n_species == 1:
         K._fill_coefficients(flat, block)
     n_bad = 0
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
         K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
-        K._prefetch_sums(flat, count, lanes)
+        _prefetch_float_sums(force_rows, torque_rows, count, lanes)
         _block_laws_float(block, table.kind, dt)
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:

@@ -59,6 +59,21 @@ _TINY = 2.2250738585072014e-308         # the smallest normal float64
 _TWO52 = 4503599627370496.0
 
 
+#: 1/13!, 1/12!, ..., 1/2!: e^r = 1 + r + r² (1/2! + r/3! + ...), highest term first
+_EXP_SERIES = tuple(1.0 / math.factorial(k) for k in range(13, 1, -1))
+#: 1/23, 1/21, ..., 1/3: atanh(s)/s = 1 + z (1/3 + z/5 + ...), z = s², highest first
+_ATANH_SERIES = tuple(1.0 / k for k in range(23, 1, -2))
+
+
+@njit(cache=True, inline="always")
+def _horner(x, coefficients):
+    """The polynomial with ``coefficients`` (highest power first) at x."""
+    p = coefficients[0]
+    for c in coefficients[1:]:
+        p = p * x + c
+    return p
+
+
 @njit(cache=True, inline="always")
 def _two_to(k_bits):
     """2^k for the integer k held as int64, |k| ≤ 1022."""
@@ -75,19 +90,7 @@ def exp(x):
     k_bits = float_bits(t) - _SHIFTER_BITS
     r = (x - k * _LN2_HI) - k * _LN2_LO            # |r| ≤ ln 2 / 2
     # e^r by its Taylor series to r¹³/13! (the remainder is below 1e-17 of the sum)
-    p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
-    p = p * r * r + r
+    p = _horner(r, _EXP_SERIES) * r * r + r
     # 2^k in two halves, so that results down to the subnormals and up to inf come out
     half = k_bits >> 1
     return (1.0 + p) * _two_to(half) * _two_to(k_bits - half)
@@ -109,17 +112,7 @@ def log(x):
     f = m - 1.0
     s = f / (m + 1.0)
     z = s * s
-    q = 1.0 / 23.0
-    q = q * z + 1.0 / 21.0
-    q = q * z + 1.0 / 19.0
-    q = q * z + 1.0 / 17.0
-    q = q * z + 1.0 / 15.0
-    q = q * z + 1.0 / 13.0
-    q = q * z + 1.0 / 11.0
-    q = q * z + 1.0 / 9.0
-    q = q * z + 1.0 / 7.0
-    q = q * z + 1.0 / 5.0
-    q = q * z + 1.0 / 3.0
+    q = _horner(z, _ATANH_SERIES)
     # f − s·(f − 2 z q) = 2 s (1 + z q): written so that f, exact, carries the sum
     ln_m = f - s * (f - 2.0 * z * q)
     result = e * _LN2_HI + (e * _LN2_LO + ln_m)

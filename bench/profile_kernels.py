@@ -53,7 +53,6 @@ from numba import njit
 from particles import contact
 from particles import contact as K  # the block's field offsets, read by the measuring device
 from particles import walls as walls_mod
-from particles.cache_hints import prefetch
 from particles.contact import contact_law, contact_velocity, rolling_torque, tangential_torque
 from particles.dem import DEM
 from particles.integrate import kick_drift
@@ -124,16 +123,6 @@ def _add_block_float(force, torque, history, force_limit, count, block, lanes):
     return n_bad
 
 
-@njit(cache=True, inline="always")
-def _prefetch_float_sums(force_rows, torque_rows, count, lanes):
-    """As ``contact._prefetch_sums``, for the float sums."""
-    three = np.uint64(3)
-    for c in range(count):
-        b3 = three * np.uint64(lanes[3 * c + 2])
-        prefetch(force_rows, b3)
-        prefetch(torque_rows, b3)
-
-
 @njit(cache=True)
 def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
@@ -148,7 +137,7 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
         K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
-        _prefetch_float_sums(force_rows, torque_rows, count, lanes)
+        K.prefetch_sums(force_rows, torque_rows, count, lanes)
         _block_laws_float(block, table.kind, dt)
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:

@@ -48,13 +48,12 @@ from particles.fluid_forces import (
     LANE_FIELDS,
     LANE_FLUID_VELOCITY,
     LANE_FLUID_VORTICITY,
-    LANE_FORCE,
     LANE_RADIUS,
     LANE_SPIN,
-    LANE_TORQUE,
     LANE_VELOCITY,
     LAW_LANES,
     FluidForceModel,
+    add_lane_forces,
     law_codes,
     laws_on_lanes,
 )
@@ -174,8 +173,9 @@ _METHOD_CODE = {"mapped": 0, "physical": 1}
 #: particles located before their laws are evaluated (fluid_update_kernel): a block of
 #: grids.sampling's block Newton
 _CHUNK = sampling.LANES
-# (the chunk's located particles then fill the laws' lanes)
-assert _CHUNK <= LAW_LANES
+assert _CHUNK <= LAW_LANES           # (the chunk's located particles then fill the laws' lanes)
+
+
 @njit(cache=True, error_model="numpy")
 def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, block, cell, local, bodies, n,
                         fluid_density, fluid_viscosity, gravity, force_out, torque_out, missed, missed_status):
@@ -281,13 +281,7 @@ def fluid_update_kernel(drag_law, lift_law, torque_law, buoyancy, method, grid, 
             lanes[LANE_RADIUS * LAW_LANES + located] = radius[p]
             located += 1
         laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, located, fluid_density, fluid_viscosity, g)
-        for q in range(located):
-            p = rows[q]
-            for d in range(3):
-                force_out[p, d] += lanes[(LANE_FORCE + d) * LAW_LANES + q]
-            if torque_law != 0:
-                for d in range(3):
-                    torque_out[p, d] += lanes[(LANE_TORQUE + d) * LAW_LANES + q]
+        add_lane_forces(lanes, rows, located, torque_law != 0, force_out, torque_out)
     return n_missed
 
 

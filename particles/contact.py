@@ -526,16 +526,16 @@ def _fill_coefficients(flat, block):
 
 
 @njit(cache=True, inline="always")
-def _prefetch_sums(flat, count, lanes):
-    """The lines of B's force and torque sums asked for while the block's laws are
-    computed: B is the lane's random access (A's rows come in list order), and its
-    sums' read-modify-write waited on them (a fifth of the block's adding, 100,000
+def prefetch_sums(force_rows, torque_rows, count, lanes):
+    """The lines of B's force and torque sums (flat rows) asked for while the block's
+    laws are computed: B is the lane's random access (A's rows come in list order), and
+    its sums' read-modify-write waited on them (a fifth of the block's adding, 100,000
     particles)."""
     three = np.uint64(3)
     for c in range(count):
         b3 = three * lanes[3 * c + 2]
-        prefetch(flat.force, b3)
-        prefetch(flat.torque, b3)
+        prefetch(force_rows, b3)
+        prefetch(torque_rows, b3)
 
 
 # error_model="numpy": a division is IEEE's, without the test for zero that would keep
@@ -675,7 +675,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
         count = min(BLOCK, n_contacts - first)
         _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes)
         if report is None:
-            _prefetch_sums(flat, count, lanes)
+            prefetch_sums(flat.force, flat.torque, count, lanes)
         _block_laws(block, table.kind, dt, update, sums.inv_force_quantum, sums.inv_torque_quantum)
         n_bad += _add_block(sums, flat, count, block, lanes, report)
         if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)

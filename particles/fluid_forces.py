@@ -61,14 +61,6 @@ __all__ = [
 # --------------------------------------------------------------------------- drag laws
 
 @njit(cache=True, inline="always")
-def _power(x, exponent):
-    """x^exponent for x ≥ 0 as exp(exponent · ln x), in the arithmetic of
-    ``particles.vector_math``: within a few ulp of ``pow``, and a loop of them is
-    vectorised."""
-    return vector_math.power(x, exponent)
-
-
-@njit(cache=True, inline="always")
 def stokes_drag_factor(reynolds):
     """Stokes drag, f = 1, i.e. C_D = 24/Re_p and F_D = 3π μ d u_r.
 
@@ -89,7 +81,7 @@ def schiller_naumann_drag_coefficient(reynolds):
     branches differ by 0.39 % (0.4383 vs 0.44).
     """
     if reynolds <= 1000.0:
-        return 24.0 / reynolds * (1.0 + 0.15 * _power(reynolds, 0.687))
+        return 24.0 / reynolds * (1.0 + 0.15 * vector_math.power(reynolds, 0.687))
     return 0.44
 
 
@@ -98,7 +90,7 @@ def schiller_naumann_drag_factor(reynolds):
     """f = C_D Re_p / 24 of Schiller–Naumann (see :func:`schiller_naumann_drag_coefficient`).
     (Both branches computed and one selected, as every law's factor here: the
     coupling's update evaluates the laws for many particles in one vectorised loop.)"""
-    low = 1.0 + 0.15 * _power(reynolds, 0.687)
+    low = 1.0 + 0.15 * vector_math.power(reynolds, 0.687)
     return low if reynolds <= 1000.0 else 0.44 * reynolds / 24.0
 
 
@@ -314,6 +306,19 @@ def laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, count, fluid_
         lanes[(LANE_TORQUE + 2) * LAW_LANES + q] = torque[2]
 
 
+@njit(cache=True, inline="always")
+def add_lane_forces(lanes, rows, count, with_torque, force_out, torque_out):
+    """The laws' force (and with ``with_torque`` their torque) of the first ``count``
+    lanes added to the rows ``rows[q]`` of ``force_out`` (``torque_out``)."""
+    for q in range(count):
+        p = rows[q]
+        for d in range(3):
+            force_out[p, d] += lanes[(LANE_FORCE + d) * LAW_LANES + q]
+        if with_torque:
+            for d in range(3):
+                torque_out[p, d] += lanes[(LANE_TORQUE + d) * LAW_LANES + q]
+
+
 @njit(cache=True, error_model="numpy")
 def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
                        fluid_velocity, fluid_vorticity, velocity, angular_velocity,
@@ -334,11 +339,13 @@ def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
     literally(buoyancy)
     g = (gravity[0], gravity[1], gravity[2])
     lanes = np.zeros(LANE_FIELDS * LAW_LANES)
+    rows = np.empty(LAW_LANES, np.int64)
     n = radius.shape[0]
     for start in range(0, n, LAW_LANES):
         count = min(LAW_LANES, n - start)
         for q in range(count):
             p = start + q
+            rows[q] = p
             for d in range(3):
                 lanes[(LANE_FLUID_VELOCITY + d) * LAW_LANES + q] = fluid_velocity[p, d]
                 lanes[(LANE_FLUID_VORTICITY + d) * LAW_LANES + q] = fluid_vorticity[p, d]
@@ -346,13 +353,7 @@ def fluid_force_kernel(drag_law, lift_law, torque_law, buoyancy,
                 lanes[(LANE_SPIN + d) * LAW_LANES + q] = angular_velocity[p, d]
             lanes[LANE_RADIUS * LAW_LANES + q] = radius[p]
         laws_on_lanes(drag_law, lift_law, torque_law, buoyancy, lanes, count, fluid_density, fluid_viscosity, g)
-        for q in range(count):
-            p = start + q
-            for d in range(3):
-                force_out[p, d] += lanes[(LANE_FORCE + d) * LAW_LANES + q]
-            if torque_law != 0:
-                for d in range(3):
-                    torque_out[p, d] += lanes[(LANE_TORQUE + d) * LAW_LANES + q]
+        add_lane_forces(lanes, rows, count, torque_law != 0, force_out, torque_out)
 
 
 def make_fluid_force_kernel(drag: str = "schiller-naumann", lift: str = "oesterle-bui-dinh",

@@ -9,10 +9,10 @@ steps stay inside one numba call.  Per step:
 2. agree on the largest displacement since the last list build (a reduction over the
    ranks of the fastest speed bounds it; the displacements are measured and reduced
    only when that bound may be past the limit); past half the skin (less where moving
-   triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists are rebuilt in Python; the near
-   entries are listed anew when the particles may have closed the near skin
-   (``contact.keep_near_entries``, a rank's own business); moving triangles are placed
-   at the step's time;
+   triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists are
+   rebuilt in Python; the near entries are listed anew when the particles may have
+   closed the near skin (``contact.keep_near_entries``, a rank's own business); moving
+   triangles are placed at the step's time;
 3. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
 4. meanwhile evaluate the pairs among owned particles and the wall contacts;

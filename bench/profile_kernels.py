@@ -131,8 +131,7 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
     force_rows, torque_rows = force.reshape(force.size), torque.reshape(torque.size)
-    if n_species == 1:
-        K._fill_coefficients(flat, block)
+    K.fill_shared_lanes(flat, pairs, n_species, block)
     n_bad = 0
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
@@ -186,8 +185,10 @@ class KernelProbe:
         self.wall_springs = (w.touching.copy(), w.history[self.wall_contacts].copy())
         self.bodies, self.sums, self.motion = dem.bodies, dem.sums, dem.motion
         k = len(p.neighbour)
-        # out of reach: r_i + r_j = 0, own flags (all clear), so nothing ever touches
-        self.untouched_pairs = p._replace(touching=np.zeros(k, np.uint8))
+        # out of reach: r_i + r_j = 0, own flags (all clear), so nothing ever touches; a
+        # bed of one size keeps its path of the test with a reach whose square is 0
+        self.untouched_pairs = p._replace(touching=np.zeros(k, np.uint8),
+                                          reach=np.full(1, 1e-300 if p.reach[0] > 0.0 else 0.0))
         self.pointlike_bodies = self.bodies._replace(radius=np.zeros_like(st.radius))
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
         self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))

@@ -56,6 +56,8 @@ class Motion(NamedTuple):
     skin: float
     wall_speed: float            # the fastest point of a moving triangle [m/s]; 0 without
     near_skin: float             # contact.NEAR_SKIN_FRACTION × skin
+    uniform_mass: float          # the owned particles' mass when all are equal, else 0
+    uniform_inertia: float       # and their moment of inertia
 
 
 class PairList(NamedTuple):
@@ -70,6 +72,7 @@ class PairList(NamedTuple):
     near_particles: np.ndarray   # (K, 2) uint32: each near entry's particles, row then neighbour
     near_count: np.ndarray       # (1,) int64
     near_moved: np.ndarray       # (1,) the most a particle may have moved since the near entries were listed [m]
+    reach: np.ndarray            # (1,) r_A + r_B of every entry when all the rows' radii are equal, else 0
 
 
 class WallList(NamedTuple):

@@ -347,11 +347,14 @@ def mark_contacts(bodies, pairs, update):
     is mispredicted at every row), and a contact among ~25 entries is a mispredicted
     branch of its own.  It reads each entry's particles from ``pairs.near_particles``,
     in the order of the pass, not through the entry's index (two dependent loads less:
-    a quarter of the pass)."""
+    a quarter of the pass).  In a bed of one size the reach is ``pairs.reach``, and no
+    radius is read (B's is a random access: a sixth of the pass)."""
     near, out, touching = pairs.near, pairs.contacts, pairs.touching
     particles = pairs.near_particles.reshape(pairs.near_particles.size)
     flat = bodies.position.reshape(bodies.position.size)
     radius = bodies.radius
+    uniform = pairs.reach[0] > 0.0
+    reach = pairs.reach[0]
     three = np.uint64(3)
     count = 0
     for q in range(pairs.near_count[0]):
@@ -363,7 +366,7 @@ def mark_contacts(bodies, pairs, update):
         dx = flat[j] - flat[i]
         dy = flat[j + 1] - flat[i + 1]
         dz = flat[j + 2] - flat[i + 2]
-        r = radius[a] + radius[b]
+        r = reach if uniform else radius[a] + radius[b]     # (loop-invariant: LLVM unswitches the loop)
         mark = np.uint8(dx * dx + dy * dy + dz * dz < r * r)
         k = near[q]
         out[count] = k
@@ -464,10 +467,12 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
     spring.  Indices are unsigned and rows flat, so that an
     index costs no wraparound test and no multiply by a stride.  With one species
     (``n_species`` 1) the law's coefficients are the block's already
-    (:func:`_fill_coefficients`): six loads and six stores a contact less."""
+    (:func:`_fill_coefficients`): six loads and six stores a contact less; in a bed of
+    one size so are the radii (:func:`_fill_radii`)."""
     position, velocity, omega, history = flat.position, flat.velocity, flat.omega, flat.history
     radius, species, touching = bodies.radius, bodies.species, pairs.touching
     law, kn, kt, cn, ct, mu = flat.law, flat.kn, flat.kt, flat.cn, flat.ct, flat.mu
+    uniform = pairs.reach[0] > 0.0
     three = np.uint64(3)
     for c in range(count):
         k = np.uint64(pairs.contacts[first + c])
@@ -486,10 +491,11 @@ def _gather_block(bodies, pairs, flat, n_species, first, count, update, block, l
         block[_DX + c] = position[b3] - position[a3]
         block[_DY + c] = position[b3 + 1] - position[a3 + 1]
         block[_DZ + c] = position[b3 + 2] - position[a3 + 2]
-        ra, rb = radius[a], radius[b]
-        block[_REACH + c] = ra + rb
-        block[_RA + c] = ra
-        block[_RB + c] = rb
+        if not uniform:
+            ra, rb = radius[a], radius[b]
+            block[_REACH + c] = ra + rb
+            block[_RA + c] = ra
+            block[_RB + c] = rb
         block[_DVX + c] = velocity[a3] - velocity[b3]
         block[_DVY + c] = velocity[a3 + 1] - velocity[b3 + 1]
         block[_DVZ + c] = velocity[a3 + 2] - velocity[b3 + 2]
@@ -523,6 +529,26 @@ def _fill_coefficients(flat, block):
         block[_CT + c] = flat.ct[0]
         block[_MU + c] = flat.mu[0]
         block[_LAW + c] = flat.law[0]
+
+
+@njit(cache=True)
+def _fill_radii(pairs, block):
+    """Every lane's radii and reach those of the bed of one size (``pairs.reach`` > 0)."""
+    reach = pairs.reach[0]
+    for c in range(BLOCK):
+        block[_REACH + c] = reach
+        block[_RA + c] = 0.5 * reach
+        block[_RB + c] = 0.5 * reach
+
+
+@njit(cache=True)
+def fill_shared_lanes(flat, pairs, n_species, block):
+    """The lanes every contact of a call shares, written once (the gather skips them):
+    the law's coefficients with one species, the radii in a bed of one size."""
+    if n_species == 1:
+        _fill_coefficients(flat, block)
+    if pairs.reach[0] > 0.0:
+        _fill_radii(pairs, block)
 
 
 @njit(cache=True, inline="always")
@@ -668,8 +694,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     flat = flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
-    if n_species == 1:
-        _fill_coefficients(flat, block)
+    fill_shared_lanes(flat, pairs, n_species, block)
     n_bad = 0
     for first in range(0, n_contacts, BLOCK):
         count = min(BLOCK, n_contacts - first)

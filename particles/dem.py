@@ -21,7 +21,7 @@ from .comm import EntryPoints
 from .integrate import bound_may_pass, kick_drift, largest_displacement2, synchronized
 from .laws import DEFAULT_LAW, contact_laws
 from .species import Species, contact_tables, elastic_energy
-from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
+from .state import PARTICLE_FIELDS, ContactRecords, ParticleState, common_value
 from .step import advance, rebuild_limit2
 from .timestep import check_time_step, impact_speed_estimate
 
@@ -111,6 +111,7 @@ class DEM:
         self._reference = np.zeros((0, 3))
         self._moved = np.zeros(1)
         self._extent = 0.0
+        self._uniform_mass = self._uniform_inertia = 0.0
         self._build_step = 0
         self._synchronized = True
         self.rebuild()
@@ -133,7 +134,7 @@ class DEM:
         return Motion(self.gravity, self.external_force, self.external_torque, self._reference, self._moved,
                       self._extent, self.dt,
                       (0.5 * self.skin) ** 2, self.step_count, self._build_step, self.skin, self.walls.moving_speed,
-                      self.near_skin)
+                      self.near_skin, self._uniform_mass, self._uniform_inertia)
 
     def _exchange(self):
         """The peers' exchange bundle, handles and functions (none for a serial run)."""
@@ -267,9 +268,11 @@ class DEM:
                                   "(run on more ranks or with a smaller skin)")
         row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
         ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
+        radius = common_value(st.radius)        # (r + r = 2r exactly: the reach of every pair)
         self.pairs = PairList(row_start, neighbour, row, np.zeros((k, 3)), np.zeros(k, np.uint8),
                               np.empty(k, np.int32), ghost_entries, np.empty(k, np.int32),
-                              np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1))
+                              np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1),
+                              np.array([radius + radius]))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
         self.wall_list = walls_mod.new_wall_list(wrs, wel, self.walls)
@@ -284,6 +287,8 @@ class DEM:
         self._reference = st.position[:n_own].copy()
         self._moved[0] = 0.0
         self._extent = float(np.abs(self._reference).max(initial=0.0))
+        self._uniform_mass = common_value(st.mass[:n_own])
+        self._uniform_inertia = common_value(st.inertia[:n_own])
         self._build_step = self.step_count
         self.rebuilds += 1
 

@@ -35,13 +35,18 @@ def kick_drift(bodies, sums, motion, kick, n):
     makes its position NaN).  The displacement since the last list build is not
     measured here but when the bound this speed gives may pass the limit
     (:func:`bound_may_pass`, :func:`largest_displacement2`): reading the build's
-    positions was a quarter of this pass."""
+    positions was a quarter of this pass.  In a bed of one mass and one moment of
+    inertia (``motion.uniform_mass``, ``uniform_inertia``) the two divisions are made
+    once, and neither array is read: the same quotients, 16 bytes a particle less."""
     position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
     force_acc, torque_acc = sums.force, sums.torque
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
     external_force, external_torque = motion.external_force, motion.external_torque
     dt = motion.dt
     mass, inertia = bodies.mass, bodies.inertia
+    uniform = motion.uniform_mass > 0.0 and motion.uniform_inertia > 0.0
+    km_uniform = kick / motion.uniform_mass if uniform else 0.0
+    ki_uniform = kick / motion.uniform_inertia if uniform else 0.0
     has_external = external_force.shape[0] >= n and n > 0
     gravity = motion.gravity
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
@@ -67,7 +72,7 @@ def kick_drift(bodies, sums, motion, kick, n):
         torque_acc[p, 0] = 0
         torque_acc[p, 1] = 0
         torque_acc[p, 2] = 0
-        km = kick / mass[p]
+        km = km_uniform if uniform else kick / mass[p]      # (loop-invariant: LLVM unswitches the loop)
         vx = velocity[p, 0] + km * fx + kick * gx
         vy = velocity[p, 1] + km * fy + kick * gy
         vz = velocity[p, 2] + km * fz + kick * gz
@@ -76,7 +81,7 @@ def kick_drift(bodies, sums, motion, kick, n):
         velocity[p, 2] = vz
         v2 = vx * vx + vy * vy + vz * vz
         fastest2 = v2 if v2 > fastest2 else fastest2
-        ki = kick / inertia[p]
+        ki = ki_uniform if uniform else kick / inertia[p]
         wx = angular_velocity[p, 0] + ki * tx
         wy = angular_velocity[p, 1] + ki * ty
         wz = angular_velocity[p, 2] + ki * tz

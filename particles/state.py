@@ -24,6 +24,14 @@ PARTICLE_FIELDS: dict[str, tuple[type, int]] = {
 }
 
 
+def common_value(values: np.ndarray) -> float:
+    """The value all of ``values`` share, or 0 when they differ or there are none: a bed
+    of one size or one mass lets the kernels take it once instead of per particle."""
+    if values.size == 0 or values.min() != values.max():
+        return 0.0
+    return float(values[0])
+
+
 @dataclass
 class ParticleState:
     """Structure of arrays; every array is C-contiguous with N rows."""

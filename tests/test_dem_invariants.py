@@ -185,6 +185,41 @@ def test_one_species_steps_as_two_identical_species():
         assert np.array_equal(x, y)
 
 
+def test_bed_of_one_size_steps_as_the_per_particle_path(monkeypatch):
+    """A bed of one size and one mass, whose kernels take r_A + r_B (``PairList.reach``)
+    and the kick's 1/m and 1/I (``Motion.uniform_mass``, ``uniform_inertia``) once,
+    steps to the bit as the same bed with the radii, masses and moments of inertia read
+    particle by particle."""
+    import particles.dem as dem_module
+    from coupling.fill import fill_drum
+    one = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
+    drum = Drum(0.05, 0.09, angular_velocity=0.93 * 2 * math.pi)
+    st = fill_drum(drum, one, [250], seed=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactResolutionWarning)
+        shared = DEM(one, st.take(np.arange(st.n)), walls=[drum], dt=1e-5)
+        shared.step(10000)
+        monkeypatch.setattr(dem_module, "common_value", lambda values: 0.0)
+        per_particle = DEM(one, st.take(np.arange(st.n)), walls=[drum], dt=1e-5)
+        per_particle.step(10000)
+    assert shared.pairs.reach[0] == 3.3e-3 and shared.motion.uniform_mass == st.mass[0]
+    assert per_particle.pairs.reach[0] == 0.0 and per_particle.motion.uniform_inertia == 0.0
+    assert shared.n_contacts > 50 and shared.rebuilds > 1
+    for x, y in zip(sorted_state(shared), sorted_state(per_particle), strict=True):
+        assert np.array_equal(x, y)
+
+
+def test_a_mixture_reads_its_radii_and_masses_per_particle():
+    from particles.state import common_value
+    assert common_value(np.array([2e-3, 2e-3])) == 2e-3
+    assert common_value(np.array([2e-3, 2e-3 * (1 + 1e-15)])) == 0.0 and common_value(np.zeros(0)) == 0.0
+    sp = [Species("a", 1e-3, 1140.0, 0.77, 0.4, 5e4), Species("b", 1e-3, 2500.0, 0.77, 0.4, 5e4)]
+    st = ParticleState.from_species(sp, [0, 1, 0], [[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]])
+    dem = DEM(sp, st, dt=1e-7)
+    assert dem.pairs.reach[0] == 1e-3            # one size (two radii of 0.5 mm),
+    assert dem.motion.uniform_mass == 0.0 and dem.motion.uniform_inertia == 0.0   # two densities
+
+
 def test_particle_on_turning_drum_wall_is_dragged_up():
     sp = [Species("n3", 3.3e-3, 1140.0, 0.77, 0.4, 5e4)]
     omega = 0.93 * 2 * math.pi

@@ -24,7 +24,10 @@ ns_per_particle_step_median from the turns).
 
 times the parts of one update instead (interval 1, the bed after 5 steps): the whole
 update, the fused kernel alone, and the pieces it fuses as separate passes (the
-sampler's location, then its interpolation, and the laws' kernel), in ns per particle.
+sampler's location, then its interpolation, and the laws' kernel), in ns per particle;
+and, last, one update as it runs inside a coupled run of 1,000 steps at the default
+interval (each update timed where it falls, after the interval's steps have taken the
+caches) beside the same update called back to back.
 """
 from __future__ import annotations
 
@@ -102,7 +105,28 @@ def breakdown(state, grid, flow, model, repeats=40):
     })
     for call in parts.values():
         call()
-    return {name: tuple(t / n * 1e9 for t in timed(call, repeats)) for name, call in parts.items()}
+    times = {name: tuple(t / n * 1e9 for t in timed(call, repeats)) for name, call in parts.items()}
+    times["one update inside a coupled run (default interval), after its steps"] = in_situ(state, grid, flow, model)
+    return times
+
+
+def in_situ(state, grid, flow, model, steps=1000):
+    """(fastest, median) ns per particle of the updates of a coupled run at the default
+    interval, each timed where the run makes it."""
+    dem = DEM(du.species_for(du.KN, False), state.take(np.arange(state.n)), walls=[du.DRUM], dt=du.DT)
+    coupling = FluidCoupling(grid, flow, model).attach(dem)
+    dem.step(5)
+    update, seconds = dem.external_forces[0], []
+
+    def timed_update(engine):
+        t0 = time.perf_counter()
+        update(engine)
+        seconds.append(time.perf_counter() - t0)
+
+    dem.external_forces[0] = timed_update
+    dem.step(steps)
+    dem.external_forces[0] = coupling
+    return min(seconds) / dem.n_owned * 1e9, float(np.median(seconds)) / dem.n_owned * 1e9
 
 
 def main(argv=None):

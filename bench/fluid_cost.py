@@ -114,9 +114,8 @@ def in_situ(state, grid, flow, model, steps=1000):
     """(fastest, median) ns per particle of the updates of a coupled run at the default
     interval, each timed where the run makes it."""
     dem = DEM(du.species_for(du.KN, False), state.take(np.arange(state.n)), walls=[du.DRUM], dt=du.DT)
-    coupling = FluidCoupling(grid, flow, model).attach(dem)
+    update, seconds = FluidCoupling(grid, flow, model).attach(dem), []
     dem.step(5)
-    update, seconds = dem.external_forces[0], []
 
     def timed_update(engine):
         t0 = time.perf_counter()
@@ -125,7 +124,6 @@ def in_situ(state, grid, flow, model, steps=1000):
 
     dem.external_forces[0] = timed_update
     dem.step(steps)
-    dem.external_forces[0] = coupling
     return min(seconds) / dem.n_owned * 1e9, float(np.median(seconds)) / dem.n_owned * 1e9
 
 

@@ -353,8 +353,8 @@ def mark_contacts(bodies, pairs, update):
     particles = pairs.near_particles.reshape(pairs.near_particles.size)
     flat = bodies.position.reshape(bodies.position.size)
     radius = bodies.radius
-    uniform = pairs.reach[0] > 0.0
     reach = pairs.reach[0]
+    uniform = reach > 0.0
     three = np.uint64(3)
     count = 0
     for q in range(pairs.near_count[0]):

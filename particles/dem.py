@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import contact, neighbours
+from . import contact, huge_pages, neighbours
 from . import walls as walls_mod
 from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints
@@ -146,8 +146,8 @@ class DEM:
         """Allocate the float external force/torque arrays (fluid forces add into them)."""
         self.has_external = True
         if self.external_force.shape[0] != self.state.n:
-            self.external_force = np.zeros((self.state.n, 3))
-            self.external_torque = np.zeros((self.state.n, 3))
+            self.external_force = huge_pages.zeros((self.state.n, 3))
+            self.external_torque = huge_pages.zeros((self.state.n, 3))
 
     # -- state in and out --------------------------------------------------------
     def contact_records(self) -> ContactRecords:
@@ -233,14 +233,14 @@ class DEM:
         st = self.state
         st.reorder(order)
         if self.has_external:
-            self.external_force = np.ascontiguousarray(self.external_force[order])
-            self.external_torque = np.ascontiguousarray(self.external_torque[order])
+            self.external_force = huge_pages.take_rows(self.external_force, order)
+            self.external_torque = huge_pages.take_rows(self.external_torque, order)
         if self.force_acc.shape[0] == len(order):
-            self.force_acc = np.ascontiguousarray(self.force_acc[order])
-            self.torque_acc = np.ascontiguousarray(self.torque_acc[order])
+            self.force_acc = huge_pages.take_rows(self.force_acc, order)
+            self.torque_acc = huge_pages.take_rows(self.torque_acc, order)
         else:
-            self.force_acc = np.zeros((st.n, 3), np.int64)
-            self.torque_acc = np.zeros((st.n, 3), np.int64)
+            self.force_acc = huge_pages.zeros((st.n, 3), np.int64)
+            self.torque_acc = huge_pages.zeros((st.n, 3), np.int64)
 
     def rebuild(self, records: ContactRecords | None = None):
         """Renumber particles in space-filling-curve order, rebuild the pair and wall lists and put every
@@ -266,12 +266,14 @@ class DEM:
         if k >= 2**31:
             raise SimulationError(f"{k} neighbour-list entries on one rank; allowed: fewer than 2**31 "
                                   "(run on more ranks or with a smaller skin)")
-        row = np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start))
+        row = huge_pages.copy(np.repeat(np.arange(st.n, dtype=np.int32), np.diff(row_start)))
         ghost_entries = np.flatnonzero(np.maximum(row, neighbour) >= n_own).astype(np.int32)
         radius = common_value(st.radius)        # (r + r = 2r exactly: the reach of every pair)
-        self.pairs = PairList(row_start, neighbour, row, np.zeros((k, 3)), np.zeros(k, np.uint8),
-                              np.empty(k, np.int32), ghost_entries, np.empty(k, np.int32),
-                              np.empty((k, 2), np.uint32), np.zeros(1, np.int64), np.zeros(1),
+        # (the arrays the step streams on huge pages, where they are large)
+        self.pairs = PairList(row_start, huge_pages.copy(neighbour), row, huge_pages.zeros((k, 3)),
+                              huge_pages.zeros(k, np.uint8), huge_pages.empty(k, np.int32), ghost_entries,
+                              huge_pages.empty(k, np.int32), huge_pages.empty((k, 2), np.uint32),
+                              np.zeros(1, np.int64), np.zeros(1),
                               np.array([radius + radius]))
         self.walls.place(self.step_count * self.dt)
         wrs, wel = self._build_wall_candidates()
@@ -284,7 +286,7 @@ class DEM:
             walls_mod.restore_wall_records(records.wall_keys, records.wall_history, index, w.row_start,
                                            w.element, w.history, w.touching)
         contact.list_near_entries(self.bodies, self.pairs, self.near_skin)
-        self._reference = st.position[:n_own].copy()
+        self._reference = huge_pages.copy(st.position[:n_own])
         self._moved[0] = 0.0
         self._extent = float(np.abs(self._reference).max(initial=0.0))
         self._uniform_mass = common_value(st.mass[:n_own])

@@ -27,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from . import comm as mpi_comm
-from . import neighbours
+from . import huge_pages, neighbours
 from .bundles import Exchange
 from .comm import EntryPoints, Exchanger, Tag
 from .dem import DEM
@@ -321,13 +321,13 @@ class ParallelDEM(DEM):
         held, sums = held[order], sums[order]
         self._add_ghosts(owned)
         n = self.state.n
-        self.force_acc = np.zeros((n, 3), np.int64)
-        self.torque_acc = np.zeros((n, 3), np.int64)
+        self.force_acc = huge_pages.zeros((n, 3), np.int64)
+        self.torque_acc = huge_pages.zeros((n, 3), np.int64)
         self.force_acc[: owned.n] = sums[:, :3]
         self.torque_acc[: owned.n] = sums[:, 3:]
         if self.has_external:
-            self.external_force = np.zeros((n, 3))
-            self.external_torque = np.zeros((n, 3))
+            self.external_force = huge_pages.zeros((n, 3))
+            self.external_torque = huge_pages.zeros((n, 3))
             self.external_force[: owned.n] = held[:, :3]
             self.external_torque[: owned.n] = held[:, 3:]
         self._exchange_now = _exchange_bundle(owned.n, self.regions, 0 if self._mpi is None else self._mpi.status_bytes)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import huge_pages
 from .species import Species
 
 #: name -> (dtype, components). Components 3 means an (N, 3) array.
@@ -96,11 +97,11 @@ class ParticleState:
     def reorder(self, order: np.ndarray) -> None:
         """Permute every field in place by ``order`` (new row k = old row order[k])."""
         for name in PARTICLE_FIELDS:
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+            setattr(self, name, huge_pages.take_rows(getattr(self, name), order))
 
     @staticmethod
     def concatenate(states: list[ParticleState]) -> ParticleState:
-        return ParticleState(**{name: np.concatenate([getattr(s, name) for s in states])
+        return ParticleState(**{name: huge_pages.concatenate([getattr(s, name) for s in states])
                                 for name in PARTICLE_FIELDS})
 
     def kinetic_energy(self) -> float:

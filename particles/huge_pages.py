@@ -43,31 +43,35 @@ def _mapped(nbytes: int) -> np.ndarray | None:
     whole = nbytes // HUGE_PAGE * HUGE_PAGE
     try:
         region.madvise(_ADVICE, start, whole)
-        tail = start + whole
-        if tail < length:
-            region.madvise(_NO_ADVICE, tail, length - tail)
+        tail = start + whole            # (< length: the room above is at least a page)
+        region.madvise(_NO_ADVICE, tail, length - tail)
     except OSError:
         pass            # the kernel declines: small pages, the same numbers
     return raw[start:start + nbytes]
 
 
-def empty(shape, dtype) -> np.ndarray:
-    """An uninitialised C-contiguous array (zeros where it is mapped anew), on huge
-    pages when it is ``HUGE_FROM`` bytes or more."""
+def _placed(shape, dtype) -> np.ndarray | None:
+    """A zeroed C-contiguous array on huge pages when it is ``HUGE_FROM`` bytes or more,
+    else None."""
     dtype = np.dtype(dtype)
     shape = tuple(int(s) for s in np.atleast_1d(shape))
     nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     raw = _mapped(nbytes) if nbytes >= HUGE_FROM else None
-    if raw is None:
-        return np.empty(shape, dtype)
-    return raw.view(dtype).reshape(shape)
+    return None if raw is None else raw.view(dtype).reshape(shape)
+
+
+def empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array (zeros where it is mapped anew), on huge
+    pages when it is ``HUGE_FROM`` bytes or more."""
+    out = _placed(shape, dtype)
+    return np.empty(shape, dtype) if out is None else out
 
 
 def zeros(shape, dtype=np.float64) -> np.ndarray:
-    """:func:`empty` filled with zeros."""
-    out = empty(shape, dtype)
-    out[...] = 0
-    return out
+    """A C-contiguous array of zeros, on huge pages when large (a new mapping is zeroed
+    by the kernel: not filled twice)."""
+    out = _placed(shape, dtype)
+    return np.zeros(shape, dtype) if out is None else out
 
 
 def copy(a: np.ndarray) -> np.ndarray:

@@ -46,7 +46,7 @@ def time_wall(name, wall, dem):
     assert not over
     el = el[: rs[-1]].copy()
     walls = W.new_wall_list(rs, el, ws)
-    sums = dem.sums._replace(force=np.zeros((st.n, 3), np.int64), torque=np.zeros((st.n, 3), np.int64))
+    sums = dem.sums._replace(rows=np.zeros_like(dem.sum_rows))
 
     def call():
         return W.wall_forces(dem.bodies, sums, walls, dem.wall_law, dem.dt)

@@ -53,6 +53,7 @@ from numba import njit
 from particles import contact
 from particles import contact as K  # the block's field offsets, read by the measuring device
 from particles import walls as walls_mod
+from particles.cache_hints import prefetch
 from particles.contact import contact_law, contact_velocity, rolling_torque, tangential_torque
 from particles.dem import DEM
 from particles.integrate import kick_drift
@@ -123,6 +124,18 @@ def _add_block_float(force, torque, history, force_limit, count, block, lanes):
     return n_bad
 
 
+@njit(cache=True, inline="always")
+def prefetch_float_sums(force, torque, count, lanes):
+    """B's lines of the float sums (two (N, 3) arrays), as the fixed-point kernel asks
+    for its row of ``Sums.rows``."""
+    force_rows, torque_rows = force.reshape(force.size), torque.reshape(torque.size)
+    three = np.uint64(3)
+    for c in range(count):
+        b3 = three * lanes[3 * c + 2]
+        prefetch(force_rows, b3)
+        prefetch(torque_rows, b3)
+
+
 @njit(cache=True)
 def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
@@ -130,13 +143,12 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     flat = contact.flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
     rolling = table.mu_roll.max() > 0.0
-    force_rows, torque_rows = force.reshape(force.size), torque.reshape(torque.size)
     K.fill_shared_lanes(flat, pairs, n_species, block)
     n_bad = 0
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
         K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
-        K.prefetch_sums(force_rows, torque_rows, count, lanes)
+        prefetch_float_sums(force, torque, count, lanes)
         _block_laws_float(block, table.kind, dt)
         n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:
@@ -178,7 +190,7 @@ class KernelProbe:
         self.dem = dem
         st, p, w = dem.state, dem.pairs, dem.wall_list
         self.kinematics = [(a, a.copy()) for a in (st.position, st.velocity, st.angular_velocity)]
-        self.saved_sums = (dem.force_acc.copy(), dem.torque_acc.copy())
+        self.saved_sums = dem.sum_rows.copy()
         self.pair_contacts = np.flatnonzero(p.touching)
         self.pair_springs = (p.touching.copy(), p.history[self.pair_contacts].copy())
         self.wall_contacts = np.flatnonzero(w.touching)
@@ -201,8 +213,7 @@ class KernelProbe:
     def restore(self):
         for live, saved in self.kinematics:
             live[...] = saved
-        self.dem.force_acc[...] = self.saved_sums[0]
-        self.dem.torque_acc[...] = self.saved_sums[1]
+        self.dem.sum_rows[...] = self.saved_sums
         self.restore_springs()
 
     def restore_springs(self):
@@ -213,8 +224,7 @@ class KernelProbe:
         w.history[self.wall_contacts] = self.wall_springs[1]
 
     def clear_sums(self):
-        self.dem.force_acc[...] = 0
-        self.dem.torque_acc[...] = 0
+        self.dem.sum_rows[...] = 0
         for a in self.float_sums:
             a[...] = 0.0
 

@@ -32,9 +32,15 @@ class Bodies(NamedTuple):
     ids: np.ndarray              # (N,) int64, global
 
 
+#: a particle's fixed-point sums are one row of ``Sums.rows``: the force in columns
+#: FORCE..FORCE+2 (units of force_quantum), the torque in TORQUE..TORQUE+2 (units of
+#: torque_quantum).  A contact's read-modify-write of B's sums then touches one or two
+#: lines of 64 bytes, not two to four of two (N, 3) arrays
+FORCE, TORQUE, SUM_COLUMNS = 0, 3, 6
+
+
 class Sums(NamedTuple):
-    force: np.ndarray            # (N, 3) int64, units of force_quantum
-    torque: np.ndarray           # (N, 3) int64, units of torque_quantum
+    rows: np.ndarray             # (N, SUM_COLUMNS) int64: force, then torque
     force_quantum: float
     torque_quantum: float
     inv_force_quantum: float

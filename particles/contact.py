@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from .bundles import HertzMindlinOnly, LinearOnly
+from .bundles import FORCE, SUM_COLUMNS, TORQUE, HertzMindlinOnly, LinearOnly
 from .cache_hints import prefetch
 from .laws import HERTZ_MINDLIN
 
@@ -222,24 +222,25 @@ def _fixed3(x, inv_quantum):
 
 
 @njit(cache=True, inline="always")
-def _add_row(acc, i, q, sign):
-    acc[i, 0] += sign * q[0]
-    acc[i, 1] += sign * q[1]
-    acc[i, 2] += sign * q[2]
+def _add_row(rows, i, column, q, sign):
+    rows[i, column] += sign * q[0]
+    rows[i, column + 1] += sign * q[1]
+    rows[i, column + 2] += sign * q[2]
 
 
 @njit(cache=True)
-def add_fixed(acc, i, x, inv_quantum):
-    """+x (a 3-vector) on row i of a fixed-point sum."""
-    _add_row(acc, i, _fixed3(x, inv_quantum), 1)
+def add_fixed(rows, i, column, x, inv_quantum):
+    """+x (a 3-vector) on row i of the sums ``rows`` (``Sums.rows``), at ``column``
+    (``FORCE`` or ``TORQUE``)."""
+    _add_row(rows, i, column, _fixed3(x, inv_quantum), 1)
 
 
 @njit(cache=True)
-def _add_opposite(acc, a, b, x, inv_quantum):
+def _add_opposite(rows, a, b, column, x, inv_quantum):
     """+x on a and −x on b, quantised once, so the pair's sum is exactly zero."""
     q = _fixed3(x, inv_quantum)
-    _add_row(acc, a, q, 1)
-    _add_row(acc, b, q, -1)
+    _add_row(rows, a, column, q, 1)
+    _add_row(rows, b, column, q, -1)
 
 
 @njit(cache=True, inline="always")
@@ -436,8 +437,7 @@ class FlatRows(NamedTuple):
     velocity: np.ndarray
     omega: np.ndarray
     history: np.ndarray
-    force: np.ndarray
-    torque: np.ndarray
+    sums: np.ndarray             # Sums.rows flat: a particle's row is SUM_COLUMNS elements
     law: np.ndarray
     kn: np.ndarray
     kt: np.ndarray
@@ -455,7 +455,7 @@ def _flat(a):
 @njit(cache=True)
 def flat_rows(bodies, sums, pairs, table):
     return FlatRows(_flat(bodies.position), _flat(bodies.velocity), _flat(bodies.angular_velocity),
-                    _flat(pairs.history), _flat(sums.force), _flat(sums.torque), _flat(table.law), _flat(table.kn),
+                    _flat(pairs.history), _flat(sums.rows), _flat(table.law), _flat(table.kn),
                     _flat(table.kt), _flat(table.cn), _flat(table.ct), _flat(table.mu), _flat(table.mu_roll))
 
 
@@ -552,16 +552,14 @@ def fill_shared_lanes(flat, pairs, n_species, block):
 
 
 @njit(cache=True, inline="always")
-def prefetch_sums(force_rows, torque_rows, count, lanes):
-    """The lines of B's force and torque sums (flat rows) asked for while the block's
-    laws are computed: B is the lane's random access (A's rows come in list order), and
-    its sums' read-modify-write waited on them (a fifth of the block's adding, 100,000
+def prefetch_sums(sum_rows, count, lanes):
+    """The line of B's sums (``Sums.rows`` flat) asked for while the block's laws are
+    computed: B is the lane's random access (A's rows come in list order), and its
+    sums' read-modify-write waited on it (a fifth of the block's adding, 100,000
     particles)."""
-    three = np.uint64(3)
+    width = np.uint64(SUM_COLUMNS)
     for c in range(count):
-        b3 = three * lanes[3 * c + 2]
-        prefetch(force_rows, b3)
-        prefetch(torque_rows, b3)
+        prefetch(sum_rows, width * lanes[3 * c + 2])
 
 
 # error_model="numpy": a division is IEEE's, without the test for zero that would keep
@@ -616,8 +614,9 @@ def _add_block(sums, flat, count, block, lanes, report):
     with a report, its forces and overlaps into the report); returns how many of its
     forces are beyond ``sums.force_limit`` (not a number counts as beyond), which are
     not added."""
-    force, torque, history = flat.force, flat.torque, flat.history
-    three = np.uint64(3)
+    rows, history = flat.sums, flat.history
+    three, width = np.uint64(3), np.uint64(SUM_COLUMNS)
+    f0, t0 = np.uint64(FORCE), np.uint64(TORQUE)
     limit = sums.force_limit
     n_bad = 0
     for c in range(count):
@@ -625,7 +624,9 @@ def _add_block(sums, flat, count, block, lanes, report):
         if report is not None:             # (a branch numba removes from the step's version)
             record_contact(report, k, block[_OVERLAP + c], (block[_FX + c], block[_FY + c], block[_FZ + c]))
             continue
-        k3, a3, b3 = three * k, three * a, three * b
+        k3 = three * k
+        fa, fb = width * a + f0, width * b + f0
+        ta, tb = width * a + t0, width * b + t0
         history[k3] = block[_SX + c]
         history[k3 + 1] = block[_SY + c]
         history[k3 + 2] = block[_SZ + c]
@@ -635,18 +636,18 @@ def _add_block(sums, flat, count, block, lanes, report):
         qx = _quanta_or_zero(block, _QFX + c, ok)
         qy = _quanta_or_zero(block, _QFY + c, ok)
         qz = _quanta_or_zero(block, _QFZ + c, ok)
-        force[a3] += qx
-        force[a3 + 1] += qy
-        force[a3 + 2] += qz
-        force[b3] -= qx
-        force[b3 + 1] -= qy
-        force[b3 + 2] -= qz
-        torque[a3] += _quanta_or_zero(block, _QAX + c, ok)
-        torque[a3 + 1] += _quanta_or_zero(block, _QAY + c, ok)
-        torque[a3 + 2] += _quanta_or_zero(block, _QAZ + c, ok)
-        torque[b3] += _quanta_or_zero(block, _QBX + c, ok)
-        torque[b3 + 1] += _quanta_or_zero(block, _QBY + c, ok)
-        torque[b3 + 2] += _quanta_or_zero(block, _QBZ + c, ok)
+        rows[fa] += qx
+        rows[fa + 1] += qy
+        rows[fa + 2] += qz
+        rows[fb] -= qx
+        rows[fb + 1] -= qy
+        rows[fb + 2] -= qz
+        rows[ta] += _quanta_or_zero(block, _QAX + c, ok)
+        rows[ta + 1] += _quanta_or_zero(block, _QAY + c, ok)
+        rows[ta + 2] += _quanta_or_zero(block, _QAZ + c, ok)
+        rows[tb] += _quanta_or_zero(block, _QBX + c, ok)
+        rows[tb + 1] += _quanta_or_zero(block, _QBY + c, ok)
+        rows[tb + 2] += _quanta_or_zero(block, _QBZ + c, ok)
     return n_bad
 
 
@@ -664,7 +665,7 @@ def _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes):
                      block[_WAZ + c] - block[_WBZ + c])
             n = (block[_NX + c], block[_NY + c], block[_NZ + c])
             m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
-            _add_opposite(sums.torque, a, b, m, sums.inv_torque_quantum)
+            _add_opposite(sums.rows, a, b, TORQUE, m, sums.inv_torque_quantum)
 
 
 @njit(cache=True)
@@ -700,7 +701,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
         count = min(BLOCK, n_contacts - first)
         _gather_block(bodies, pairs, flat, n_species, first, count, update, block, lanes)
         if report is None:
-            prefetch_sums(flat.force, flat.torque, count, lanes)
+            prefetch_sums(flat.sums, count, lanes)
         _block_laws(block, table.kind, dt, update, sums.inv_force_quantum, sums.inv_torque_quantum)
         n_bad += _add_block(sums, flat, count, block, lanes, report)
         if rolling and report is None:     # (a call in _add_block's loop, even one never made, cost 8 %)

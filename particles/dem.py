@@ -16,7 +16,7 @@ import numpy as np
 
 from . import contact, huge_pages, neighbours
 from . import walls as walls_mod
-from .bundles import Bodies, Motion, PairList, Report, Sums, WallList, no_peers
+from .bundles import FORCE, SUM_COLUMNS, TORQUE, Bodies, Motion, PairList, Report, Sums, WallList, no_peers
 from .comm import EntryPoints
 from .integrate import bound_may_pass, kick_drift, largest_displacement2, synchronized
 from .laws import DEFAULT_LAW, contact_laws
@@ -51,6 +51,16 @@ class Contacts:
     wall_names: np.ndarray
     wall_overlap: np.ndarray
     wall_force: np.ndarray
+
+
+def sum_rows(n: int, force: np.ndarray | None = None, torque: np.ndarray | None = None) -> np.ndarray:
+    """The fixed-point sums of ``n`` particles as ``Sums.rows``, zero or holding
+    ``force`` and ``torque`` ((n, 3) int64 each)."""
+    rows = huge_pages.zeros((n, SUM_COLUMNS), np.int64)
+    if force is not None:
+        rows[:, FORCE:FORCE + 3] = force
+        rows[:, TORQUE:TORQUE + 3] = torque
+    return rows
 
 
 class DEM:
@@ -94,8 +104,7 @@ class DEM:
         r_max = max(s.radius for s in self.species)
         self.force_quantum, self.torque_quantum, self.force_limit = contact.fixed_point_quanta(
             self.tables.largest_force(contact.FORCE_LIMIT_OVERLAP * 2.0 * r_max), r_max)
-        self.force_acc = np.zeros((state.n, 3), np.int64)
-        self.torque_acc = np.zeros((state.n, 3), np.int64)
+        self.sum_rows = sum_rows(state.n)
         self.external_force = np.zeros((0, 3))
         self.external_torque = np.zeros((0, 3))
         self.has_external = False   # external_force/torque allocated (one row per particle)
@@ -126,7 +135,7 @@ class DEM:
 
     @property
     def sums(self) -> Sums:
-        return Sums(self.force_acc, self.torque_acc, self.force_quantum, self.torque_quantum,
+        return Sums(self.sum_rows, self.force_quantum, self.torque_quantum,
                     1.0 / self.force_quantum, 1.0 / self.torque_quantum, self.force_limit)
 
     @property
@@ -140,6 +149,17 @@ class DEM:
         """The peers' exchange bundle, handles and functions (none for a serial run)."""
         serial = EntryPoints.serial()
         return no_peers(self.n_owned), serial.handles, serial.functions
+
+    @property
+    def force_acc(self) -> np.ndarray:
+        """The fixed-point force sums, (N, 3) int64 in units of ``force_quantum``: a view
+        of their columns of ``sum_rows``."""
+        return self.sum_rows[:, FORCE:FORCE + 3]
+
+    @property
+    def torque_acc(self) -> np.ndarray:
+        """The fixed-point torque sums, (N, 3) int64 in units of ``torque_quantum``."""
+        return self.sum_rows[:, TORQUE:TORQUE + 3]
 
     # -- external (fluid) forces -------------------------------------------------
     def enable_external_forces(self):
@@ -185,8 +205,7 @@ class DEM:
         rows = self._own_rows(st.position)
         self.state = st.take(rows)
         self.n_owned = len(rows)
-        self.force_acc = np.ascontiguousarray(state["force_acc"][rows])
-        self.torque_acc = np.ascontiguousarray(state["torque_acc"][rows])
+        self.sum_rows = sum_rows(len(rows), state["force_acc"][rows], state["torque_acc"][rows])
         if "external_force" in state:
             self.enable_external_forces()
             self.external_force = np.ascontiguousarray(state["external_force"][rows])
@@ -217,8 +236,7 @@ class DEM:
         keep = np.concatenate([np.flatnonzero(~gone), np.arange(n_own, st.n)])
         records = self._records()
         self.state = st.take(keep)
-        self.force_acc = np.ascontiguousarray(self.force_acc[keep])
-        self.torque_acc = np.ascontiguousarray(self.torque_acc[keep])
+        self.sum_rows = sum_rows(len(keep), self.force_acc[keep], self.torque_acc[keep])
         if self.has_external:
             self.external_force = np.ascontiguousarray(self.external_force[keep])
             self.external_torque = np.ascontiguousarray(self.external_torque[keep])
@@ -235,12 +253,10 @@ class DEM:
         if self.has_external:
             self.external_force = huge_pages.take_rows(self.external_force, order)
             self.external_torque = huge_pages.take_rows(self.external_torque, order)
-        if self.force_acc.shape[0] == len(order):
-            self.force_acc = huge_pages.take_rows(self.force_acc, order)
-            self.torque_acc = huge_pages.take_rows(self.torque_acc, order)
+        if self.sum_rows.shape[0] == len(order):
+            self.sum_rows = sum_rows(st.n, self.force_acc[order], self.torque_acc[order])
         else:
-            self.force_acc = huge_pages.zeros((st.n, 3), np.int64)
-            self.torque_acc = huge_pages.zeros((st.n, 3), np.int64)
+            self.sum_rows = sum_rows(st.n)
 
     def rebuild(self, records: ContactRecords | None = None):
         """Renumber particles in space-filling-curve order, rebuild the pair and wall lists and put every
@@ -313,8 +329,7 @@ class DEM:
         """Contact forces of the current state; with ``external`` the external (fluid)
         forces are evaluated anew, else the held ones stay."""
         if self.n_owned < self.state.n:          # forces on ghosts are their owners' business
-            self.force_acc[self.n_owned:] = 0
-            self.torque_acc[self.n_owned:] = 0
+            self.sum_rows[self.n_owned:] = 0
         bodies, sums, p = self.bodies, self.sums, self.pairs
         self.walls.place(self.step_count * self.dt)
         nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, contact.ALL_PAIRS)
@@ -524,7 +539,7 @@ class DEM:
                      + 0.5 * np.sum(st.inertia[:m] * np.einsum("ij,ij->i", w[:m], w[:m])))
 
     def memory_bytes(self) -> int:
-        arrays = [self.force_acc, self.torque_acc, self.external_force, self.external_torque, self._reference]
+        arrays = [self.sum_rows, self.external_force, self.external_torque, self._reference]
         arrays += [a for a in self.pairs if isinstance(a, np.ndarray)]
         arrays += list(self.wall_list[:6])
         return self.state.nbytes() + sum(a.nbytes for a in arrays)

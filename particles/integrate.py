@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .bundles import FORCE, SUM_COLUMNS, TORQUE
+
 
 # error_model="numpy": the divisions by the mass and the moment of inertia (both > 0)
 # are IEEE's, without the test for zero that would keep the loop scalar (5 % of it)
@@ -39,7 +41,7 @@ def kick_drift(bodies, sums, motion, kick, n):
     inertia (``motion.uniform_mass``, ``uniform_inertia``) the two divisions are made
     once, and neither array is read: the same quotients, 16 bytes a particle less."""
     position, velocity, angular_velocity = bodies.position, bodies.velocity, bodies.angular_velocity
-    force_acc, torque_acc = sums.force, sums.torque
+    acc = sums.rows
     force_quantum, torque_quantum = sums.force_quantum, sums.torque_quantum
     external_force, external_torque = motion.external_force, motion.external_torque
     dt = motion.dt
@@ -53,12 +55,12 @@ def kick_drift(bodies, sums, motion, kick, n):
     fastest2 = 0.0
     total = 0.0                    # not finite once a position or a spin is not
     for p in range(n):
-        fx = force_acc[p, 0] * force_quantum
-        fy = force_acc[p, 1] * force_quantum
-        fz = force_acc[p, 2] * force_quantum
-        tx = torque_acc[p, 0] * torque_quantum
-        ty = torque_acc[p, 1] * torque_quantum
-        tz = torque_acc[p, 2] * torque_quantum
+        fx = acc[p, FORCE] * force_quantum
+        fy = acc[p, FORCE + 1] * force_quantum
+        fz = acc[p, FORCE + 2] * force_quantum
+        tx = acc[p, TORQUE] * torque_quantum
+        ty = acc[p, TORQUE + 1] * torque_quantum
+        tz = acc[p, TORQUE + 2] * torque_quantum
         if has_external:
             fx += external_force[p, 0]
             fy += external_force[p, 1]
@@ -66,12 +68,8 @@ def kick_drift(bodies, sums, motion, kick, n):
             tx += external_torque[p, 0]
             ty += external_torque[p, 1]
             tz += external_torque[p, 2]
-        force_acc[p, 0] = 0
-        force_acc[p, 1] = 0
-        force_acc[p, 2] = 0
-        torque_acc[p, 0] = 0
-        torque_acc[p, 1] = 0
-        torque_acc[p, 2] = 0
+        for c in range(SUM_COLUMNS):   # the row's force and torque
+            acc[p, c] = 0
         km = km_uniform if uniform else kick / mass[p]      # (loop-invariant: LLVM unswitches the loop)
         vx = velocity[p, 0] + km * fx + kick * gx
         vy = velocity[p, 1] + km * fy + kick * gy
@@ -145,8 +143,8 @@ def synchronized(bodies, sums, motion, half_dt):
     w = np.empty_like(angular_velocity)
     for p in range(n):
         for c in range(3):
-            f = sums.force[p, c] * sums.force_quantum
-            t = sums.torque[p, c] * sums.torque_quantum
+            f = sums.rows[p, FORCE + c] * sums.force_quantum
+            t = sums.rows[p, TORQUE + c] * sums.torque_quantum
             if has_external:
                 f += motion.external_force[p, c]
                 t += motion.external_torque[p, c]

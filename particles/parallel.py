@@ -30,7 +30,7 @@ from . import comm as mpi_comm
 from . import huge_pages, neighbours
 from .bundles import Exchange
 from .comm import EntryPoints, Exchanger, Tag
-from .dem import DEM
+from .dem import DEM, sum_rows
 from .laws import DEFAULT_LAW
 from .state import PARTICLE_FIELDS, ContactRecords, ParticleState
 from .step import gather_kinematics, scatter_kinematics
@@ -321,8 +321,7 @@ class ParallelDEM(DEM):
         held, sums = held[order], sums[order]
         self._add_ghosts(owned)
         n = self.state.n
-        self.force_acc = huge_pages.zeros((n, 3), np.int64)
-        self.torque_acc = huge_pages.zeros((n, 3), np.int64)
+        self.sum_rows = sum_rows(n)
         self.force_acc[: owned.n] = sums[:, :3]
         self.torque_acc[: owned.n] = sums[:, 3:]
         if self.has_external:

@@ -169,8 +169,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
                 return step + 1, True, nc, nw, bad + bad_w, 0
             continue
         nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
-        sums.force[m:] = 0             # forces on ghosts are their owners' business
-        sums.torque[m:] = 0
+        sums.rows[m:] = 0              # forces on ghosts are their owners' business
         nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, OWNED_PAIRS)
         nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
         err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)

@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .bundles import WallList
+from .bundles import FORCE, TORQUE, WallList
 from .contact import (
     BLOCK,
     add_fixed,
@@ -862,8 +862,8 @@ def _wall_block(bodies, sums, walls, table, dt, count, block, lanes, rolling, re
             n_bad += 1
             continue
         for d in range(3):
-            sums.force[i, d] += np.int64(block[_QFX + d * BLOCK + c])
-            sums.torque[i, d] += np.int64(block[_QTX + d * BLOCK + c])
+            sums.rows[i, FORCE + d] += np.int64(block[_QFX + d * BLOCK + c])
+            sums.rows[i, TORQUE + d] += np.int64(block[_QTX + d * BLOCK + c])
     if rolling and report is None:
         _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes)
     return n_bad
@@ -882,7 +882,7 @@ def _add_wall_rolling(bodies, sums, walls, table, dt, count, block, lanes):
             n = (block[_NX + c], block[_NY + c], block[_NZ + c])
             mr = rolling_torque(n, (omega[i, 0] - P[e, 3], omega[i, 1] - P[e, 4], omega[i, 2] - P[e, 5]), fn,
                                 table.mu_roll[s], block[_R + c], bodies.inertia[i], dt)
-            add_fixed(sums.torque, i, mr, sums.inv_torque_quantum)
+            add_fixed(sums.rows, i, TORQUE, mr, sums.inv_torque_quantum)
 
 
 @njit(cache=True, inline="always")

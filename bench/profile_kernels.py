@@ -53,6 +53,7 @@ from numba import njit
 from particles import contact
 from particles import contact as K  # the block's field offsets, read by the measuring device
 from particles import walls as walls_mod
+from particles.bundles import FORCE, SUM_COLUMNS, TORQUE
 from particles.cache_hints import prefetch
 from particles.contact import contact_law, contact_velocity, rolling_torque, tangential_torque
 from particles.dem import DEM
@@ -68,8 +69,9 @@ REBUILDS_PER_ROUND = 3
 
 # -- the measuring device: the pair kernel with floating-point sums ---------------------
 # A copy of ``contact.pair_forces`` (the step's version, without a report) in which the
-# contact sums are plain float64 additions instead of quantised int64 ones: the same
-# gather (with the one species' coefficients filled once, B's float sums prefetched), the same
+# contact sums are plain float64 additions instead of quantised int64 ones, into rows laid
+# out as ``Sums.rows``: the same
+# gather (with the one species' coefficients filled once, B's float row prefetched), the same
 # vectorised loop over a block (the torques kept as floats where the kernel quantises
 # them), float additions.  It exists only to time the fixed-point
 # conversion by difference; it is not product code.
@@ -105,7 +107,7 @@ def _block_laws_float(block, kind, dt):
 
 
 @njit(cache=True)
-def _add_block_float(force, torque, history, force_limit, count, block, lanes):
+def _add_block_float(rows, history, force_limit, count, block, lanes):
     n_bad = 0
     B = K.BLOCK
     for c in range(count):
@@ -117,27 +119,25 @@ def _add_block_float(force, torque, history, force_limit, count, block, lanes):
             continue
         for q in range(3):
             f = block[K._QFX + q * B + c]
-            force[a, q] += f
-            force[b, q] -= f
-            torque[a, q] += block[K._QAX + q * B + c]
-            torque[b, q] += block[K._QBX + q * B + c]
+            rows[a, FORCE + q] += f
+            rows[b, FORCE + q] -= f
+            rows[a, TORQUE + q] += block[K._QAX + q * B + c]
+            rows[b, TORQUE + q] += block[K._QBX + q * B + c]
     return n_bad
 
 
 @njit(cache=True, inline="always")
-def prefetch_float_sums(force, torque, count, lanes):
-    """B's lines of the float sums (two (N, 3) arrays), as the fixed-point kernel asks
-    for its row of ``Sums.rows``."""
-    force_rows, torque_rows = force.reshape(force.size), torque.reshape(torque.size)
-    three = np.uint64(3)
+def prefetch_float_sums(rows, count, lanes):
+    """B's row of the float sums, as the fixed-point kernel asks for its row of
+    ``Sums.rows``."""
+    flat = rows.reshape(rows.size)
+    width = np.uint64(SUM_COLUMNS)
     for c in range(count):
-        b3 = three * lanes[3 * c + 2]
-        prefetch(force_rows, b3)
-        prefetch(torque_rows, b3)
+        prefetch(flat, width * lanes[3 * c + 2])
 
 
 @njit(cache=True)
-def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
+def pair_forces_float_sums(bodies, sums, rows, pairs, table, dt):
     n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
     block, lanes = contact.new_block()
     flat = contact.flat_rows(bodies, sums, pairs, table)
@@ -148,16 +148,16 @@ def pair_forces_float_sums(bodies, sums, force, torque, pairs, table, dt):
     for first in range(0, n_contacts, K.BLOCK):
         count = min(K.BLOCK, n_contacts - first)
         K._gather_block(bodies, pairs, flat, n_species, first, count, True, block, lanes)
-        prefetch_float_sums(force, torque, count, lanes)
+        prefetch_float_sums(rows, count, lanes)
         _block_laws_float(block, table.kind, dt)
-        n_bad += _add_block_float(force, torque, pairs.history, sums.force_limit, count, block, lanes)
+        n_bad += _add_block_float(rows, pairs.history, sums.force_limit, count, block, lanes)
         if rolling:
-            _add_rolling_float(bodies, torque, flat, n_species, sums.force_limit, dt, count, block, lanes)
+            _add_rolling_float(bodies, rows, flat, n_species, sums.force_limit, dt, count, block, lanes)
     return n_contacts, n_bad
 
 
 @njit(cache=True)
-def _add_rolling_float(bodies, torque, flat, n_species, force_limit, dt, count, block, lanes):
+def _add_rolling_float(bodies, rows, flat, n_species, force_limit, dt, count, block, lanes):
     radius, inertia, species = bodies.radius, bodies.inertia, bodies.species
     for c in range(count):
         a, b = np.int64(lanes[3 * c + 1]), np.int64(lanes[3 * c + 2])
@@ -170,8 +170,8 @@ def _add_rolling_float(bodies, torque, flat, n_species, force_limit, dt, count, 
             n = (block[K._NX + c], block[K._NY + c], block[K._NZ + c])
             m = rolling_torque(n, w_rel, fn, roll, ra * rb / (ra + rb), ia * ib / (ia + ib), dt)
             for q in range(3):
-                torque[a, q] += m[q]
-                torque[b, q] -= m[q]
+                rows[a, TORQUE + q] += m[q]
+                rows[b, TORQUE + q] -= m[q]
 
 
 # -- one fixed state and the kernels called on it ---------------------------------------
@@ -203,7 +203,7 @@ class KernelProbe:
                                           reach=np.full(1, 1e-300 if p.reach[0] > 0.0 else 0.0))
         self.pointlike_bodies = self.bodies._replace(radius=np.zeros_like(st.radius))
         self.untouched_walls = w._replace(touching=np.zeros_like(w.touching), history=np.zeros_like(w.history))
-        self.float_sums = (np.zeros((st.n, 3)), np.zeros((st.n, 3)))
+        self.float_sums = np.zeros((st.n, SUM_COLUMNS))
         # a list without entries: the call does no work (its time is the dispatch from Python)
         self.empty_list = p._replace(neighbour=p.neighbour[:0], row=p.row[:0],
                                   touching=p.touching[:0], contacts=p.contacts[:0],
@@ -225,8 +225,7 @@ class KernelProbe:
 
     def clear_sums(self):
         self.dem.sum_rows[...] = 0
-        for a in self.float_sums:
-            a[...] = 0.0
+        self.float_sums[...] = 0.0
 
     # each returns what the kernel returns, for the counts and the sanity checks
     def kick(self, n=None):
@@ -237,7 +236,7 @@ class KernelProbe:
                                    self.dem.dt, contact.ALL_PAIRS)
 
     def pairs_float(self, pairs=None):
-        return pair_forces_float_sums(self.bodies, self.sums, *self.float_sums, pairs or self.dem.pairs,
+        return pair_forces_float_sums(self.bodies, self.sums, self.float_sums, pairs or self.dem.pairs,
                                       self.dem.pair_law, self.dem.dt)
 
     def walls(self, bodies=None, walls=None):
@@ -282,7 +281,7 @@ class KernelProbe:
         if none_pairs or none_walls or float_contacts != pair_contacts:
             raise RuntimeError("a measuring variant touched something it should not")
         fixed = self.dem.force_acc * self.sums.force_quantum
-        deviation = float(np.max(np.abs(fixed - self.float_sums[0]), initial=0.0))
+        deviation = float(np.max(np.abs(fixed - self.float_sums[:, FORCE:FORCE + 3]), initial=0.0))
         self.restore()
         return dict(n=self.dem.n_owned, candidates=int(self.dem.pairs.near_count[0]), contacts=contacts,
                     wall_candidates=len(self.dem.wall_list.element), wall_contacts=wall_contacts,

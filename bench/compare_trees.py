@@ -1,13 +1,14 @@
 """Two source trees of bfcdem timed on the same dense drum bed, taking turns.
 
 For an A/B of a change: ``--a`` and ``--b`` are two checkouts (say, ``git worktree add
-../before HEAD~3``).  Each round runs the timed steps once with each tree, A then B, as
-its own process with that tree first on ``PYTHONPATH`` (the serial DEM, or ``--ranks 2``
-under mpiexec); the bed is ``bench/drum_uniform.py``'s cached dense bed, built with the
-tree this script is in.  The child uses only names both trees have (``DEM``,
-``ParallelDEM``, ``SlabLayout``, ``Species``, ``Drum``, ``Triangles``); ``--walls mesh``
-times the anchor's STL drum as a static mesh whose surface turns, on its own bed.  Each run records its time,
-contacts per particle and mean speed at the end, so a reader can check that both trees
+../before HEAD~3``).  Each round runs the timed steps once with each tree, as its own
+process with that tree first on ``PYTHONPATH`` (the serial DEM, or ``--ranks 2`` under
+mpiexec), A first in odd rounds and B first in even ones; the bed is
+``bench/drum_uniform.py``'s cached dense bed, built with the tree this script is in.
+The child uses only names both trees have (``DEM``, ``ParallelDEM``, ``SlabLayout``,
+``Species``, ``Drum``, ``Triangles``); ``--walls mesh`` times the anchor's STL drum as a
+static mesh whose surface turns, on its own bed.  Each run records its time, contacts
+per particle and mean speed at the end, so a reader can check that both trees
 timed the same state; the paired ratio A/B is taken round by round (the machine's speed
 drifts between minutes).
 
@@ -100,7 +101,7 @@ def main(argv=None):
     ap.add_argument("--b", required=True, help="the tree it is compared with")
     ap.add_argument("--n", type=int, default=10000, help="particles in the dense bed")
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per run")
-    ap.add_argument("--rounds", type=int, default=8, help="runs of each tree, taking turns")
+    ap.add_argument("--rounds", type=int, default=8, help="runs of each tree, taking turns (use an even number)")
     ap.add_argument("--ranks", default="1", help="comma-separated rank counts")
     ap.add_argument("--walls", choices=("analytic", "mesh"), default="analytic",
                     help="the analytic drum, or the anchor's STL drum as a static mesh turning with it (its bed)")
@@ -134,7 +135,10 @@ def main(argv=None):
             run_once(tree, bed, 10, p, mesh)
         times = {"A": [], "B": []}
         for rnd in range(args.rounds):
-            for name, tree in trees.items():
+            # A first in odd rounds, B first in even ones: on this kind of machine the
+            # first of two runs in a row was seen 4 % faster, as much as a change measured
+            for name in ("A", "B") if rnd % 2 == 0 else ("B", "A"):
+                tree = trees[name]
                 seconds, contacts, speed = run_once(tree, bed, args.steps, p, mesh)
                 times[name].append(seconds)
                 rows.append(dict(tree=name, ranks=p, round=rnd + 1, seconds=round(seconds, 4),

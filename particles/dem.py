@@ -236,7 +236,7 @@ class DEM:
         keep = np.concatenate([np.flatnonzero(~gone), np.arange(n_own, st.n)])
         records = self._records()
         self.state = st.take(keep)
-        self.sum_rows = sum_rows(len(keep), self.force_acc[keep], self.torque_acc[keep])
+        self.sum_rows = huge_pages.take_rows(self.sum_rows, keep)
         if self.has_external:
             self.external_force = np.ascontiguousarray(self.external_force[keep])
             self.external_torque = np.ascontiguousarray(self.external_torque[keep])
@@ -254,7 +254,7 @@ class DEM:
             self.external_force = huge_pages.take_rows(self.external_force, order)
             self.external_torque = huge_pages.take_rows(self.external_torque, order)
         if self.sum_rows.shape[0] == len(order):
-            self.sum_rows = sum_rows(st.n, self.force_acc[order], self.torque_acc[order])
+            self.sum_rows = huge_pages.take_rows(self.sum_rows, order)
         else:
             self.sum_rows = sum_rows(st.n)
 

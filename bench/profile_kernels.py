@@ -138,7 +138,7 @@ def prefetch_float_sums(rows, count, lanes):
 
 @njit(cache=True)
 def pair_forces_float_sums(bodies, sums, rows, pairs, table, dt):
-    n_contacts = contact.find_contacts(bodies, pairs, contact.ALL_PAIRS, True)
+    n_contacts = contact.find_contacts(bodies, pairs, True)
     block, lanes = contact.new_block()
     flat = contact.flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])
@@ -233,7 +233,7 @@ class KernelProbe:
 
     def pairs(self, pairs=None, bodies=None):
         return contact.pair_forces(bodies or self.bodies, self.sums, pairs or self.dem.pairs, self.dem.pair_law,
-                                   self.dem.dt, contact.ALL_PAIRS)
+                                   self.dem.dt)
 
     def pairs_float(self, pairs=None):
         return pair_forces_float_sums(self.bodies, self.sums, self.float_sums, pairs or self.dem.pairs,

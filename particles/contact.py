@@ -279,10 +279,6 @@ def relax_spring(history, k):
     history[k, 2] = 0.0
 
 
-#: the list entries a call of :func:`pair_forces` evaluates: all of them; those among
-#: owned particles (a parallel step, while the ghosts are on their way); those with a
-#: ghost (``PairList.ghost_entries``, once the ghosts have arrived)
-ALL_PAIRS, OWNED_PAIRS, GHOST_PAIRS = 0, 1, 2
 #: the near list's skin as a fraction of the list's (``Motion.near_skin``)
 NEAR_SKIN_FRACTION = 1.0 / 6.0
 
@@ -393,16 +389,12 @@ def listed_ghost_contacts(bodies, pairs, first, update):
 
 
 @njit(cache=True)
-def find_contacts(bodies, pairs, part, update):
-    """The entries of ``part`` in contact, listed in ``pairs.contacts``; returns how many.
-    The entries among owned particles are the near ones; with ``update`` those that have
-    parted stop touching, as they are tested."""
-    count = 0
-    if part != GHOST_PAIRS:
-        count = mark_contacts(bodies, pairs, update)
-    if part != OWNED_PAIRS:
-        count += listed_ghost_contacts(bodies, pairs, count, update)
-    return count
+def find_contacts(bodies, pairs, update):
+    """The entries in contact, listed in ``pairs.contacts``; returns how many.  Of the
+    entries among owned particles only the near ones are tested, then every entry with
+    a ghost; with ``update`` those that have parted stop touching, as they are tested."""
+    count = mark_contacts(bodies, pairs, update)
+    return count + listed_ghost_contacts(bodies, pairs, count, update)
 
 
 #: contacts evaluated together: gathered into a block, their geometry and law computed in
@@ -669,11 +661,9 @@ def _add_rolling(bodies, sums, flat, n_species, dt, count, block, lanes):
 
 
 @njit(cache=True)
-def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
-    """Add the particle–particle contacts of the list entries of ``part`` (``ALL_PAIRS``
-    ...; a parallel step evaluates the pairs among owned particles while the ghosts are
-    on their way, then those with ghosts: the fixed-point sums make the split invisible
-    in the result) to the sums.
+def pair_forces(bodies, sums, pairs, table, dt, report=None):
+    """Add the particle–particle contacts of the list's entries to the sums (on a
+    parallel rank, those with ghosts too, once the ghosts have arrived).
 
     ``pairs.history[k]``: ξ of entry k, in the lower-id particle's frame, valid while
     ``pairs.touching[k]`` is 1 (a flag, so that the many entries not in contact cost one
@@ -690,7 +680,7 @@ def pair_forces(bodies, sums, pairs, table, dt, part, report=None):
     if report is not None:
         report.overlap[:] = 0.0
         report.force[:] = 0.0
-    n_contacts = find_contacts(bodies, pairs, part, update)
+    n_contacts = find_contacts(bodies, pairs, update)
     block, lanes = new_block()
     flat = flat_rows(bodies, sums, pairs, table)
     n_species = np.uint64(table.kn.shape[1])

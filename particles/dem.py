@@ -332,7 +332,7 @@ class DEM:
             self.sum_rows[self.n_owned:] = 0
         bodies, sums, p = self.bodies, self.sums, self.pairs
         self.walls.place(self.step_count * self.dt)
-        nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt, contact.ALL_PAIRS)
+        nc, bad = contact.pair_forces(bodies, sums, p, self.pair_law, self.dt)
         nw, bad_w = walls_mod.wall_forces(bodies, sums, self.wall_list, self.wall_law, self.dt)
         self.n_contacts, self.n_wall_contacts = nc, nw
         if bad or bad_w:
@@ -487,7 +487,7 @@ class DEM:
         """The contacts in force now (overlap > 0), with the forces last applied."""
         st, p, wl = self.state, self.pairs, self.wall_list
         pair_report = Report(np.zeros((len(p.neighbour), 3)), np.zeros(len(p.neighbour)))
-        contact.pair_forces(self.bodies, self.sums, p, self.pair_law, self.dt, contact.ALL_PAIRS, pair_report)
+        contact.pair_forces(self.bodies, self.sums, p, self.pair_law, self.dt, pair_report)
         wall_report = Report(np.zeros((len(wl.element), 3)), np.zeros(len(wl.element)))
         walls_mod.wall_forces(self.bodies, self.sums, wl, self.wall_law, self.dt, wall_report)
         pf, po = pair_report

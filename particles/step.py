@@ -1,31 +1,35 @@
 """The one compiled step loop, serial and parallel alike.
 
 A serial run is a rank with no peers: the displacement reduction and the ghost refresh
-are skipped, and its pairs are evaluated in one pass.  A parallel
+are skipped.  A parallel
 rank calls MPI from compiled code (``particles.comm.EntryPoints``) so that stretches of
 steps stay inside one numba call.  Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
-2. agree on the largest displacement since the last list build (a reduction over the
-   ranks of the fastest speed bounds it; the displacements are measured and reduced
-   only when that bound may be past the limit); past half the skin (less where moving
-   triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists are
-   rebuilt in Python; the near entries are listed anew when the particles may have
-   closed the near skin (``contact.keep_near_entries``, a rank's own business); moving
-   triangles are placed at the step's time;
-3. post the ghost refresh: the exchange regions' new kinematics, one message each way
+2. post the ghost refresh: the exchange regions' new kinematics, one message each way
    per peer;
-4. meanwhile evaluate the pairs among owned particles and the wall contacts;
-5. wait for the ghosts, then evaluate the pairs with ghosts (``PairList.ghost_entries``).
+3. meanwhile agree on the largest displacement since the last list build (a reduction
+   over the ranks of the fastest speed bounds it; the displacements are measured and
+   reduced only when that bound may be past the limit); past half the skin (less where
+   moving triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists
+   are rebuilt in Python;
+4. wait for the ghosts; list the near entries anew when the particles may have closed
+   the near skin (``contact.keep_near_entries``, a rank's own business); place moving
+   triangles at the step's time;
+5. evaluate every pair, those with ghosts among them, and the wall contacts.
 
-The fixed-point sums make the order of 4 and 5 invisible in the result.
+The ranks meet once a step, in the reduction, and the ghosts travel during it.  The
+pairs among owned particles were once evaluated while the ghosts travelled and those
+with ghosts after: a second meeting a step, which on a shared machine cost more than
+the overlap won (a rank waits at each meeting for the other's slowest moment), and on
+one node the ghosts take microseconds against a step's milliseconds.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from .contact import ALL_PAIRS, GHOST_PAIRS, OWNED_PAIRS, keep_near_entries, pair_forces
+from .contact import keep_near_entries, pair_forces
 from .integrate import bound_may_pass, kick_drift, largest_displacement2
 from .walls import place_moving_triangles, wall_forces
 
@@ -152,8 +156,14 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     for step in range(n_steps):
         fastest2 = kick_drift(bodies, sums, motion, kick, m)
         kick = dt
+        nreq, posted = 0, 0
+        if peers:
+            nreq, posted = _post_ghost_refresh(bodies, exchange, handles, functions)
         rebuild, err = _must_rebuild(bodies, motion, fastest2, motion.step + step + 1, exchange, handles,
                                      functions, scratch)
+        err |= posted
+        if peers:
+            err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
         if rebuild:
@@ -162,22 +172,10 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
         if moving:
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)
-        if not peers:
-            nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, ALL_PAIRS)
-            nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
-            if bad + bad_w:
-                return step + 1, True, nc, nw, bad + bad_w, 0
-            continue
-        nreq, err = _post_ghost_refresh(bodies, exchange, handles, functions)
         sums.rows[m:] = 0              # forces on ghosts are their owners' business
-        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt, OWNED_PAIRS)
+        nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt)
         nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)
-        err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
-        if err != 0:
-            return step + 1, False, nc, nw, 0, err
-        nc_ghost, bad_ghost = pair_forces(bodies, sums, pairs, pair_law, dt, GHOST_PAIRS)
-        nc += nc_ghost
-        if bad + bad_w + bad_ghost:
-            return step + 1, True, nc, nw, bad + bad_w + bad_ghost, 0
+        if bad + bad_w:
+            return step + 1, True, nc, nw, bad + bad_w, 0
     return n_steps, True, nc, nw, 0, 0
 

@@ -381,18 +381,19 @@ class DEM:
         self._synchronized = False
         self.step_count += 1
         self.time = self.step_count * self.dt
-        if self._must_rebuild(fastest2):
+        fastest = self._max_over_ranks(math.sqrt(fastest2))
+        if self._must_rebuild(fastest):
             self._check_finite()
             self.rebuild()
         else:
             self._refresh_ghosts()
-            contact.keep_near_entries(self.bodies, self.pairs, math.sqrt(fastest2), self.dt, self.near_skin)
+            contact.keep_near_entries(self.bodies, self.pairs, fastest, self.dt, self.near_skin)
         self.compute_forces(external=False)
 
-    def _must_rebuild(self, fastest2: float) -> bool:
-        """Whether a particle anywhere has moved past the rebuild limit, or is not finite
-        (``step._must_rebuild``, with the reductions from Python)."""
-        speed = self._max_over_ranks(math.sqrt(fastest2))
+    def _must_rebuild(self, speed: float) -> bool:
+        """Whether a particle anywhere has moved past the rebuild limit, or is not finite,
+        given the fastest speed anywhere (``step._must_rebuild``, with the reductions
+        from Python)."""
         if not speed < math.inf:
             return True
         limit2 = rebuild_limit2(self.motion, self.step_count)

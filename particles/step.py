@@ -14,8 +14,8 @@ steps stay inside one numba call.  Per step:
    moving triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists
    are rebuilt in Python;
 4. wait for the ghosts; list the near entries anew when the particles may have closed
-   the near skin (``contact.keep_near_entries``, a rank's own business); place moving
-   triangles at the step's time;
+   the near skin (``contact.keep_near_entries``, each rank its own, all at the same
+   step); place moving triangles at the step's time;
 5. evaluate every pair, those with ghosts among them, and the wall contacts.
 
 The ranks meet once a step, in the reduction, and the ghosts travel during it.  The
@@ -117,23 +117,23 @@ def rebuild_limit2(motion, step):
 @njit(cache=True)
 def _must_rebuild(bodies, motion, fastest2, step, exchange, handles, functions, scratch):
     """(whether a particle anywhere has moved past the rebuild limit at ``step``, or has
-    a position or spin that is not finite; MPI error code).  The displacements are
-    measured only when the bound on them from the fastest speeds may be past it
-    (``integrate.bound_may_pass``): the answer, and so the steps of the rebuilds,
-    are those of measuring every step."""
+    a position or spin that is not finite; the fastest speed anywhere; MPI error code).
+    The displacements are measured only when the bound on them from the fastest speeds
+    may be past it (``integrate.bound_may_pass``): the answer, and so the steps of the
+    rebuilds, are those of measuring every step."""
     m = exchange.n_owned
     speed, err = _largest_over_ranks(np.sqrt(fastest2), exchange, handles, functions, scratch)
     if err != 0:
-        return False, err
+        return False, speed, err
     if not speed < np.inf:             # a particle somewhere is not finite: every rank stops
-        return True, 0
+        return True, speed, 0
     limit2 = rebuild_limit2(motion, step)
     if not bound_may_pass(motion, speed, limit2):
-        return False, 0
+        return False, speed, 0
     worst, err = _largest_over_ranks(largest_displacement2(bodies, motion, m), exchange, handles, functions,
                                      scratch)
     motion.moved[0] = np.sqrt(worst)
-    return not worst < limit2, err
+    return not worst < limit2, speed, err
 
 
 @njit(cache=True)
@@ -159,8 +159,8 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
         nreq, posted = 0, 0
         if peers:
             nreq, posted = _post_ghost_refresh(bodies, exchange, handles, functions)
-        rebuild, err = _must_rebuild(bodies, motion, fastest2, motion.step + step + 1, exchange, handles,
-                                     functions, scratch)
+        rebuild, fastest, err = _must_rebuild(bodies, motion, fastest2, motion.step + step + 1, exchange,
+                                              handles, functions, scratch)
         err |= posted
         if peers:
             err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
@@ -168,7 +168,9 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
             return step + 1, False, nc, nw, 0, err
         if rebuild:
             return step + 1, False, nc, nw, 0, 0
-        keep_near_entries(bodies, pairs, np.sqrt(fastest2), dt, motion.near_skin)
+        # from the fastest speed of all the ranks, so that they list their near entries
+        # anew at the same step and none waits for another's pass
+        keep_near_entries(bodies, pairs, fastest, dt, motion.near_skin)
         if moving:
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
                                    (motion.step + step + 1) * dt)

@@ -148,6 +148,7 @@ def run_parallel(case, steps, out, balance):
     migrations, contacts = step_checking_ids(dem, comm, steps, ids0)
     final = dem.gather()
     owned_counts = comm.gather(dem.n_owned)
+    near_moved = comm.gather(float(dem.pairs.near_moved[0]))
     contact_count = comm.allreduce(dem.contact_count())     # each pair once over the ranks
     all_recs = comm.gather(dem.contact_records(), root=0)
     if comm.Get_rank() == 0:
@@ -157,7 +158,8 @@ def run_parallel(case, steps, out, balance):
                  contact_count=contact_count,
                  pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
                  compiled_mpi=dem._mpi is not None, cuts=np.array(dem.layout.cuts),
-                 equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts))
+                 equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts),
+                 near_moved=np.array(near_moved))
 
 
 def main():

@@ -83,6 +83,17 @@ def test_balanced_sub_blocks_share_the_particles_evenly(drum_runs):
     assert np.abs(fixed["owned_counts"] - share).max() > np.abs(balanced["owned_counts"] - share).max()
 
 
+@pytest.mark.parametrize("ranks", [2, 4, "2, python loop", "4, balanced"])
+def test_ranks_list_their_near_entries_anew_at_the_same_steps(drum_runs, ranks):
+    """Each rank lists its own near entries anew, but from the fastest speed of all the
+    ranks, so all at the same step and none waits at the next meeting for another's
+    pass: how far the particles may have moved since is the same on every rank."""
+    _, runs = drum_runs
+    moved = runs[ranks]["near_moved"]
+    assert moved.min() > 0.0
+    assert np.all(moved == moved[0]), moved
+
+
 def test_contact_history_survives_migration(tmp_path):
     serial = run("belt", 1, tmp_path / "s.npz", 2000, serial=True)
     assert len(serial["pair_keys"]) == 1 and np.linalg.norm(serial["pair_hist"]) > 0

@@ -19,6 +19,22 @@ P × (time alone) / (slowest time together) is the speed-up no P-rank code can b
 it (2.0 on two truly independent cores; less where the cores share a physical core,
 caches or memory bandwidth).  Written to drum_parallel_ceiling.csv
 (n,copies,steps,alone_s,together_s,ceiling_speedup) and drawn into the speed-up plot.
+
+``--lockstep`` measures what meeting every step costs on the machine, apart from the
+messages: each rank of the P-rank job steps its own slab (its owned particles and its
+ghosts, as a serial DEM) with no messages at all, timing every block of
+``--lockstep-block`` steps.  Ranks that met after every block would take the sum over
+the blocks of the slowest rank's block; the ranks apart take the slowest rank's sum.
+The loss = (sum of the blocks' maxima) / (the largest sum) − 1 comes from the ranks'
+fluctuations alone (the machine's noise, each rank's own rebuilds and near-list
+passes) and is what no code that exchanges ghosts every block can avoid.  Blocks of
+one step include Python's call of the step (some 20 µs).  Written to
+drum_parallel_lockstep.csv (n,ranks,pass,block,steps,slab_s,met_every_block_s,loss).
+
+``--mpi-cost`` times the step's MPI calls alone on the P-rank job's exchange regions:
+the ghost refresh and the speed reduction, as the compiled step makes them, 5,000 times
+without the rest of the step (fastest of 5), then each alone.  Written to
+drum_parallel_mpi.csv (n,ranks,pass,ghosts_per_rank,refresh_bytes,meeting_us,reduction_us,refresh_us).
 """
 from __future__ import annotations
 
@@ -65,6 +81,85 @@ def worker(n: int, steps: int, repeats: int, soft_steps: int, balance: bool):
         print(f"RESULT {best!r} {','.join(map(str, owned))}", flush=True)
 
 
+def lockstep_worker(n: int, steps: int, block: int, soft_steps: int, balance: bool):
+    import time
+
+    import drum_uniform as du
+
+    from particles.comm import install_abort_hook, world
+    from particles.dem import DEM
+    from particles.parallel import ParallelDEM, SlabLayout
+    install_abort_hook()
+    comm = world()
+    state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)
+    species = du.species_for(du.KN, False)
+    split = ParallelDEM(species, state.take(np.arange(state.n)),
+                        SlabLayout.drum(du.DRUM, comm.Get_size(), balance=balance), walls=[du.DRUM], dt=du.DT)
+    slab = DEM(species, split.state.take(np.arange(split.state.n)), walls=[du.DRUM], dt=du.DT)
+    del split                   # (its arrays would double the process's memory)
+    slab.step(5)
+    blocks = np.empty(steps // block)
+    comm.Barrier()
+    for b in range(blocks.size):
+        t0 = time.perf_counter()
+        slab.step(block)
+        blocks[b] = time.perf_counter() - t0
+    every = comm.gather(blocks)
+    if comm.Get_rank() == 0:
+        met = float(np.max(every, axis=0).sum())
+        apart = max(float(t.sum()) for t in every)
+        print(f"RESULT {apart!r} {met!r}", flush=True)
+
+
+def mpi_cost_worker(n: int, soft_steps: int, balance: bool):
+    import time
+
+    import drum_uniform as du
+    from numba import njit
+
+    from particles.comm import install_abort_hook, max_over_ranks, world
+    from particles.parallel import ParallelDEM, SlabLayout
+    from particles.step import _finish_ghost_refresh, _largest_over_ranks, _post_ghost_refresh
+
+    @njit
+    def meet(times, bodies, exchange, handles, functions, refresh, reduce):
+        scratch = np.zeros(2)
+        err = 0
+        for _ in range(times):
+            nreq = 0
+            if refresh:
+                nreq, e = _post_ghost_refresh(bodies, exchange, handles, functions)
+                err |= e
+            if reduce:
+                err |= _largest_over_ranks(0.1, exchange, handles, functions, scratch)[1]
+            if refresh:
+                err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
+        return err
+
+    install_abort_hook()
+    comm = world()
+    state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)
+    dem = ParallelDEM(du.species_for(du.KN, False), state.take(np.arange(state.n)),
+                      SlabLayout.drum(du.DRUM, comm.Get_size(), balance=balance), walls=[du.DRUM], dt=du.DT)
+    if dem._mpi is None:
+        raise SystemExit("--mpi-cost needs the compiled step's MPI entry points (an MPICH-like MPI)")
+    figures = []
+    for refresh, reduce in ((True, True), (False, True), (True, False)):
+        args = (dem.bodies, dem._exchange_now, dem._mpi.handles, dem._mpi.functions, refresh, reduce)
+        meet(10, *args)
+        best = np.inf
+        for _ in range(5):
+            comm.Barrier()
+            t0 = time.perf_counter()
+            if meet(5000, *args):
+                raise SystemExit("an MPI call failed")
+            best = min(best, (time.perf_counter() - t0) / 5000)
+        figures.append(max_over_ranks(comm, best))
+    ghosts = sum(comm.allgather(dem.state.n - dem.n_owned)) // comm.Get_size()
+    if comm.Get_rank() == 0:
+        print(f"RESULT {ghosts} {ghosts * 72} " + " ".join(f"{f * 1e6:.2f}" for f in figures), flush=True)
+
+
 def serial_time(n, steps, repeats, soft_steps):
     import drum_uniform as du
     state = du.dense_bed(n, False, soft_steps, print)
@@ -77,6 +172,17 @@ def serial_worker(n, steps, repeats, soft_steps):
     state = du.dense_bed(n, False, soft_steps, lambda *a, **k: None)
     seconds, _, _ = du.time_bed(state, False, steps, repeats)
     print(f"RESULT {seconds!r}", flush=True)
+
+
+def mpi_job(mpiexec, ranks, mode, n, steps, soft, *options):
+    """The numbers on the RESULT line of a ``--worker``-style job on ``ranks`` ranks."""
+    cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "mpi4py", str(Path(__file__).resolve()),
+           mode, str(n), str(steps), str(soft), *options]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")]
+    if r.returncode or not line:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
+    return line[0].split()[1:]
 
 
 def together_time(n, steps, repeats, soft, copies):
@@ -107,12 +213,26 @@ def main(argv=None):
                     help="sub-blocks with equal particle counts (default) or the paper's equal lengths")
     ap.add_argument("--ceiling", action="store_true",
                     help="also time P independent serial runs at once (the machine's own ceiling)")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="also time each rank's slab apart, block by block (what meeting every block costs)")
+    ap.add_argument("--lockstep-block", type=int, default=10,
+                    help="steps between the meetings --lockstep assumes (default 10; 1 includes Python's call)")
+    ap.add_argument("--mpi-cost", action="store_true",
+                    help="also time the step's MPI calls alone (the ghost refresh and the speed reduction)")
+    ap.add_argument("--mpi-cost-worker", nargs=2, type=int, metavar=("N", "SOFT"), help=argparse.SUPPRESS)
+    ap.add_argument("--lockstep-worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
     ap.add_argument("--worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
     ap.add_argument("--serial-worker", nargs=3, type=int, metavar=("N", "STEPS", "SOFT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         n, steps, soft = args.worker
         return worker(n, steps, args.repeats, soft, args.layout == "balanced")
+    if args.mpi_cost_worker:
+        n, soft = args.mpi_cost_worker
+        return mpi_cost_worker(n, soft, args.layout == "balanced")
+    if args.lockstep_worker:
+        n, steps, soft = args.lockstep_worker
+        return lockstep_worker(n, steps, args.lockstep_block, soft, args.layout == "balanced")
     if args.serial_worker:
         n, steps, soft = args.serial_worker
         return serial_worker(n, steps, args.repeats, soft)
@@ -125,6 +245,8 @@ def main(argv=None):
         ap.error("--n and --ranks must be positive")
     if args.rounds < 1 or args.repeats < 1:
         ap.error("--rounds and --repeats must be at least 1")
+    if not 1 <= args.lockstep_block <= args.steps:
+        ap.error(f"--lockstep-block = {args.lockstep_block} is invalid; allowed: 1 to --steps ({args.steps})")
     import drum_uniform as du
 
     mpiexec = shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
@@ -132,6 +254,7 @@ def main(argv=None):
     # kept: on a shared machine whose speed drifts from minute to minute, a slow spell
     # then spoils one pass, not one column of the table
     best: dict = {}
+    lockstep, mpi_cost = [], []
     for rnd in range(args.rounds):
         for n in ns:
             soft = 20000 if n >= 100000 else 30000
@@ -140,14 +263,8 @@ def main(argv=None):
                 if p == 1:
                     seconds = serial_time(n, args.steps, args.repeats, soft)
                 else:
-                    cmd = [mpiexec, "-n", str(p), sys.executable, "-m", "mpi4py", str(Path(__file__).resolve()),
-                           "--worker", str(n), str(args.steps), str(soft), "--repeats", str(args.repeats),
-                           "--layout", args.layout]
-                    r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-                    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")]
-                    if r.returncode or not line:
-                        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
-                    seconds = float(line[0].split()[1])
+                    seconds = float(mpi_job(mpiexec, p, "--worker", n, args.steps, soft, "--repeats",
+                                            str(args.repeats), "--layout", args.layout)[0])
                 best[(n, p)] = min(seconds, best.get((n, p), np.inf))
                 print(f"pass {rnd + 1}/{args.rounds} N={n:>7} ranks={p} {seconds:8.3f} s", flush=True)
                 if args.ceiling and p > 1:
@@ -155,6 +272,24 @@ def main(argv=None):
                     best[(n, p, "together")] = min(together, best.get((n, p, "together"), np.inf))
                     print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} independent serial runs at once: "
                           f"{together:8.3f} s", flush=True)
+                if args.mpi_cost and p > 1:
+                    ghosts, size, meeting, reduction, refresh = (float(x) for x in mpi_job(
+                        mpiexec, p, "--mpi-cost-worker", n, soft, "--layout", args.layout))
+                    mpi_cost.append({"n": n, "ranks": p, "pass": rnd + 1, "ghosts_per_rank": int(ghosts),
+                                     "refresh_bytes": int(size), "meeting_us": meeting, "reduction_us": reduction,
+                                     "refresh_us": refresh})
+                    print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} ranks' MPI calls alone: {meeting:.1f} us a "
+                          f"step (the reduction {reduction:.1f}, the refresh of {int(size)} B {refresh:.1f})",
+                          flush=True)
+                if args.lockstep and p > 1:
+                    apart, met = (float(x) for x in mpi_job(
+                        mpiexec, p, "--lockstep-worker", n, args.steps, soft, "--lockstep-block",
+                        str(args.lockstep_block), "--layout", args.layout))
+                    lockstep.append({"n": n, "ranks": p, "pass": rnd + 1, "block": args.lockstep_block,
+                                     "steps": args.steps, "slab_s": round(apart, 4),
+                                     "met_every_block_s": round(met, 4), "loss": round(met / apart - 1.0, 4)})
+                    print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} slabs apart {apart:8.3f} s, meeting every "
+                          f"{args.lockstep_block} steps {met:8.3f} s: {met / apart - 1.0:+.1%}", flush=True)
     rows, ceiling = [], []
     for n in ns:
         base = best[(n, 1)] if 1 in ranks else serial_time(n, args.steps, args.repeats,
@@ -185,6 +320,13 @@ def main(argv=None):
             w.writeheader()
             w.writerows(ceiling)
         print(f"wrote {RESULTS / 'drum_parallel_ceiling.csv'}")
+    for table, name in ((lockstep, "drum_parallel_lockstep.csv"), (mpi_cost, "drum_parallel_mpi.csv")):
+        if table:
+            with open(RESULTS / name, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(table[0]))
+                w.writeheader()
+                w.writerows(table)
+            print(f"wrote {RESULTS / name}")
     plot(rows, out.with_suffix(".png"), ceiling)
     print(f"wrote {out} and {out.with_suffix('.png')}")
 

@@ -1,9 +1,9 @@
 """The one compiled step loop, serial and parallel alike.
 
 A serial run is a rank with no peers: the displacement reduction and the ghost refresh
-are skipped.  A parallel
-rank calls MPI from compiled code (``particles.comm.EntryPoints``) so that stretches of
-steps stay inside one numba call.  Per step:
+are skipped.  A parallel rank calls MPI from compiled code
+(``particles.comm.EntryPoints``) so that stretches of steps stay inside one numba call.
+Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
 2. post the ghost refresh: the exchange regions' new kinematics, one message each way
@@ -18,11 +18,10 @@ steps stay inside one numba call.  Per step:
    step); place moving triangles at the step's time;
 5. evaluate every pair, those with ghosts among them, and the wall contacts.
 
-The ranks meet once a step, in the reduction, and the ghosts travel during it.  The
-pairs among owned particles were once evaluated while the ghosts travelled and those
-with ghosts after: a second meeting a step, which on a shared machine cost more than
-the overlap won (a rank waits at each meeting for the other's slowest moment), and on
-one node the ghosts take microseconds against a step's milliseconds.
+The ranks meet once a step, in the reduction, while the ghosts travel.  Evaluating the
+owned pairs during the refresh and those with ghosts after it would make a second
+meeting, at which a rank waits for the other's slowest moment; on a shared machine that
+cost more than the overlap won (the refresh takes tens of microseconds a step).
 """
 from __future__ import annotations
 

@@ -117,7 +117,7 @@ def mpi_cost_worker(n: int, soft_steps: int, balance: bool):
     import drum_uniform as du
     from numba import njit
 
-    from particles.comm import install_abort_hook, max_over_ranks, world
+    from particles.comm import install_abort_hook, max_over_ranks, sum_over_ranks, world
     from particles.parallel import ParallelDEM, SlabLayout
     from particles.step import _finish_ghost_refresh, _largest_over_ranks, _post_ghost_refresh
 
@@ -155,9 +155,11 @@ def mpi_cost_worker(n: int, soft_steps: int, balance: bool):
                 raise SystemExit("an MPI call failed")
             best = min(best, (time.perf_counter() - t0) / 5000)
         figures.append(max_over_ranks(comm, best))
-    ghosts = sum(comm.allgather(dem.state.n - dem.n_owned)) // comm.Get_size()
+    ghosts = sum_over_ranks(comm, dem.state.n - dem.n_owned) // comm.Get_size()
+    buffer = dem._exchange_now.recv_buffer
+    row_bytes = buffer.shape[1] * buffer.itemsize       # a ghost's kinematics
     if comm.Get_rank() == 0:
-        print(f"RESULT {ghosts} {ghosts * 72} " + " ".join(f"{f * 1e6:.2f}" for f in figures), flush=True)
+        print(f"RESULT {ghosts} {ghosts * row_bytes} " + " ".join(f"{f * 1e6:.2f}" for f in figures), flush=True)
 
 
 def serial_time(n, steps, repeats, soft_steps):

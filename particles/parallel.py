@@ -322,8 +322,7 @@ class ParallelDEM(DEM):
         self._add_ghosts(owned)
         n = self.state.n
         self.sum_rows = sum_rows(n)
-        self.force_acc[: owned.n] = sums[:, :3]
-        self.torque_acc[: owned.n] = sums[:, 3:]
+        self.sum_rows[: owned.n] = sums
         if self.has_external:
             self.external_force = huge_pages.zeros((n, 3))
             self.external_torque = huge_pages.zeros((n, 3))
@@ -334,13 +333,13 @@ class ParallelDEM(DEM):
 
     def _carried(self) -> tuple[np.ndarray, np.ndarray]:
         """What travels with each owned particle besides its fields: the held external
-        (fluid) forces (n_owned, 6), and the force and torque sums (n_owned, 6) int64
-        (zero after a kick; a restored checkpoint's otherwise)."""
+        (fluid) forces (n_owned, 6), and their rows of the force and torque sums
+        (``Sums.rows``: zero after a kick; a restored checkpoint's otherwise)."""
         m = self.n_owned
         held = np.zeros((m, 6))
         if self.has_external:
             held = np.concatenate([self.external_force[:m], self.external_torque[:m]], axis=1)
-        return held, np.concatenate([self.force_acc[:m], self.torque_acc[:m]], axis=1)
+        return held, self.sum_rows[:m].copy()
 
     def _migrate(self, recs: ContactRecords):
         """Particles that left this sub-block move to the rank they entered, with every

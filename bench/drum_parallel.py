@@ -33,8 +33,10 @@ drum_parallel_lockstep.csv (n,ranks,pass,block,steps,slab_s,met_every_block_s,lo
 
 ``--mpi-cost`` times the step's MPI calls alone on the P-rank job's exchange regions:
 the ghost refresh and the speed reduction, as the compiled step makes them, 5,000 times
-without the rest of the step (fastest of 5), then each alone.  Written to
-drum_parallel_mpi.csv (n,ranks,pass,ghosts_per_rank,refresh_bytes,meeting_us,reduction_us,refresh_us).
+without the rest of the step (fastest of 5), then each alone (the refresh alone through
+the shared window is its two copies, with nothing to order them).  Written to
+drum_parallel_mpi.csv (n,ranks,pass,ghosts_per_rank,refresh_bytes,refresh_by,meeting_us,reduction_us,
+refresh_us); refresh_by is "window" or "messages" (``BFCDEM_SHARED_GHOSTS=0``).
 """
 from __future__ import annotations
 
@@ -119,21 +121,21 @@ def mpi_cost_worker(n: int, soft_steps: int, balance: bool):
 
     from particles.comm import install_abort_hook, max_over_ranks, sum_over_ranks, world
     from particles.parallel import ParallelDEM, SlabLayout
-    from particles.step import _finish_ghost_refresh, _largest_over_ranks, _post_ghost_refresh
+    from particles.step import _largest_over_ranks, finish_ghost_refresh, post_ghost_refresh
 
     @njit
     def meet(times, bodies, exchange, handles, functions, refresh, reduce):
         scratch = np.zeros(2)
         err = 0
-        for _ in range(times):
+        for step in range(times):
             nreq = 0
             if refresh:
-                nreq, e = _post_ghost_refresh(bodies, exchange, handles, functions)
+                nreq, e = post_ghost_refresh(bodies, exchange, handles, functions, step & 1)
                 err |= e
             if reduce:
                 err |= _largest_over_ranks(0.1, exchange, handles, functions, scratch)[1]
             if refresh:
-                err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
+                err |= finish_ghost_refresh(bodies, exchange, functions, nreq, step & 1)
         return err
 
     install_abort_hook()
@@ -156,10 +158,11 @@ def mpi_cost_worker(n: int, soft_steps: int, balance: bool):
             best = min(best, (time.perf_counter() - t0) / 5000)
         figures.append(max_over_ranks(comm, best))
     ghosts = sum_over_ranks(comm, dem.state.n - dem.n_owned) // comm.Get_size()
-    buffer = dem._exchange_now.recv_buffer
-    row_bytes = buffer.shape[1] * buffer.itemsize       # a ghost's kinematics
+    row_bytes = 9 * dem.state.position.itemsize       # a ghost's kinematics
+    way = "window" if dem.ghost_refresh == "shared memory" else "messages"
     if comm.Get_rank() == 0:
-        print(f"RESULT {ghosts} {ghosts * row_bytes} " + " ".join(f"{f * 1e6:.2f}" for f in figures), flush=True)
+        print(f"RESULT {ghosts} {ghosts * row_bytes} " + " ".join(f"{f * 1e6:.2f}" for f in figures) + f" {way}",
+              flush=True)
 
 
 def serial_time(n, steps, repeats, soft_steps):
@@ -275,11 +278,11 @@ def main(argv=None):
                     print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} independent serial runs at once: "
                           f"{together:8.3f} s", flush=True)
                 if args.mpi_cost and p > 1:
-                    ghosts, size, meeting, reduction, refresh = (float(x) for x in mpi_job(
-                        mpiexec, p, "--mpi-cost-worker", n, soft, "--layout", args.layout))
+                    *figures, way = mpi_job(mpiexec, p, "--mpi-cost-worker", n, soft, "--layout", args.layout)
+                    ghosts, size, meeting, reduction, refresh = (float(x) for x in figures)
                     mpi_cost.append({"n": n, "ranks": p, "pass": rnd + 1, "ghosts_per_rank": int(ghosts),
-                                     "refresh_bytes": int(size), "meeting_us": meeting, "reduction_us": reduction,
-                                     "refresh_us": refresh})
+                                     "refresh_bytes": int(size), "refresh_by": way, "meeting_us": meeting,
+                                     "reduction_us": reduction, "refresh_us": refresh})
                     print(f"pass {rnd + 1}/{args.rounds} N={n:>7} {p} ranks' MPI calls alone: {meeting:.1f} us a "
                           f"step (the reduction {reduction:.1f}, the refresh of {int(size)} B {refresh:.1f})",
                           flush=True)

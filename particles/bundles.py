@@ -134,15 +134,26 @@ class Report(NamedTuple):
 
 
 class Exchange(NamedTuple):
+    """The ghost refresh: a ghost's kinematics are 9 doubles (position, velocity, spin),
+    rows of them flat in the buffers.  Where the ranks share memory each rank writes its
+    rows into its own part of ``window_rows`` (``comm.SharedWindow``), in two halves
+    taken by the step's parity, and reads its ghosts from the peers' parts; otherwise
+    they travel as messages through the send and receive buffers."""
+
     n_owned: int
     peers: np.ndarray            # (P,) peer ranks
     send_rows: np.ndarray        # rows sent, peer after peer
     send_start: np.ndarray       # (P + 1,)
     recv_start: np.ndarray       # (P + 1,) ghost rows from n_owned, peer after peer
-    send_buffer: np.ndarray      # (rows, 9) position, velocity, spin
+    send_buffer: np.ndarray      # (9 * rows,) for messages
     recv_buffer: np.ndarray
     requests: np.ndarray         # MPI_Request handles, two per peer
     statuses: np.ndarray         # room for as many MPI_Status
+    window: int                  # MPI_Win handle of window_rows (unused without one)
+    window_rows: np.ndarray      # every rank's part of the window, (0,) for messages
+    own_base: int                # where this rank's part starts in window_rows
+    half: int                    # doubles in each parity's half of a part
+    peer_base: np.ndarray        # (P,) where each peer's rows for this rank start (parity 0)
 
 
 class MPIHandles(NamedTuple):
@@ -153,16 +164,18 @@ class MPIHandles(NamedTuple):
 
 
 class MPIFunctions(NamedTuple):
-    """ctypes pointers to MPI_Allreduce, MPI_Isend, MPI_Irecv and MPI_Waitall."""
+    """ctypes pointers to MPI_Allreduce, MPI_Isend, MPI_Irecv, MPI_Waitall and
+    MPI_Win_sync."""
 
     allreduce: object
     isend: object
     irecv: object
     waitall: object
+    win_sync: object
 
 
 def no_peers(n_owned: int) -> Exchange:
     """The exchange of a rank that has no peers (a serial run)."""
     none = np.zeros(0, np.int64)
-    return Exchange(n_owned, none, none, np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((0, 9)),
-                    np.zeros((0, 9)), np.zeros(0, np.int32), np.zeros(0, np.uint8))
+    return Exchange(n_owned, none, none, np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(0), np.zeros(0),
+                    np.zeros(0, np.int32), np.zeros(0, np.uint8), 0, np.zeros(0), 0, 0, none)

@@ -11,6 +11,8 @@ and checkpoints only.
 """
 from __future__ import annotations
 
+import atexit
+import ctypes
 import enum
 import os
 import sys
@@ -35,6 +37,7 @@ class Tag(enum.IntEnum):
     MIGRATION = 100
     GHOSTS = 200
     GHOST_REFRESH = 300
+    GHOST_WINDOW = 400
     OUTPUT_HEADER = 900
     OUTPUT_FLOATS = 901
     OUTPUT_INTS = 902
@@ -257,20 +260,16 @@ class EntryPoints:
 
     @staticmethod
     def _types():
-        import ctypes
-
         c_int, c_void_p = ctypes.c_int, ctypes.c_void_p
         point_to_point = ctypes.CFUNCTYPE(c_int, c_void_p, c_int, c_int, c_int, c_int, c_int, c_void_p)
         return (ctypes.CFUNCTYPE(c_int, c_void_p, c_void_p, c_int, c_int, c_int, c_int), point_to_point,
-                point_to_point, ctypes.CFUNCTYPE(c_int, c_int, c_void_p, c_void_p))
+                point_to_point, ctypes.CFUNCTYPE(c_int, c_int, c_void_p, c_void_p), ctypes.CFUNCTYPE(c_int, c_int))
 
     @classmethod
     def from_library(cls, library: str, comm) -> EntryPoints:
-        import ctypes
-
         MPI = mpi()
         lib = ctypes.CDLL(library)
-        names = ("MPI_Allreduce", "MPI_Isend", "MPI_Irecv", "MPI_Waitall")
+        names = ("MPI_Allreduce", "MPI_Isend", "MPI_Irecv", "MPI_Waitall", "MPI_Win_sync")
         functions = tuple(kind((name, lib)) for kind, name in zip(cls._types(), names, strict=True))
         return cls(functions, int(MPI._handleof(comm)), int(MPI._handleof(MPI.DOUBLE)),
                    int(MPI._handleof(MPI.MAX)), int(MPI._sizeof(MPI.Status)))
@@ -291,7 +290,7 @@ class EntryPoints:
         if os.environ.get("BFCDEM_COMPILED_MPI", "1") == "0":
             return None
         MPI = mpi()
-        handles = (MPI.Comm, MPI.Datatype, MPI.Op, MPI.Request)
+        handles = (MPI.Comm, MPI.Datatype, MPI.Op, MPI.Request, MPI.Win)
         if any(MPI._sizeof(h) != 4 for h in handles):
             return None
         library = _loaded_mpi_library()
@@ -301,6 +300,75 @@ class EntryPoints:
             return cls.from_library(library, comm)
         except (OSError, AttributeError):
             return None
+
+
+def c_handle(handle) -> int:
+    """An MPI handle as the C int it is (mpi4py gives MPICH's negative ones unsigned)."""
+    return ctypes.c_int(int(mpi()._handleof(handle)) & 0xFFFFFFFF).value
+
+
+# -- memory shared by the ranks ---------------------------------------------------------
+
+def one_shared_memory(comm) -> bool:
+    """Whether every rank of ``comm`` runs on one machine, where they can share memory
+    (collective).  ``BFCDEM_SHARED_GHOSTS=0`` says no, so that the ghosts travel as
+    messages (to compare the two)."""
+    if comm is None or comm.Get_size() == 1 or os.environ.get("BFCDEM_SHARED_GHOSTS", "1") == "0":
+        return False
+    node = comm.Split_type(mpi().COMM_TYPE_SHARED)
+    whole = node.Get_size() == comm.Get_size()
+    node.Free()
+    return whole
+
+
+class SharedWindow:
+    """``doubles`` doubles on every rank of ``comm`` that every other rank can read: an
+    MPI-3 shared-memory window (``MPI_Win_allocate_shared``), held open in one passive
+    epoch for its whole life, so that a rank reads its peers' parts with plain loads.
+
+    ``rows`` is every rank's part in one array (over the span of the node's window),
+    rank r's from ``base[r]``.  The ranks order their writes and reads themselves: a
+    writer calls ``MPI_Win_sync`` before a collective that the reader leaves only after
+    the writer has entered it, and the reader calls it after.  Allocating and freeing
+    are collective; a window still open when Python exits is freed then, in the order
+    of allocation, which is the same on every rank."""
+
+    _open: list = []
+    _freed_at_exit = False
+
+    def __init__(self, comm, doubles: int):
+        MPI = mpi()
+        self.doubles = int(doubles)
+        self.rank = comm.Get_rank()
+        self.win = MPI.Win.Allocate_shared(8 * self.doubles, 8, comm=comm)
+        self.win.Lock_all(MPI.MODE_NOCHECK)
+        starts = [self.win.Shared_query(r)[0].address for r in range(comm.Get_size())]
+        low = min(starts)
+        span = max(starts) + 8 * self.doubles - low
+        if any((a - low) % 8 for a in starts):
+            raise RuntimeError("the shared window's parts are not aligned to doubles")
+        self.rows = np.ctypeslib.as_array((ctypes.c_double * (span // 8)).from_address(low))
+        self.base = [(a - low) // 8 for a in starts]
+        self.handle = c_handle(self.win)
+        if not SharedWindow._freed_at_exit:
+            atexit.register(SharedWindow.free_all)
+            SharedWindow._freed_at_exit = True
+        SharedWindow._open.append(self)
+
+    def free(self):
+        """Give the window back (collective)."""
+        if self in SharedWindow._open:
+            SharedWindow._open.remove(self)
+            self.rows = np.zeros(0)
+            self.win.Unlock_all()
+            self.win.Free()
+
+    @classmethod
+    def free_all(cls):
+        if mpi().Is_finalized():
+            return
+        for window in list(cls._open):
+            window.free()
 
 
 def _loaded_mpi_library() -> str | None:

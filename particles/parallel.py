@@ -263,16 +263,31 @@ class ExchangeRegion:
     ghosts: slice
 
 
-def _exchange_bundle(n_owned: int, regions: list[ExchangeRegion], status_bytes: int) -> Exchange:
+def _exchange_bundle(n_owned: int, regions: list[ExchangeRegion], status_bytes: int, window=None,
+                     peer_offsets=()) -> Exchange:
     """The compiled step's view of the exchange regions: the ghost refresh's buffers,
-    peer after peer, in one array each way."""
+    peer after peer, in one array each way; with a ``window`` (``comm.SharedWindow``,
+    this rank's part at ``own_base``), where each peer's rows for this rank start in
+    its part (``peer_offsets[k]``, rows, as ``(peer rank's part, offset)``)."""
     sizes = [len(r.rows) for r in regions]
     send_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     recv_start = np.array([0] + [r.ghosts.stop - n_owned for r in regions], np.int64)
     send_rows = np.concatenate([r.rows for r in regions] + [np.zeros(0, np.int64)]).astype(np.int64)
-    return Exchange(n_owned, np.array([r.peer for r in regions], np.int64), send_rows, send_start, recv_start,
-                    np.empty((int(send_start[-1]), 9)), np.empty((int(recv_start[-1]), 9)),
+    peers = np.array([r.peer for r in regions], np.int64)
+    if window is None:
+        messages = (np.empty(9 * int(send_start[-1])), np.empty(9 * int(recv_start[-1])),
                     np.zeros(2 * len(regions), np.int32), np.zeros(2 * len(regions) * status_bytes, np.uint8))
+        return Exchange(n_owned, peers, send_rows, send_start, recv_start, *messages, 0, np.zeros(0), 0, 0,
+                        np.zeros(len(regions), np.int64))
+    peer_base = np.array([window.base[r.peer] + 9 * int(peer_offsets[k]) for k, r in enumerate(regions)], np.int64)
+    return Exchange(n_owned, peers, send_rows, send_start, recv_start, np.zeros(0), np.zeros(0), np.zeros(0, np.int32),
+                    np.zeros(0, np.uint8), window.handle, window.rows, window.base[window.rank], window.doubles // 2,
+                    peer_base)
+
+
+# rows of room a ghost window is given beyond the largest need when it is (re)allocated,
+# as a fraction: the exchange regions change at every rebuild
+WINDOW_HEADROOM = 0.25
 
 
 class ParallelDEM(DEM):
@@ -296,6 +311,9 @@ class ParallelDEM(DEM):
         self.regions: list[ExchangeRegion] = []
         self._max_radius = float(max(s.radius for s in species))
         self._mpi = EntryPoints.available(self.comm)
+        self._share_memory = self._mpi is not None and mpi_comm.one_shared_memory(self.comm)
+        self._window = None
+        self.window_allocations = 0
         super().__init__(species, state.take(self._own_rows(state.position)), walls=walls, dt=dt,
                          gravity=gravity, skin=skin, check_dt=check_dt, law=law)
 
@@ -328,8 +346,40 @@ class ParallelDEM(DEM):
             self.external_torque = huge_pages.zeros((n, 3))
             self.external_force[: owned.n] = held[:, :3]
             self.external_torque[: owned.n] = held[:, 3:]
-        self._exchange_now = _exchange_bundle(owned.n, self.regions, 0 if self._mpi is None else self._mpi.status_bytes)
+        self._exchange_now = self._exchange_for(owned.n)
         self._build_lists(recs)
+
+    @property
+    def ghost_refresh(self) -> str:
+        """How the compiled step refreshes the ghosts: through "shared memory" (every rank
+        on one machine) or "messages"."""
+        return "shared memory" if self._share_memory else "messages"
+
+    def _exchange_for(self, n_owned: int) -> Exchange:
+        """The step's exchange bundle for the new exchange regions (collective)."""
+        status_bytes = 0 if self._mpi is None else self._mpi.status_bytes
+        if not self._share_memory:
+            return _exchange_bundle(n_owned, self.regions, status_bytes)
+        sizes = [len(r.rows) for r in self.regions]
+        self._fit_window(sum(sizes))
+        # where each peer's rows for this rank start among all the rows it writes
+        starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        offsets = {p: np.empty(1, np.int64) for p in self.peers}
+        self.exchanger.swap({r.peer: starts[k:k + 1] for k, r in enumerate(self.regions)}, offsets,
+                            Tag.GHOST_WINDOW)
+        return _exchange_bundle(n_owned, self.regions, status_bytes, self._window,
+                                [int(offsets[r.peer][0]) for r in self.regions])
+
+    def _fit_window(self, rows: int):
+        """A ghost window with room for ``rows`` rows in each parity's half of this rank's
+        part, allocated anew, by every rank together, when any rank's rows outgrow it."""
+        if self._window is not None and not mpi_comm.any_rank(self.comm, rows > self._window.doubles // 18):
+            return
+        most = int(mpi_comm.max_over_ranks(self.comm, float(rows)))
+        if self._window is not None:
+            self._window.free()
+        self._window = mpi_comm.SharedWindow(self.comm, 18 * (most + int(WINDOW_HEADROOM * most) + 1))
+        self.window_allocations += 1
 
     def _carried(self) -> tuple[np.ndarray, np.ndarray]:
         """What travels with each owned particle besides its fields: the held external
@@ -395,16 +445,17 @@ class ParallelDEM(DEM):
 
     def _refresh_ghosts(self):
         """Send the exchange regions' new positions, velocities and spins (the Python
-        step; the compiled one does the same from ``particles.step``)."""
+        step, as messages; the compiled one does the same from ``particles.step``)."""
         ex = self._exchange_now
         bodies = self.bodies
         send, receive = {}, {}
         for k, p in enumerate(self.peers):
-            send[p] = ex.send_buffer[ex.send_start[k]:ex.send_start[k + 1]]
-            receive[p] = ex.recv_buffer[ex.recv_start[k]:ex.recv_start[k + 1]]
-            gather_kinematics(bodies, ex.send_rows[ex.send_start[k]:ex.send_start[k + 1]], send[p])
+            a, b = ex.send_start[k], ex.send_start[k + 1]
+            send[p] = ex.send_buffer[9 * a:9 * b]
+            receive[p] = ex.recv_buffer[9 * ex.recv_start[k]:9 * ex.recv_start[k + 1]]
+            gather_kinematics(bodies, ex.send_rows[a:b], ex.send_buffer, 9 * a)
         self.exchanger.swap(send, receive, Tag.GHOST_REFRESH)
-        scatter_kinematics(ex.recv_buffer, self.n_owned, bodies)
+        scatter_kinematics(ex.recv_buffer, 0, ex.recv_start[-1], self.n_owned, bodies)
 
     def _advance(self, n: int) -> int:
         """Up to ``n`` steps with the external forces held, in one compiled call where

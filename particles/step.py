@@ -6,22 +6,26 @@ are skipped.  A parallel rank calls MPI from compiled code
 Per step:
 
 1. kick and drift the owned particles (``integrate.kick_drift``);
-2. post the ghost refresh: the exchange regions' new kinematics, one message each way
-   per peer;
+2. post the ghost refresh: the exchange regions' new kinematics, written into a window
+   of memory the peers read (``comm.SharedWindow``) where the ranks share a machine,
+   else one message each way per peer;
 3. meanwhile agree on the largest displacement since the last list build (a reduction
    over the ranks of the fastest speed bounds it; the displacements are measured and
    reduced only when that bound may be past the limit); past half the skin (less where
    moving triangles have used it up: ``rebuild_limit2``) the loop stops, and the lists
    are rebuilt in Python;
-4. wait for the ghosts; list the near entries anew when the particles may have closed
-   the near skin (``contact.keep_near_entries``, each rank its own, all at the same
-   step); place moving triangles at the step's time;
+4. read the ghosts (from the window, or once the messages are in); list the near
+   entries anew when the particles may have closed the near skin
+   (``contact.keep_near_entries``, each rank its own, all at the same step); place
+   moving triangles at the step's time;
 5. evaluate every pair, those with ghosts among them, and the wall contacts.
 
 The ranks meet once a step, in the reduction, while the ghosts travel.  Evaluating the
 owned pairs during the refresh and those with ghosts after it would make a second
 meeting, at which a rank waits for the other's slowest moment; on a shared machine that
-cost more than the overlap won (the refresh takes tens of microseconds a step).
+cost more than the overlap won (the refresh takes tens of microseconds a step).  The
+window makes the refresh one copy each way instead of the messages' three or four,
+with the reduction as the meeting that says the rows are there.
 """
 from __future__ import annotations
 
@@ -34,25 +38,28 @@ from .walls import place_moving_triangles, wall_forces
 
 
 @njit(cache=True)
-def gather_kinematics(bodies, rows, out):
-    """The kinematics of ``rows`` (an exchange region) into a (rows, 9) buffer."""
+def gather_kinematics(bodies, rows, out, at):
+    """The kinematics of ``rows`` (an exchange region) into ``out`` from ``at`` on, 9
+    doubles a row."""
     for m in range(rows.shape[0]):
         r = rows[m]
+        o = at + 9 * m
         for c in range(3):
-            out[m, c] = bodies.position[r, c]
-            out[m, 3 + c] = bodies.velocity[r, c]
-            out[m, 6 + c] = bodies.angular_velocity[r, c]
+            out[o + c] = bodies.position[r, c]
+            out[o + 3 + c] = bodies.velocity[r, c]
+            out[o + 6 + c] = bodies.angular_velocity[r, c]
 
 
 @njit(cache=True)
-def scatter_kinematics(data, start, bodies):
-    """Received ghost kinematics into the rows from ``start`` on."""
-    for m in range(data.shape[0]):
+def scatter_kinematics(data, at, count, start, bodies):
+    """``count`` rows of ghost kinematics from ``data[at:]`` into the rows from ``start`` on."""
+    for m in range(count):
         r = start + m
+        o = at + 9 * m
         for c in range(3):
-            bodies.position[r, c] = data[m, c]
-            bodies.velocity[r, c] = data[m, 3 + c]
-            bodies.angular_velocity[r, c] = data[m, 6 + c]
+            bodies.position[r, c] = data[o + c]
+            bodies.velocity[r, c] = data[o + 3 + c]
+            bodies.angular_velocity[r, c] = data[o + 6 + c]
 
 
 @njit(cache=True)
@@ -67,24 +74,33 @@ def _largest_over_ranks(local, exchange, handles, functions, scratch):
 
 
 @njit(cache=True)
-def _post_ghost_refresh(bodies, exchange, handles, functions):
-    """Non-blocking receives of the ghosts and sends of the exchange regions; returns
-    (requests posted, MPI error code)."""
+def post_ghost_refresh(bodies, exchange, handles, functions, parity):
+    """Send the exchange regions' kinematics: into this rank's half of the shared window
+    for the step's ``parity`` (then ``MPI_Win_sync``), or as non-blocking messages, with
+    the receives of the ghosts posted first.  Returns (requests posted, MPI error code).
+
+    With a window the next collective is the meeting after which the peers read these
+    rows; a rank writes the same half again two steps on, after the next step's meeting,
+    which a peer joins only once it has read them."""
+    send_start, recv_start = exchange.send_start, exchange.recv_start
+    if exchange.window_rows.shape[0] > 0:
+        gather_kinematics(bodies, exchange.send_rows, exchange.window_rows,
+                          exchange.own_base + parity * exchange.half)
+        return 0, functions.win_sync(exchange.window)
     err = 0
     nreq = 0
-    recv_start, send_start = exchange.recv_start, exchange.send_start
     for k in range(exchange.peers.shape[0]):
         count = recv_start[k + 1] - recv_start[k]
         if count > 0:
-            err |= functions.irecv(exchange.recv_buffer[recv_start[k]:].ctypes.data, 9 * count, handles.double,
+            err |= functions.irecv(exchange.recv_buffer[9 * recv_start[k]:].ctypes.data, 9 * count, handles.double,
                                    exchange.peers[k], handles.tag, handles.comm,
                                    exchange.requests[nreq:].ctypes.data)
             nreq += 1
     for k in range(exchange.peers.shape[0]):
         a, b = send_start[k], send_start[k + 1]
-        gather_kinematics(bodies, exchange.send_rows[a:b], exchange.send_buffer[a:b])
+        gather_kinematics(bodies, exchange.send_rows[a:b], exchange.send_buffer, 9 * a)
         if b > a:
-            err |= functions.isend(exchange.send_buffer[a:].ctypes.data, 9 * (b - a), handles.double,
+            err |= functions.isend(exchange.send_buffer[9 * a:].ctypes.data, 9 * (b - a), handles.double,
                                    exchange.peers[k], handles.tag, handles.comm,
                                    exchange.requests[nreq:].ctypes.data)
             nreq += 1
@@ -92,12 +108,22 @@ def _post_ghost_refresh(bodies, exchange, handles, functions):
 
 
 @njit(cache=True)
-def _finish_ghost_refresh(bodies, exchange, functions, nreq):
+def finish_ghost_refresh(bodies, exchange, functions, nreq, parity):
+    """The ghosts' kinematics into their rows: read from the peers' halves of the window
+    for ``parity`` (after a collective the peers joined once they had written them), or
+    once the messages are in.  Returns the MPI error code."""
+    recv_start = exchange.recv_start
+    if exchange.window_rows.shape[0] > 0:
+        err = functions.win_sync(exchange.window)
+        for k in range(exchange.peers.shape[0]):
+            scatter_kinematics(exchange.window_rows, exchange.peer_base[k] + parity * exchange.half,
+                               recv_start[k + 1] - recv_start[k], exchange.n_owned + recv_start[k], bodies)
+        return err
     err = 0
     if nreq > 0:
         err = functions.waitall(nreq, exchange.requests.ctypes.data, exchange.statuses.ctypes.data)
     if err == 0:
-        scatter_kinematics(exchange.recv_buffer, exchange.n_owned, bodies)
+        scatter_kinematics(exchange.recv_buffer, 0, recv_start[-1], exchange.n_owned, bodies)
     return err
 
 
@@ -155,14 +181,15 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
     for step in range(n_steps):
         fastest2 = kick_drift(bodies, sums, motion, kick, m)
         kick = dt
+        now = motion.step + step + 1
         nreq, posted = 0, 0
         if peers:
-            nreq, posted = _post_ghost_refresh(bodies, exchange, handles, functions)
-        rebuild, fastest, err = _must_rebuild(bodies, motion, fastest2, motion.step + step + 1, exchange,
-                                              handles, functions, scratch)
+            nreq, posted = post_ghost_refresh(bodies, exchange, handles, functions, now & 1)
+        rebuild, fastest, err = _must_rebuild(bodies, motion, fastest2, now, exchange, handles, functions,
+                                              scratch)
         err |= posted
         if peers:
-            err |= _finish_ghost_refresh(bodies, exchange, functions, nreq)
+            err |= finish_ghost_refresh(bodies, exchange, functions, nreq, now & 1)
         if err != 0:
             return step + 1, False, nc, nw, 0, err
         if rebuild:
@@ -172,7 +199,7 @@ def advance(n_steps, first_kick, bodies, sums, motion, pairs, pair_law, walls, w
         keep_near_entries(bodies, pairs, fastest, dt, motion.near_skin)
         if moving:
             place_moving_triangles(walls.element_params, walls.moving, walls.reference,
-                                   (motion.step + step + 1) * dt)
+                                   now * dt)
         sums.rows[m:] = 0              # forces on ghosts are their owners' business
         nc, bad = pair_forces(bodies, sums, pairs, pair_law, dt)
         nw, bad_w = wall_forces(bodies, sums, walls, wall_law, dt)

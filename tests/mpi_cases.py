@@ -20,6 +20,7 @@ pin_threads()
 install_abort_hook()
 
 from coupling.fill import fill_drum  # noqa: E402
+from particles import parallel  # noqa: E402
 from particles.dem import DEM  # noqa: E402
 from particles.parallel import ParallelDEM, SlabLayout  # noqa: E402
 from particles.species import Species  # noqa: E402
@@ -64,6 +65,23 @@ def belt_case():
     return sp, walls, st, 2e-6, layout_for, gravity, "linear"
 
 
+def stream_case():
+    """Nine lanes of spheres along x, bumping into one another as they pass the cut at
+    x = 0 from far behind it: the exchange regions grow from none as they come."""
+    sp = [Species("s", 2e-3, 2500.0, 0.5, 0.9, 1e5)]
+    lane = 2.1e-3 * np.arange(3)
+    x = -0.02 - 2.1e-3 * np.arange(20)
+    position = np.stack([a.ravel() for a in np.meshgrid(x, lane, lane, indexing="ij")], axis=1)
+    velocity = np.random.default_rng(7).uniform(-0.2, 0.2, position.shape)
+    velocity[:, 0] += 10.0
+    st = ParticleState.from_species(sp, [0] * len(position), position, velocity=velocity)
+
+    def layout_for(ranks):
+        return SlabLayout.equal(-0.1, 0.1, ranks)
+
+    return sp, [], st, 2e-6, layout_for, (0.0, 0.0, 0.0), "linear"
+
+
 def mixer_case():
     """A paddle mesh (a closed box, its triangles turning at 3 rev/s about the axis and
     reaching across every cut) stirring an agitated bed in the drum."""
@@ -96,7 +114,7 @@ def hertz_case():
     return sp, walls, st, dt, layout_for, gravity, laws
 
 
-CASES = {"drum": drum_case, "belt": belt_case, "mixer": mixer_case, "hertz": hertz_case}
+CASES = {"drum": drum_case, "belt": belt_case, "stream": stream_case, "mixer": mixer_case, "hertz": hertz_case}
 
 
 def run_serial(case, steps, out):
@@ -159,7 +177,8 @@ def run_parallel(case, steps, out, balance):
                  pair_keys=pk, pair_hist=ph, wall_keys=wk, wall_hist=wh,
                  compiled_mpi=dem._mpi is not None, cuts=np.array(dem.layout.cuts),
                  equal_cuts=np.array(layout.cuts), owned_counts=np.array(owned_counts),
-                 near_moved=np.array(near_moved))
+                 near_moved=np.array(near_moved), ghost_refresh=dem.ghost_refresh,
+                 window_allocations=dem.window_allocations)
 
 
 def main():
@@ -169,7 +188,10 @@ def main():
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--serial", action="store_true", help="plain serial DEM (no MPI layer)")
     ap.add_argument("--balance", action="store_true", help="count-balanced sub-blocks")
+    ap.add_argument("--window-headroom", type=float, default=parallel.WINDOW_HEADROOM,
+                    help="room in a new ghost window beyond the largest need (0: a new one whenever it grows)")
     args = ap.parse_args()
+    parallel.WINDOW_HEADROOM = args.window_headroom
     case = CASES[args.case]()
     if args.serial:
         run_serial(case, args.steps, args.out)

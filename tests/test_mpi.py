@@ -28,9 +28,9 @@ def mpiexec():
     return found
 
 
-def run(case, ranks, out, steps, serial=False, timeout=600, compiled_mpi=True, extra=()):
+def run(case, ranks, out, steps, serial=False, timeout=600, compiled_mpi=True, shared_ghosts=True, extra=()):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               BFCDEM_COMPILED_MPI="1" if compiled_mpi else "0")
+               BFCDEM_COMPILED_MPI="1" if compiled_mpi else "0", BFCDEM_SHARED_GHOSTS="1" if shared_ghosts else "0")
     if serial:
         cmd = [sys.executable, str(DRIVER), case, str(out), "--steps", str(steps), "--serial"]
     else:
@@ -49,15 +49,18 @@ def drum_runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("drum")
     serial = run("drum", 1, d / "s.npz", 2000, serial=True)
     runs = {n: run("drum", n, d / f"r{n}.npz", 2000) for n in (1, 2, 4)}
+    runs["2, messages"] = run("drum", 2, d / "r2m.npz", 2000, shared_ghosts=False)
     runs["2, python loop"] = run("drum", 2, d / "r2p.npz", 2000, compiled_mpi=False)
     runs["4, balanced"] = run("drum", 4, d / "r4b.npz", 2000, extra=["--balance"])
     return serial, runs
 
 
-@pytest.mark.parametrize("ranks", [1, 2, 4, "2, python loop", "4, balanced"])
+@pytest.mark.parametrize("ranks", [1, 2, 4, "2, messages", "2, python loop", "4, balanced"])
 def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
-    """(The parallel step runs in compiled code calling MPI directly; "python loop" is the
-    same step phase by phase from Python, as on an MPI whose handles are not C ints.)"""
+    """(The parallel step runs in compiled code calling MPI directly, the ghosts read
+    from a window of shared memory; "messages" sends them as messages instead, as
+    between machines; "python loop" is the same step phase by phase from Python, as on
+    an MPI whose handles are not C ints.)"""
     serial, runs = drum_runs
     got = runs[ranks]
     for key in FIELDS:
@@ -70,20 +73,26 @@ def test_drum_is_bitwise_the_same_on_any_number_of_ranks(drum_runs, ranks):
     if ranks != 1:
         assert got["migrations"] >= 10
     assert bool(got["compiled_mpi"]) == (ranks != "2, python loop")
+    if ranks != 1:
+        shared = ranks not in ("2, messages", "2, python loop")
+        assert str(got["ghost_refresh"]) == ("shared memory" if shared else "messages")
+        assert (got["window_allocations"] >= 1) == shared
 
 
-def test_balanced_sub_blocks_share_the_particles_evenly(drum_runs):
-    """Count-balanced cuts follow the particles (they moved from the equal ones) and
-    leave every rank within a few particles of an equal share; equal cuts do not."""
-    _, runs = drum_runs
-    balanced, fixed = runs["4, balanced"], runs[4]
-    assert not np.allclose(balanced["cuts"], balanced["equal_cuts"])
-    share = balanced["owned_counts"].sum() / 4
-    assert np.abs(balanced["owned_counts"] - share).max() <= 0.05 * share, balanced["owned_counts"]
-    assert np.abs(fixed["owned_counts"] - share).max() > np.abs(balanced["owned_counts"] - share).max()
+def test_a_ghost_window_outgrown_is_allocated_anew(tmp_path):
+    """With no room to spare, the ghost windows are outgrown again and again as a train of
+    spheres comes up to the cut: every rank allocates a new one at the same rebuild, and
+    the answer stays the serial one."""
+    serial = run("stream", 1, tmp_path / "s.npz", 2000, serial=True)
+    got = run("stream", 2, tmp_path / "r2.npz", 2000, extra=["--window-headroom", "0"])
+    for key in FIELDS:
+        assert np.array_equal(got[key], serial[key]), key
+    assert serial["contacts"] > 100 and got["migrations"] >= 5
+    assert str(got["ghost_refresh"]) == "shared memory"
+    assert got["window_allocations"] >= 3
 
 
-@pytest.mark.parametrize("ranks", [2, 4, "2, python loop", "4, balanced"])
+@pytest.mark.parametrize("ranks", [2, 4, "2, messages", "2, python loop", "4, balanced"])
 def test_ranks_list_their_near_entries_anew_at_the_same_steps(drum_runs, ranks):
     """Each rank lists its own near entries anew, but from the fastest speed of all the
     ranks, so all at the same step and none waits at the next meeting for another's

@@ -11,7 +11,10 @@ one core of:
 * LIGGGHTS 3.8 on its own dense bed of the same protocol (the anchor's ``run.sh
   dense-settle``), static STL mesh with a turning surface, with ``hooke/stiffness``
   (``in.time_dense`` with ``in.common_sav``) and with ``hertz`` of the same material
-  (``bench/liggghts/in.hertz_sav``);
+  (``bench/liggghts/in.hertz_sav``); with ``--liggghts-beds own,bfcdem`` also on
+  bfcdem's bed settled in the same mesh, written as a data file (``in.time_data``,
+  linear law: 1,000 steps rebuild the tangential histories, then 1,000 are timed), so
+  that the growth with N compares the same beds;
 * LAMMPS (``lmp``, GRANULAR ``gran/hooke/history`` with an analytic turning cylinder
   region, the anchor's ``../lammps/in.drum``) on bfcdem's own dense bed written as a data
   file: 1,000 steps rebuild the tangential histories, then 1,000 are timed; also on
@@ -24,8 +27,9 @@ check that the codes timed alike states.
 
 ``--liggghts-run`` is the anchor's scratch folder (``SCRATCH`` of ``run.sh``), holding
 ``dense_N.restart`` and ``drum.stl``; without it LIGGGHTS is left out, as LAMMPS is
-without ``--lammps``.  Writes bench/results/peers.csv (``--out``; code,law,walls,ranks,n,round,
-seconds,contacts_per_particle,mean_speed), LAMMPS's rows also into lammps_dense.csv
+without ``--lammps``.  Writes bench/results/peers.csv (``--out``; code,law,walls,ranks,bed,n,round,
+seconds,contacts_per_particle,mean_speed; bed: whose bed was timed, "own" for LIGGGHTS's
+restarts, "bfcdem" for bfcdem's), LAMMPS's rows also into lammps_dense.csv
 (N,np,rep,loop_s,..., replacing the rows of the sizes timed), and prints the median,
 minimum and maximum of each.
 """
@@ -74,12 +78,20 @@ def bfcdem_run(n: int, law: str, walls: str) -> dict:
                 mean_speed=float(row["mean_speed_end"]))
 
 
-def liggghts_run(folder: Path, n: int, law: str) -> dict:
-    common = dict(rst=folder / f"dense_{n}.restart", stl=folder / "drum.stl", dt="5e-7", nsteps="1000")
-    if law == "linear":
-        script, extra = ANCHOR / "in.time_dense", dict(indir=ANCHOR, common="in.common_sav", kn="5.0e4", nwarm="0")
+def liggghts_run(folder: Path, n: int, law: str, scratch: Path, bed: str = "own") -> dict:
+    """LIGGGHTS on its own dense bed (the anchor's restart) or, with ``bed="bfcdem"``,
+    on bfcdem's bed settled in the same STL mesh (linear law; 1,000 steps rebuild the
+    histories a data file does not carry)."""
+    common = dict(stl=folder / "drum.stl", dt="5e-7", nsteps="1000")
+    if bed == "bfcdem":
+        script = HERE / "liggghts" / "in.time_data"
+        extra = dict(data=bed_data(n, scratch, "mesh", atom_types=2), indir=ANCHOR, kn="5.0e4", nwarm="1000")
+    elif law == "linear":
+        script = ANCHOR / "in.time_dense"
+        extra = dict(rst=folder / f"dense_{n}.restart", indir=ANCHOR, common="in.common_sav", kn="5.0e4", nwarm="0")
     else:
-        script, extra = HERE / "liggghts" / "in.hertz_sav", dict(E=f"{HERTZ_MODULUS:.6g}", nu=str(POISSON))
+        script = HERE / "liggghts" / "in.hertz_sav"
+        extra = dict(rst=folder / f"dense_{n}.restart", E=f"{HERTZ_MODULUS:.6g}", nu=str(POISSON))
     args = ["liggghts", "-in", str(script), "-log", "none"]
     for key, value in {**common, **extra}.items():
         args += ["-var", key, str(value)]
@@ -87,20 +99,26 @@ def liggghts_run(folder: Path, n: int, law: str) -> dict:
     return timed_figures(text, n)
 
 
-def lammps_data(n: int, folder: Path) -> Path:
-    """bfcdem's cached dense bed of N as a LAMMPS data file (the anchor's bed_to_data.py)."""
-    data = folder / f"dense_{n}.data"
+def bed_data(n: int, folder: Path, walls: str = "analytic", atom_types: int = 1) -> Path:
+    """bfcdem's cached dense bed of N (settled in the analytic drum or the STL mesh) as a
+    data file (the LAMMPS anchor's bed_to_data.py); LIGGGHTS's wants a second atom type,
+    the mesh's material."""
+    mesh = "_mesh" if walls == "mesh" else ""
+    data = folder / f"dense_{n}{mesh}_types{atom_types}.data"
     if not data.exists():
-        bed = RESULTS / "cache" / f"dense_uni_{n}_{20000 if n >= 100000 else 30000}.npz"
+        bed = RESULTS / "cache" / f"dense_uni_{n}_{20000 if n >= 100000 else 30000}{mesh}.npz"
         if not bed.exists():
-            raise SystemExit(f"no dense bed of N = {n} in {bed.parent}: run bench/drum_uniform.py --n {n} first")
+            raise SystemExit(f"no dense bed of N = {n} in {bed.parent}: run bench/drum_uniform.py --n {n} "
+                             f"--walls {walls} first")
         subprocess.run([sys.executable, str(LAMMPS_ANCHOR / "bed_to_data.py"), str(bed), str(data)], check=True,
                        capture_output=True)
+        text = data.read_text()
+        data.write_text(text.replace("\n1 atom types\n", f"\n{atom_types} atom types\n", 1))
     return data
 
 
 def lammps_run(folder: Path, n: int, ranks: int) -> dict:
-    args = ["lmp", "-in", str(LAMMPS_ANCHOR / "in.drum"), "-var", "data", str(lammps_data(n, folder)),
+    args = ["lmp", "-in", str(LAMMPS_ANCHOR / "in.drum"), "-var", "data", str(bed_data(n, folder)),
             "-var", "nrelax", "1000", "-var", "nsteps", "1000", "-log", "none"]
     if ranks > 1:
         args = ["mpirun", "--allow-run-as-root", "-np", str(ranks), *args]
@@ -119,6 +137,8 @@ def main(argv=None):
     ap.add_argument("--walls", default="analytic,mesh", help="bfcdem's drums to time (a mesh bed is settled "
                     "in the mesh: it must be cached or is settled first)")
     ap.add_argument("--lammps-ranks", default="1,2", help="comma-separated rank counts of the LAMMPS runs")
+    ap.add_argument("--liggghts-beds", default="own", help="LIGGGHTS's beds: its own (the anchor's restarts), "
+                    "bfcdem's (settled in the same STL mesh; linear law), or both: own,bfcdem")
     args = ap.parse_args(argv)
     try:
         ns = [int(x) for x in args.n.split(",") if x.strip()]
@@ -129,31 +149,36 @@ def main(argv=None):
     laws, drums = args.laws.split(","), args.walls.split(",")
     if not set(laws) <= {"linear", "hertz-mindlin"} or not set(drums) <= {"analytic", "mesh"}:
         ap.error(f"--laws {args.laws!r} / --walls {args.walls!r}: allowed: linear, hertz-mindlin / analytic, mesh")
-    runs = [("bfcdem", law, walls, 1) for law in laws for walls in drums]
+    beds = args.liggghts_beds.split(",")
+    if not beds or not set(beds) <= {"own", "bfcdem"}:
+        ap.error(f"--liggghts-beds {args.liggghts_beds!r}: allowed: own, bfcdem, or both comma-separated")
+    runs = [("bfcdem", law, walls, 1, "bfcdem") for law in laws for walls in drums]
     if args.liggghts_run is not None:
         if shutil.which("liggghts") is None:
             ap.error("--liggghts-run: no liggghts on the PATH (the anchor's run.sh install stage puts it there)")
         missing = [n for n in ns if not (args.liggghts_run / f"dense_{n}.restart").exists()]
         if missing:
             ap.error(f"--liggghts-run: no dense_N.restart for N = {missing}; run the anchor's run.sh dense-settle")
-        runs += [("liggghts", law, "mesh", 1) for law in laws]
+        runs += [("liggghts", law, "mesh", 1, bed) for bed in beds for law in laws
+                 if bed == "own" or law == "linear"]
     if args.lammps:
         if shutil.which("lmp") is None:
             ap.error("--lammps: no lmp on the PATH (Debian's lammps package)")
-        runs += [("lammps", "linear", "analytic", int(p)) for p in args.lammps_ranks.split(",") if "linear" in laws]
+        runs += [("lammps", "linear", "analytic", int(p), "bfcdem") for p in args.lammps_ranks.split(",")
+                 if "linear" in laws]
     scratch = Path(tempfile.mkdtemp(prefix="peers-"))
     rows = []
     for rnd in range(1, args.rounds + 1):
         for n in ns:
-            for code, law, walls, ranks in runs:
+            for code, law, walls, ranks, bed in runs:
                 if code == "bfcdem":
                     got = bfcdem_run(n, law, walls)
                 elif code == "liggghts":
-                    got = liggghts_run(args.liggghts_run, n, law)
+                    got = liggghts_run(args.liggghts_run, n, law, scratch, bed)
                 else:
                     got = lammps_run(scratch, n, ranks)
-                rows.append(dict(code=code, law=law, walls=walls, ranks=ranks, n=n, round=rnd, **got))
-                print(f"round {rnd} N={n} {code:8} {law:13} {walls:8} {ranks} {got['seconds']:.3f} s  "
+                rows.append(dict(code=code, law=law, walls=walls, ranks=ranks, bed=bed, n=n, round=rnd, **got))
+                print(f"round {rnd} N={n} {code:8} {law:13} {walls:8} {ranks} {bed:6} {got['seconds']:.3f} s  "
                       f"{got['contacts_per_particle']:.3f} contacts/particle  {got['mean_speed']:.4f} m/s", flush=True)
     shutil.rmtree(scratch)
     write(rows, ns, runs, args.out)
@@ -175,7 +200,8 @@ def write(rows, ns, runs, out: Path):
         write_rows(path, sorted(kept + lammps, key=lambda r: (int(r["N"]), int(r["np"]), int(r["rep"]))))
     for n in ns:
         for run in runs:
-            t = [r["seconds"] for r in rows if (r["code"], r["law"], r["walls"], r["ranks"], r["n"]) == (*run, n)]
+            t = [r["seconds"] for r in rows
+                 if (r["code"], r["law"], r["walls"], r["ranks"], r["bed"], r["n"]) == (*run, n)]
             print(f"N={n} {' '.join(map(str, run)):36} median {statistics.median(t):.3f} s "
                   f"(min {min(t):.3f}, max {max(t):.3f}) over {len(t)}")
 

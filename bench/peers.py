@@ -112,8 +112,9 @@ def bed_data(n: int, folder: Path, walls: str = "analytic", atom_types: int = 1)
                              f"--walls {walls} first")
         subprocess.run([sys.executable, str(LAMMPS_ANCHOR / "bed_to_data.py"), str(bed), str(data)], check=True,
                        capture_output=True)
-        text = data.read_text()
-        data.write_text(text.replace("\n1 atom types\n", f"\n{atom_types} atom types\n", 1))
+        if atom_types != 1:
+            text = data.read_text()
+            data.write_text(text.replace("\n1 atom types\n", f"\n{atom_types} atom types\n", 1))
     return data
 
 

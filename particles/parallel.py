@@ -263,23 +263,22 @@ class ExchangeRegion:
     ghosts: slice
 
 
-def _exchange_bundle(n_owned: int, regions: list[ExchangeRegion], status_bytes: int, window=None,
-                     peer_offsets=()) -> Exchange:
+def _exchange_bundle(n_owned: int, regions: list[ExchangeRegion], status_bytes: int, window=None) -> Exchange:
     """The compiled step's view of the exchange regions: the ghost refresh's buffers,
-    peer after peer, in one array each way; with a ``window`` (``comm.SharedWindow``,
-    this rank's part at ``own_base``), where each peer's rows for this rank start in
-    its part (``peer_offsets[k]``, rows, as ``(peer rank's part, offset)``)."""
+    peer after peer, in one array each way; or, with a ``window``
+    (``comm.SharedWindow``), this rank's part of it (``peer_base``, where each peer's
+    rows for this rank start, is left for the caller to fill)."""
     sizes = [len(r.rows) for r in regions]
     send_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     recv_start = np.array([0] + [r.ghosts.stop - n_owned for r in regions], np.int64)
     send_rows = np.concatenate([r.rows for r in regions] + [np.zeros(0, np.int64)]).astype(np.int64)
     peers = np.array([r.peer for r in regions], np.int64)
+    peer_base = np.zeros(len(regions), np.int64)
     if window is None:
         messages = (np.empty(9 * int(send_start[-1])), np.empty(9 * int(recv_start[-1])),
                     np.zeros(2 * len(regions), np.int32), np.zeros(2 * len(regions) * status_bytes, np.uint8))
         return Exchange(n_owned, peers, send_rows, send_start, recv_start, *messages, 0, np.zeros(0), 0, 0,
-                        np.zeros(len(regions), np.int64))
-    peer_base = np.array([window.base[r.peer] + 9 * int(peer_offsets[k]) for k, r in enumerate(regions)], np.int64)
+                        peer_base)
     return Exchange(n_owned, peers, send_rows, send_start, recv_start, np.zeros(0), np.zeros(0), np.zeros(0, np.int32),
                     np.zeros(0, np.uint8), window.handle, window.rows, window.base[window.rank], window.doubles // 2,
                     peer_base)
@@ -360,22 +359,23 @@ class ParallelDEM(DEM):
         status_bytes = 0 if self._mpi is None else self._mpi.status_bytes
         if not self._share_memory:
             return _exchange_bundle(n_owned, self.regions, status_bytes)
-        sizes = [len(r.rows) for r in self.regions]
-        self._fit_window(sum(sizes))
-        # where each peer's rows for this rank start among all the rows it writes
-        starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._fit_window(sum(len(r.rows) for r in self.regions))
+        ex = _exchange_bundle(n_owned, self.regions, status_bytes, self._window)
+        # each peer says where its rows for this rank start among all the rows it writes
         offsets = {p: np.empty(1, np.int64) for p in self.peers}
-        self.exchanger.swap({r.peer: starts[k:k + 1] for k, r in enumerate(self.regions)}, offsets,
+        self.exchanger.swap({r.peer: ex.send_start[k:k + 1] for k, r in enumerate(self.regions)}, offsets,
                             Tag.GHOST_WINDOW)
-        return _exchange_bundle(n_owned, self.regions, status_bytes, self._window,
-                                [int(offsets[r.peer][0]) for r in self.regions])
+        for k, r in enumerate(self.regions):
+            ex.peer_base[k] = self._window.base[r.peer] + 9 * int(offsets[r.peer][0])
+        return ex
 
     def _fit_window(self, rows: int):
         """A ghost window with room for ``rows`` rows in each parity's half of this rank's
-        part, allocated anew, by every rank together, when any rank's rows outgrow it."""
-        if self._window is not None and not mpi_comm.any_rank(self.comm, rows > self._window.doubles // 18):
-            return
+        part, allocated anew, by every rank together, when any rank's rows outgrow it
+        (the windows of all the ranks are of one size)."""
         most = int(mpi_comm.max_over_ranks(self.comm, float(rows)))
+        if self._window is not None and most <= self._window.doubles // 18:
+            return
         if self._window is not None:
             self._window.free()
         self._window = mpi_comm.SharedWindow(self.comm, 18 * (most + int(WINDOW_HEADROOM * most) + 1))
